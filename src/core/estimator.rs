@@ -1,0 +1,49 @@
+//! The seam between the pipeline and whatever measures motion between two frames.
+
+use nalgebra::Matrix6;
+
+use super::frame::Frame;
+use super::geometry::Pose3;
+
+/// Motion of the camera between two frames, in the camera's optical frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionStep {
+    /// `camera_previous_from_camera_current`: the current camera pose seen from the previous one.
+    pub previous_from_current: Pose3,
+    /// Covariance of the step, (tx, ty, tz, rx, ry, rz) in the previous optical frame, metres²
+    /// and rad². Must be symmetric positive definite.
+    pub covariance: Matrix6<f64>,
+    /// How much the estimator trusts the metric scale of this step, in `[0, 1]`.
+    pub scale_confidence: f64,
+}
+
+/// Why an estimator could not give a step.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    /// The two frames differ in size (the camera changed).
+    #[error("frame size changed from {previous:?} to {current:?}")]
+    SizeChanged {
+        /// Width and height of the previous frame.
+        previous: (u32, u32),
+        /// Width and height of the current frame.
+        current: (u32, u32),
+    },
+    /// The estimator needs something the frames do not carry.
+    #[error("estimator input missing: {0}")]
+    MissingInput(String),
+    /// Tracking failed on these frames (no texture, occlusion, ...).
+    #[error("tracking failed: {0}")]
+    TrackingFailed(String),
+}
+
+/// Something that measures camera motion between consecutive frames.
+pub trait MotionEstimator {
+    /// Short name for logs and diagnostics.
+    fn name(&self) -> &str;
+
+    /// The camera motion from `previous` to `current`, `dt_s` seconds apart (from the stamps).
+    fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError>;
+
+    /// Forgets any state carried between frames (called when the trajectory restarts).
+    fn reset(&mut self) {}
+}

@@ -1,0 +1,305 @@
+//! The core pipeline: clock → estimator → integrator, one frame at a time.
+
+use nalgebra::Matrix6;
+
+use super::clock::{ClockEvent, ClockPolicy, FrameClock};
+use super::estimator::{MotionEstimator, MotionStep};
+use super::frame::Frame;
+use super::geometry::Pose3;
+use super::integrator::{rotate_blocks, BodyTwist, PoseIntegrator};
+
+/// How well the pipeline is tracking, as reported with every output.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tracking {
+    /// The first frame of a trajectory: the pose is the origin.
+    Initializing,
+    /// The step was measured.
+    Ok,
+    /// No step could be measured for this frame; the pose is held and its covariance inflated.
+    Degraded(String),
+}
+
+/// One output of the pipeline: the pose at the stamp of the frame that produced it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseOutput {
+    /// Stamp of the input frame, nanoseconds.
+    pub stamp_ns: i64,
+    /// Pose of the base in the odometry frame.
+    pub odom_from_base: Pose3,
+    /// Covariance of the pose (x, y, z, roll, pitch, yaw) in the odometry frame.
+    pub pose_covariance: Matrix6<f64>,
+    /// Velocity of the base in the base frame.
+    pub twist: BodyTwist,
+    /// Tracking state.
+    pub tracking: Tracking,
+    /// What the clock made of the stamp.
+    pub clock_event: ClockEvent,
+    /// Estimator's confidence in the metric scale of the last step, `[0, 1]`.
+    pub scale_confidence: f64,
+    /// True when this output starts a new trajectory (first frame or after a reset).
+    pub trajectory_started: bool,
+}
+
+/// Why a frame produced no output.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DropReason {
+    /// Its stamp was not after the previous one.
+    NonMonotonicStamp {
+        /// Seconds since the previous accepted frame (≤ 0).
+        dt_s: f64,
+    },
+}
+
+impl std::fmt::Display for DropReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DropReason::NonMonotonicStamp { dt_s } => {
+                write!(f, "stamp is {:.6} s after the previous frame (not increasing)", dt_s)
+            }
+        }
+    }
+}
+
+/// Counters of what went through the pipeline. `frames_in = outputs + dropped` always.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PipelineCounters {
+    /// Frames given to [`Pipeline::process`].
+    pub frames_in: u64,
+    /// Frames that produced a pose.
+    pub outputs: u64,
+    /// Frames dropped with a reason.
+    pub dropped: u64,
+    /// Gaps in the stamps longer than the limit.
+    pub gaps: u64,
+    /// Trajectory restarts (backward jumps and explicit resets).
+    pub resets: u64,
+    /// Frames whose step could not be measured.
+    pub estimate_failures: u64,
+}
+
+/// Frames in, poses out.
+pub struct Pipeline<E: MotionEstimator> {
+    clock: FrameClock,
+    estimator: E,
+    base_from_camera: Pose3,
+    integrator: PoseIntegrator,
+    previous: Option<Frame>,
+    counters: PipelineCounters,
+}
+
+impl<E: MotionEstimator> Pipeline<E> {
+    /// A pipeline for a camera mounted at `base_from_camera` (optical frame).
+    pub fn new(estimator: E, base_from_camera: Pose3, clock_policy: ClockPolicy) -> Self {
+        Pipeline {
+            clock: FrameClock::new(clock_policy),
+            estimator,
+            base_from_camera,
+            integrator: PoseIntegrator::new(),
+            previous: None,
+            counters: PipelineCounters::default(),
+        }
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> PipelineCounters {
+        self.counters
+    }
+
+    /// The estimator (for its diagnostics).
+    pub fn estimator(&self) -> &E {
+        &self.estimator
+    }
+
+    /// Changes the clock policy at run time.
+    pub fn set_clock_policy(&mut self, policy: ClockPolicy) {
+        self.clock.set_policy(policy);
+    }
+
+    /// Restarts the trajectory at the origin with the next frame.
+    pub fn reset(&mut self) {
+        self.clock.reset();
+        self.integrator.reset();
+        self.estimator.reset();
+        self.previous = None;
+        self.counters.resets += 1;
+    }
+
+    /// Processes one frame.
+    pub fn process(&mut self, frame: Frame) -> Result<PoseOutput, DropReason> {
+        self.counters.frames_in += 1;
+        let event = self.clock.observe(frame.stamp_ns);
+        let stamp_ns = frame.stamp_ns;
+        let output = match event {
+            ClockEvent::NonMonotonic { dt_s } => {
+                self.counters.dropped += 1;
+                return Err(DropReason::NonMonotonicStamp { dt_s });
+            }
+            ClockEvent::Start => self.start(frame, event),
+            ClockEvent::BackwardReset { .. } => {
+                self.integrator.reset();
+                self.estimator.reset();
+                self.counters.resets += 1;
+                self.start(frame, event)
+            }
+            ClockEvent::Gap { dt_s } => {
+                self.counters.gaps += 1;
+                self.integrator.hold(dt_s);
+                self.previous = Some(frame);
+                let reason = format!("{dt_s:.3} s gap in the stamps: motion across it is unknown");
+                self.held(stamp_ns, event, reason)
+            }
+            ClockEvent::Step { dt_s } => self.step(frame, event, dt_s),
+        };
+        self.counters.outputs += 1;
+        Ok(output)
+    }
+
+    fn start(&mut self, frame: Frame, event: ClockEvent) -> PoseOutput {
+        let stamp_ns = frame.stamp_ns;
+        self.previous = Some(frame);
+        PoseOutput {
+            stamp_ns,
+            odom_from_base: self.integrator.odom_from_base(),
+            pose_covariance: self.integrator.covariance(),
+            twist: BodyTwist::unknown(),
+            tracking: Tracking::Initializing,
+            clock_event: event,
+            scale_confidence: 0.0,
+            trajectory_started: true,
+        }
+    }
+
+    fn held(&self, stamp_ns: i64, event: ClockEvent, reason: String) -> PoseOutput {
+        PoseOutput {
+            stamp_ns,
+            odom_from_base: self.integrator.odom_from_base(),
+            pose_covariance: self.integrator.covariance(),
+            twist: BodyTwist::unknown(),
+            tracking: Tracking::Degraded(reason),
+            clock_event: event,
+            scale_confidence: 0.0,
+            trajectory_started: false,
+        }
+    }
+
+    fn step(&mut self, frame: Frame, event: ClockEvent, dt_s: f64) -> PoseOutput {
+        let stamp_ns = frame.stamp_ns;
+        let measured = match self.previous.as_ref() {
+            Some(previous) => self.estimator.estimate(previous, &frame, dt_s).map_err(|e| e.to_string()),
+            None => Err("no previous frame".to_string()),
+        };
+        self.previous = Some(frame);
+        let applied = measured.and_then(|step| {
+            let (base_step, base_covariance) = self.to_base(&step);
+            self.integrator
+                .apply(&base_step, &base_covariance, dt_s)
+                .map(|twist| (twist, step.scale_confidence))
+                .ok_or_else(|| "estimator returned a non-finite step".to_string())
+        });
+        match applied {
+            Ok((twist, scale_confidence)) => PoseOutput {
+                stamp_ns,
+                odom_from_base: self.integrator.odom_from_base(),
+                pose_covariance: self.integrator.covariance(),
+                twist,
+                tracking: Tracking::Ok,
+                clock_event: event,
+                scale_confidence: scale_confidence.clamp(0.0, 1.0),
+                trajectory_started: false,
+            },
+            Err(reason) => {
+                self.counters.estimate_failures += 1;
+                self.integrator.hold(dt_s);
+                self.held(stamp_ns, event, reason)
+            }
+        }
+    }
+
+    /// Re-expresses a camera step in the base frame.
+    fn to_base(&self, step: &MotionStep) -> (Pose3, Matrix6<f64>) {
+        let base_step = self.base_from_camera * step.previous_from_current * self.base_from_camera.inverse();
+        let rotation = self.base_from_camera.rotation.to_rotation_matrix().into_inner();
+        (base_step, rotate_blocks(&step.covariance, &rotation))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::estimator::EstimateError;
+    use crate::core::frame::GrayImage;
+    use crate::core::geometry::CameraMount;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// Test double: the camera moves 1 m along its optical axis per second.
+    struct ForwardOneMetrePerSecond;
+
+    impl MotionEstimator for ForwardOneMetrePerSecond {
+        fn name(&self) -> &str {
+            "test-forward"
+        }
+        fn estimate(&mut self, _: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+            if current.image.pixels[0] == 0 {
+                return Err(EstimateError::TrackingFailed("black frame".into()));
+            }
+            Ok(MotionStep {
+                previous_from_current: Pose3::from_parts(Translation3::new(0.0, 0.0, dt_s), UnitQuaternion::identity()),
+                covariance: Matrix6::identity() * 1e-4,
+                scale_confidence: 0.9,
+            })
+        }
+    }
+
+    fn frame(stamp_ms: i64, value: u8) -> Frame {
+        Frame {
+            stamp_ns: stamp_ms * 1_000_000,
+            image: GrayImage::new(2, 2, vec![value; 4]).unwrap(),
+            camera: None,
+            depth: None,
+        }
+    }
+
+    fn pipeline() -> Pipeline<ForwardOneMetrePerSecond> {
+        let mount = CameraMount::forward_at_height(1.5);
+        Pipeline::new(
+            ForwardOneMetrePerSecond,
+            mount.base_from_camera(),
+            ClockPolicy { max_gap_s: 0.5, backward_reset_s: 1.0 },
+        )
+    }
+
+    #[test]
+    fn camera_forward_is_base_forward() {
+        let mut p = pipeline();
+        assert_eq!(p.process(frame(0, 9)).unwrap().tracking, Tracking::Initializing);
+        let mut last = None;
+        for i in 1..=10 {
+            last = Some(p.process(frame(i * 100, 9)).unwrap());
+        }
+        let out = last.unwrap();
+        assert_eq!(out.tracking, Tracking::Ok);
+        assert!((out.odom_from_base.translation.vector - nalgebra::Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9);
+        assert!((out.twist.linear.x - 1.0).abs() < 1e-9);
+        assert_eq!(out.stamp_ns, 1_000_000_000);
+    }
+
+    #[test]
+    fn drops_gaps_resets_and_failures_are_accounted() {
+        let mut p = pipeline();
+        p.process(frame(0, 9)).unwrap();
+        p.process(frame(100, 9)).unwrap();
+        assert!(matches!(p.process(frame(100, 9)), Err(DropReason::NonMonotonicStamp { .. })));
+        let gap = p.process(frame(5000, 9)).unwrap();
+        assert!(matches!(gap.tracking, Tracking::Degraded(_)));
+        assert!(gap.pose_covariance[(0, 0)] > 1.0);
+        let failed = p.process(frame(5100, 0)).unwrap();
+        assert!(matches!(failed.tracking, Tracking::Degraded(ref why) if why.contains("black frame")));
+        let reset = p.process(frame(200, 9)).unwrap();
+        assert!(reset.trajectory_started);
+        assert_eq!(reset.odom_from_base, Pose3::identity());
+        let c = p.counters();
+        assert_eq!(c.frames_in, 6);
+        assert_eq!(c.frames_in, c.outputs + c.dropped);
+        assert_eq!((c.dropped, c.gaps, c.resets, c.estimate_failures), (1, 1, 1, 1));
+    }
+}

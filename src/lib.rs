@@ -1,0 +1,12 @@
+//! openvo: open-world monocular metric visual odometry (OpenVO, CVPR 2026) with a ROS 2 node.
+//!
+//! The crate is a ROS-free [`core`] (clock, estimator seam, integrator, pipeline) with thin
+//! adapters: the ROS 2 node ([`node`]), message conversions ([`convert`]), configuration
+//! ([`params`]) and the evaluator ([`eval`]).
+
+pub mod convert;
+pub mod core;
+pub mod eval;
+pub mod msgs;
+pub mod node;
+pub mod params;

@@ -1,1 +1,140 @@
-fn main() {}
+//! The `openvo` command line.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use nalgebra::Vector3;
+
+use openvo::eval::{self, EvalOptions, TrajectoryFormat};
+
+#[derive(Parser)]
+#[command(name = "openvo", version, about = "Open-world monocular metric visual odometry (OpenVO) with a ROS 2 node")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the ROS 2 node. Options go after `--ros-args` as for any ROS 2 node:
+    /// `-r from:=to`, `-r __ns:=/ns`, `-r __node:=name`, `-p name:=value`, `--params-file FILE`.
+    Node {
+        /// `--ros-args ...`
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        ros_args: Vec<String>,
+    },
+    /// Print the node's parameters, their defaults and what they do.
+    Params,
+    /// KITTI/XVO metrics of a trajectory against ground truth.
+    Eval(EvalArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FormatArg {
+    Auto,
+    Kitti,
+    Tum,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Ground-truth trajectory (KITTI or TUM).
+    #[arg(long)]
+    gt: PathBuf,
+    /// Estimated trajectory (KITTI or TUM), one pose per evaluated frame.
+    #[arg(long)]
+    est: PathBuf,
+    /// File format of both files.
+    #[arg(long, value_enum, default_value = "auto")]
+    format: FormatArg,
+    /// Keep every k-th ground-truth frame (the estimate was made at the reduced rate).
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Write a top-view plot: PATH.svg and PATH.png (an extension on PATH is replaced).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Node { ros_args } => Ok(openvo::node::run_from_args(&ros_args)?),
+        Command::Params => {
+            for p in openvo::params::table::PARAMS {
+                println!("{:<22} {:<22} {}", p.name, (p.default)().to_string(), p.description);
+            }
+            Ok(())
+        }
+        Command::Eval(args) => run_eval(args),
+    }
+}
+
+fn run_eval(args: EvalArgs) -> Result<()> {
+    let format = match args.format {
+        FormatArg::Auto => None,
+        FormatArg::Kitti => Some(TrajectoryFormat::Kitti),
+        FormatArg::Tum => Some(TrajectoryFormat::Tum),
+    };
+    let gt = eval::read_trajectory(&args.gt.to_string_lossy(), format)?;
+    let est = eval::read_trajectory(&args.est.to_string_lossy(), format)?;
+    if args.stride == 0 {
+        bail!("--stride must be at least 1");
+    }
+    let report = eval::evaluate(&gt, &est, EvalOptions { stride: args.stride }).context("evaluation failed")?;
+    if let Some(plot) = &args.plot {
+        write_plot(plot, &gt, &est, &report, args.stride)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("frames          {}", report.frames);
+    println!("path length     {:.2} m", report.path_length_m);
+    match (report.t_err_percent, report.r_err_deg_per_100m) {
+        (Some(t), Some(r)) => {
+            println!("segments        {} (100-800 m, every 10 frames)", report.segments);
+            println!("t_err           {t:.4} %");
+            println!("r_err           {r:.4} deg/100m");
+        }
+        _ => println!("t_err, r_err    undefined: the path is shorter than 100 m (no segment)"),
+    }
+    println!("ATE             {:.4} m (first-frame alignment)", report.ate_m);
+    println!("s_err           {:.4} ({} pairs)", report.s_err, report.s_err_pairs);
+    println!("RPE per frame   {:.4} m RMSE, {:.4} deg mean", report.rpe_trans_rmse_m, report.rpe_rot_mean_deg);
+    if let Some(a) = report.aligned {
+        println!(
+            "ATE after fit   SE(3) {:.4} m, Sim(3) {:.4} m (scale {:.4}) — not the paper's protocol",
+            a.se3_m, a.sim3_m, a.sim3_scale
+        );
+    }
+    Ok(())
+}
+
+fn write_plot(
+    path: &std::path::Path,
+    gt: &eval::Trajectory,
+    est: &eval::Trajectory,
+    report: &eval::EvalReport,
+    stride: usize,
+) -> Result<()> {
+    let first_aligned = |poses: &[openvo::core::geometry::Pose3]| -> Vec<Vector3<f64>> {
+        let origin = poses.first().map(|p| p.inverse()).unwrap_or_default();
+        poses.iter().map(|p| (origin * p).translation.vector).collect()
+    };
+    let gt_poses: Vec<_> = gt.poses.iter().step_by(stride.max(1)).copied().collect();
+    let (g, e) = (first_aligned(&gt_poses), first_aligned(&est.poses));
+    let title = format!("ATE {:.2} m, s_err {:.3}", report.ate_m, report.s_err);
+    let svg_path = path.with_extension("svg");
+    let png_path = path.with_extension("png");
+    std::fs::write(&svg_path, eval::plot::svg(&g, &e, &report.position_errors_m, &title))
+        .with_context(|| format!("writing {}", svg_path.display()))?;
+    eval::plot::png(&g, &e, &report.position_errors_m)
+        .save(&png_path)
+        .with_context(|| format!("writing {}", png_path.display()))?;
+    eprintln!("plot written to {} and {}", svg_path.display(), png_path.display());
+    Ok(())
+}

@@ -14,6 +14,8 @@ pub struct NodeConfig {
     pub params: NodeParams,
     /// `--log-level`, when given.
     pub log_level: Option<String>,
+    /// DDS domain (`ROS_DOMAIN_ID`; the caller fills it in, parsing reads no environment).
+    pub domain_id: u16,
 }
 
 /// Default node name.
@@ -115,7 +117,7 @@ pub fn parse_node_args<S: AsRef<str>>(
         let value = parse_scalar(text).map_err(|why| ParamError::BadArgument(format!("-p {name}:={text}: {why}")))?;
         params.set(name, value, "-p")?;
     }
-    Ok(NodeConfig { names, params, log_level })
+    Ok(NodeConfig { names, params, log_level, domain_id: 0 })
 }
 
 #[cfg(test)]

@@ -1,0 +1,451 @@
+//! What the node does with each message, free of DDS so that it can be tested directly.
+
+use std::collections::{HashSet, VecDeque};
+use std::sync::{Arc, Mutex};
+
+use tracing::{info, warn};
+
+use crate::convert::camera_info::pinhole_from_camera_info;
+use crate::convert::image::{decode_compressed, decode_depth, decode_image, ImageError};
+use crate::convert::outputs::{
+    odom_transform_msg, odometry_is_finite, odometry_msg, pose_stamped_msg, transform_msg, OutputFrames,
+};
+use crate::core::camera::PinholeCamera;
+use crate::core::clock::{ClockEvent, ClockPolicy};
+use crate::core::estimator::MotionEstimator;
+use crate::core::frame::{DepthImage, Frame, GrayImage};
+use crate::core::geometry::{CameraMount, Pose3};
+use crate::core::pipeline::{Pipeline, Tracking};
+use crate::msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use crate::msgs::geometry_msgs::{PoseStamped, TransformStamped};
+use crate::msgs::nav_msgs::{Odometry, Path};
+use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
+use crate::msgs::tf2_msgs::TFMessage;
+use crate::msgs::{Header, Time};
+use crate::params::NodeParams;
+
+/// A boxed estimator, as the node holds it.
+pub type BoxedEstimator = Box<dyn MotionEstimator + Send>;
+
+impl MotionEstimator for BoxedEstimator {
+    fn name(&self) -> &str {
+        self.as_ref().name()
+    }
+    fn estimate(
+        &mut self,
+        previous: &Frame,
+        current: &Frame,
+        dt_s: f64,
+    ) -> Result<crate::core::estimator::MotionStep, crate::core::estimator::EstimateError> {
+        self.as_mut().estimate(previous, current, dt_s)
+    }
+    fn reset(&mut self) {
+        self.as_mut().reset()
+    }
+}
+
+/// Messages to publish after one image.
+#[derive(Debug, Clone)]
+pub struct Outgoing {
+    /// The odometry at the image's stamp.
+    pub odom: Odometry,
+    /// The path including this pose.
+    pub path: Path,
+    /// `odom → base` (or inverted), when `publish_tf` is on.
+    pub tf: Option<TFMessage>,
+}
+
+/// Counters of the node (all since start).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeCounters {
+    /// Image and compressed-image messages received.
+    pub images_in: u64,
+    /// Images that did not decode (bad size, encoding, data).
+    pub images_undecodable: u64,
+    /// Messages whose bytes did not deserialize.
+    pub malformed: u64,
+    /// Images received while no estimator is available.
+    pub images_without_estimator: u64,
+    /// Outputs not published because they were not finite (never expected).
+    pub non_finite_refused: u64,
+    /// Camera infos refused.
+    pub camera_info_rejected: u64,
+    /// Depth images refused.
+    pub depth_rejected: u64,
+    /// Odometry messages published.
+    pub odometry_out: u64,
+}
+
+/// Latency statistics over the last frames.
+#[derive(Debug, Clone, Default)]
+struct LatencyWindow {
+    seconds: VecDeque<f64>,
+}
+
+impl LatencyWindow {
+    const CAPACITY: usize = 1000;
+
+    fn push(&mut self, s: f64) {
+        if self.seconds.len() == Self::CAPACITY {
+            self.seconds.pop_front();
+        }
+        self.seconds.push_back(s);
+    }
+
+    fn percentile_ms(&self, q: f64) -> Option<f64> {
+        if self.seconds.is_empty() {
+            return None;
+        }
+        let mut v: Vec<f64> = self.seconds.iter().copied().collect();
+        v.sort_by(f64::total_cmp);
+        let i = ((v.len() - 1) as f64 * q).round() as usize;
+        v.get(i).map(|s| s * 1e3)
+    }
+}
+
+/// Where the intrinsics of the frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IntrinsicsSource {
+    /// A `CameraInfo` message.
+    CameraInfo,
+    /// The `camera.fx` parameter.
+    ConfiguredFocal,
+    /// The `camera.hfov_deg` parameter.
+    ConfiguredFov,
+    /// None: the estimator must estimate them.
+    Unknown,
+}
+
+/// The node's state machine.
+pub struct NodeCore {
+    pipeline: Option<Pipeline<BoxedEstimator>>,
+    estimator_name: String,
+    frames: OutputFrames,
+    camera_frame: String,
+    base_from_camera: Pose3,
+    params: Arc<Mutex<NodeParams>>,
+    camera_info: Option<CameraInfo>,
+    depth: Option<(i64, DepthImage)>,
+    path: VecDeque<PoseStamped>,
+    counters: NodeCounters,
+    warned_encodings: HashSet<String>,
+    latencies: LatencyWindow,
+    last_tracking: Option<Tracking>,
+    last_scale_confidence: f64,
+    last_intrinsics: IntrinsicsSource,
+    last_image_stamp: Option<Time>,
+    last_event: Option<String>,
+}
+
+/// Logs the first few occurrences of a recurring problem, then every hundredth.
+fn should_log(count: u64) -> bool {
+    count <= 5 || count % 100 == 0
+}
+
+impl NodeCore {
+    /// A node core. `estimator: None` means no estimator is available: images are counted and
+    /// diagnostics say so, but no motion is ever published.
+    pub fn new(params: Arc<Mutex<NodeParams>>, estimator: Option<BoxedEstimator>) -> Self {
+        let p = params.lock().map(|p| p.clone()).unwrap_or_default();
+        let mount = CameraMount {
+            translation: nalgebra::Vector3::new(p.double("camera.x"), p.double("camera.y"), p.double("camera.height")),
+            roll: p.double("camera.roll_deg").to_radians(),
+            pitch: p.double("camera.pitch_deg").to_radians(),
+            yaw: p.double("camera.yaw_deg").to_radians(),
+        };
+        let base_from_camera = mount.base_from_camera();
+        let policy = ClockPolicy { max_gap_s: p.double("max_gap_s"), backward_reset_s: p.double("backward_reset_s") };
+        let estimator_name = estimator.as_ref().map(|e| e.name().to_string()).unwrap_or_else(|| "none".into());
+        NodeCore {
+            pipeline: estimator.map(|e| Pipeline::new(e, base_from_camera, policy)),
+            estimator_name,
+            frames: OutputFrames { odom: p.string("odom_frame"), base: p.string("base_frame") },
+            camera_frame: p.string("camera_frame"),
+            base_from_camera,
+            params,
+            camera_info: None,
+            depth: None,
+            path: VecDeque::new(),
+            counters: NodeCounters::default(),
+            warned_encodings: HashSet::new(),
+            latencies: LatencyWindow::default(),
+            last_tracking: None,
+            last_scale_confidence: 0.0,
+            last_intrinsics: IntrinsicsSource::Unknown,
+            last_image_stamp: None,
+            last_event: None,
+        }
+    }
+
+    fn params(&self) -> NodeParams {
+        self.params.lock().map(|p| p.clone()).unwrap_or_default()
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> NodeCounters {
+        self.counters
+    }
+
+    /// The static `base → camera` transform.
+    pub fn camera_transform(&self, stamp: Time) -> TFMessage {
+        TFMessage {
+            transforms: vec![TransformStamped {
+                header: Header { stamp, frame_id: self.frames.base.clone() },
+                child_frame_id: self.camera_frame.clone(),
+                transform: transform_msg(&self.base_from_camera),
+            }],
+        }
+    }
+
+    /// Handles an uncompressed image.
+    pub fn on_image(&mut self, msg: &Image) -> Option<Outgoing> {
+        self.counters.images_in += 1;
+        let decoded = decode_image(msg);
+        self.on_decoded(msg.header.stamp, decoded)
+    }
+
+    /// Handles a compressed image.
+    pub fn on_compressed(&mut self, msg: &CompressedImage) -> Option<Outgoing> {
+        self.counters.images_in += 1;
+        let decoded = decode_compressed(msg);
+        self.on_decoded(msg.header.stamp, decoded)
+    }
+
+    /// Handles a camera calibration.
+    pub fn on_camera_info(&mut self, msg: CameraInfo) {
+        // Check it now so that a bad calibration is reported once, when it arrives.
+        match pinhole_from_camera_info(&msg, msg.width.max(1), msg.height.max(1)) {
+            Ok(_) => {
+                if self.camera_info.is_none() {
+                    info!(fx = msg.k[0], fy = msg.k[4], "camera_info received: using its intrinsics");
+                }
+                self.camera_info = Some(msg);
+            }
+            Err(e) => {
+                self.counters.camera_info_rejected += 1;
+                if should_log(self.counters.camera_info_rejected) {
+                    warn!("camera_info rejected ({e}); keeping the previous intrinsics source");
+                }
+            }
+        }
+    }
+
+    /// Handles a depth image.
+    pub fn on_depth(&mut self, msg: &Image) {
+        match decode_depth(msg) {
+            Ok(depth) => self.depth = Some((msg.header.stamp.as_nanos(), depth)),
+            Err(e) => {
+                self.counters.depth_rejected += 1;
+                if should_log(self.counters.depth_rejected) {
+                    warn!("depth image at {:.3} s rejected: {e}", msg.header.stamp.as_secs_f64());
+                }
+            }
+        }
+    }
+
+    /// Counts a message that could not be deserialized.
+    pub fn on_malformed(&mut self, topic: &str, error: &str) {
+        self.counters.malformed += 1;
+        if should_log(self.counters.malformed) {
+            warn!("malformed message on {topic} dropped: {error}");
+        }
+    }
+
+    /// Restarts the trajectory (the `~/reset` service).
+    pub fn reset(&mut self) {
+        if let Some(p) = self.pipeline.as_mut() {
+            p.reset();
+        }
+        self.path.clear();
+        self.last_event = Some("reset by service".into());
+        info!("trajectory reset: the next frame starts again at the origin");
+    }
+
+    /// Records the time from receipt to publication of one image.
+    pub fn record_latency(&mut self, seconds: f64) {
+        self.latencies.push(seconds);
+    }
+
+    fn intrinsics(&mut self, width: u32, height: u32, params: &NodeParams) -> Option<PinholeCamera> {
+        if let Some(info) = &self.camera_info {
+            if let Ok(cam) = pinhole_from_camera_info(info, width, height) {
+                self.last_intrinsics = IntrinsicsSource::CameraInfo;
+                return Some(cam);
+            }
+        }
+        let (cx, cy) = ((width as f64 - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+        let fx = params.double("camera.fx");
+        if fx > 0.0 {
+            if let Ok(cam) = PinholeCamera::new(fx, fx, cx, cy, width, height) {
+                self.last_intrinsics = IntrinsicsSource::ConfiguredFocal;
+                return Some(cam);
+            }
+        }
+        let hfov = params.double("camera.hfov_deg");
+        if hfov > 0.0 {
+            if let Ok(cam) = PinholeCamera::from_hfov(hfov, width, height) {
+                self.last_intrinsics = IntrinsicsSource::ConfiguredFov;
+                return Some(cam);
+            }
+        }
+        self.last_intrinsics = IntrinsicsSource::Unknown;
+        None
+    }
+
+    fn on_decoded(&mut self, stamp: Time, decoded: Result<GrayImage, ImageError>) -> Option<Outgoing> {
+        let image = match decoded {
+            Ok(image) => image,
+            Err(e) => {
+                self.counters.images_undecodable += 1;
+                match &e {
+                    ImageError::UnsupportedEncoding(enc) => {
+                        if self.warned_encodings.insert(enc.clone()) {
+                            warn!("image at {:.3} s dropped: {e}; further '{enc}' images are dropped silently (counted in diagnostics)", stamp.as_secs_f64());
+                        }
+                    }
+                    _ => {
+                        if should_log(self.counters.images_undecodable) {
+                            warn!("image at {:.3} s dropped: {e}", stamp.as_secs_f64());
+                        }
+                    }
+                }
+                return None;
+            }
+        };
+        self.last_image_stamp = Some(stamp);
+        let params = self.params();
+        let camera = self.intrinsics(image.width, image.height, &params);
+        let stamp_ns = stamp.as_nanos();
+        let depth = match self.depth.take() {
+            Some((depth_stamp, depth))
+                if depth_stamp == stamp_ns && depth.width == image.width && depth.height == image.height =>
+            {
+                Some(depth)
+            }
+            other => {
+                self.depth = other;
+                None
+            }
+        };
+        let frame = Frame { stamp_ns, image, camera, depth };
+
+        let Some(pipeline) = self.pipeline.as_mut() else {
+            self.counters.images_without_estimator += 1;
+            if self.counters.images_without_estimator == 1 {
+                warn!("images are arriving but no motion estimator is available: no odometry will be published");
+            }
+            return None;
+        };
+        pipeline.set_clock_policy(ClockPolicy {
+            max_gap_s: params.double("max_gap_s"),
+            backward_reset_s: params.double("backward_reset_s"),
+        });
+        let output = match pipeline.process(frame) {
+            Ok(output) => output,
+            Err(reason) => {
+                let dropped = pipeline.counters().dropped;
+                if should_log(dropped) {
+                    warn!("image at {:.3} s dropped: {reason}", stamp.as_secs_f64());
+                }
+                return None;
+            }
+        };
+        match output.clock_event {
+            ClockEvent::BackwardReset { dt_s } => {
+                self.path.clear();
+                let msg = format!("stamps jumped back {:.3} s: trajectory restarted at the origin", -dt_s);
+                warn!("{msg}");
+                self.last_event = Some(msg);
+            }
+            ClockEvent::Gap { dt_s } => {
+                let msg = format!(
+                    "{dt_s:.3} s gap in the stamps (max_gap_s {}): pose held, covariance inflated",
+                    params.double("max_gap_s")
+                );
+                warn!("{msg}");
+                self.last_event = Some(msg);
+            }
+            _ => {}
+        }
+        if let Tracking::Degraded(why) = &output.tracking {
+            if !matches!(output.clock_event, ClockEvent::Gap { .. }) {
+                warn!("tracking degraded at {:.3} s: {why}", stamp.as_secs_f64());
+            }
+        }
+        self.last_tracking = Some(output.tracking.clone());
+        self.last_scale_confidence = output.scale_confidence;
+
+        let odom = odometry_msg(&output, &self.frames);
+        if !odometry_is_finite(&odom) {
+            self.counters.non_finite_refused += 1;
+            warn!("non-finite odometry at {:.3} s not published", stamp.as_secs_f64());
+            return None;
+        }
+        let max_len = params.integer("path_max_length").max(1) as usize;
+        self.path.push_back(pose_stamped_msg(&output, &self.frames));
+        while self.path.len() > max_len {
+            self.path.pop_front();
+        }
+        let path = Path {
+            header: Header { stamp, frame_id: self.frames.odom.clone() },
+            poses: self.path.iter().cloned().collect(),
+        };
+        let tf = params.bool("publish_tf").then(|| TFMessage {
+            transforms: vec![odom_transform_msg(&output, &self.frames, params.bool("invert_tf"))],
+        });
+        self.counters.odometry_out += 1;
+        Some(Outgoing { odom, path, tf })
+    }
+
+    /// The node's diagnostics at time `now`.
+    pub fn diagnostics(&self, now: Time, hardware_id: &str) -> DiagnosticArray {
+        let pipeline = self.pipeline.as_ref().map(|p| p.counters()).unwrap_or_default();
+        let c = self.counters;
+        let (level, message) = if self.pipeline.is_none() {
+            (DiagnosticStatus::LEVEL_ERROR, "no motion estimator available: no odometry is published".to_string())
+        } else {
+            match &self.last_tracking {
+                None => (DiagnosticStatus::LEVEL_WARN, "waiting for images".to_string()),
+                Some(Tracking::Initializing) => (DiagnosticStatus::LEVEL_OK, "initializing".to_string()),
+                Some(Tracking::Ok) => (DiagnosticStatus::LEVEL_OK, "tracking".to_string()),
+                Some(Tracking::Degraded(why)) => (DiagnosticStatus::LEVEL_WARN, format!("degraded: {why}")),
+            }
+        };
+        let fmt_ms = |v: Option<f64>| v.map(|ms| format!("{ms:.3}")).unwrap_or_else(|| "n/a".into());
+        let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
+        let values = vec![
+            kv("estimator", self.estimator_name.clone()),
+            kv("frames_in", c.images_in.to_string()),
+            kv("frames_processed", pipeline.outputs.to_string()),
+            kv("frames_dropped_non_monotonic", pipeline.dropped.to_string()),
+            kv("frames_undecodable", c.images_undecodable.to_string()),
+            kv("frames_without_estimator", c.images_without_estimator.to_string()),
+            kv("messages_malformed", c.malformed.to_string()),
+            kv("gaps", pipeline.gaps.to_string()),
+            kv("resets", pipeline.resets.to_string()),
+            kv("estimate_failures", pipeline.estimate_failures.to_string()),
+            kv("camera_info_rejected", c.camera_info_rejected.to_string()),
+            kv("depth_rejected", c.depth_rejected.to_string()),
+            kv("odometry_out", c.odometry_out.to_string()),
+            kv("latency_p50_ms", fmt_ms(self.latencies.percentile_ms(0.5))),
+            kv("latency_p99_ms", fmt_ms(self.latencies.percentile_ms(0.99))),
+            kv("scale_confidence", format!("{:.3}", self.last_scale_confidence)),
+            kv("intrinsics_source", format!("{:?}", self.last_intrinsics)),
+            kv(
+                "last_image_stamp",
+                self.last_image_stamp.map(|t| format!("{:.9}", t.as_secs_f64())).unwrap_or_else(|| "none".into()),
+            ),
+            kv("last_event", self.last_event.clone().unwrap_or_else(|| "none".into())),
+        ];
+        DiagnosticArray {
+            header: Header { stamp: now, frame_id: String::new() },
+            status: vec![DiagnosticStatus {
+                level,
+                name: "openvo: visual odometry".into(),
+                message,
+                hardware_id: hardware_id.into(),
+                values,
+            }],
+        }
+    }
+}

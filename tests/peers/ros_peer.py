@@ -1,0 +1,165 @@
+#!/usr/bin/env python3
+"""A real ROS 2 peer (rclpy, Jazzy wheels) for openvo's node integration tests.
+
+Publishes synthetic images (rgb8) and CameraInfo at a fixed rate on the given topics, records
+what the node publishes on its odometry and path topics, calls its reset service, reads and
+sets a parameter through the standard parameter services, and prints one JSON report on stdout.
+"""
+import argparse
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, QoSDurabilityPolicy, QoSReliabilityPolicy, QoSHistoryPolicy, qos_profile_sensor_data
+
+from sensor_msgs.msg import Image, CameraInfo
+from nav_msgs.msg import Odometry, Path
+from std_srvs.srv import Trigger
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.msg import Parameter, ParameterValue, ParameterType
+from diagnostic_msgs.msg import DiagnosticArray
+
+
+def stamp_ns(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--image-topic", default="/camera/image_raw")
+    ap.add_argument("--info-topic", default="/camera/camera_info")
+    ap.add_argument("--node", default="/openvo", help="fully qualified node name")
+    ap.add_argument("--odom-topic", default=None)
+    ap.add_argument("--path-topic", default=None)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--rate", type=float, default=10.0)
+    ap.add_argument("--width", type=int, default=64)
+    ap.add_argument("--height", type=int, default=48)
+    ap.add_argument("--start-sec", type=int, default=1000)
+    ap.add_argument("--services", action="store_true", help="exercise reset and parameter services")
+    ap.add_argument("--timeout", type=float, default=30.0)
+    args = ap.parse_args()
+    odom_topic = args.odom_topic or args.node + "/odom"
+    path_topic = args.path_topic or args.node + "/path"
+
+    rclpy.init()
+    node = Node("openvo_test_peer")
+    report = {"sent_stamps": [], "odom": [], "path_len": [], "path_last_stamp": [], "path_frame": None,
+              "diagnostics": [], "errors": []}
+
+    img_pub = node.create_publisher(Image, args.image_topic, qos_profile_sensor_data)
+    info_pub = node.create_publisher(CameraInfo, args.info_topic, 10)
+
+    def on_odom(msg):
+        report["odom"].append({
+            "stamp_ns": stamp_ns(msg.header.stamp), "frame_id": msg.header.frame_id,
+            "child_frame_id": msg.child_frame_id,
+            "position": [msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z],
+            "orientation": [msg.pose.pose.orientation.x, msg.pose.pose.orientation.y,
+                            msg.pose.pose.orientation.z, msg.pose.pose.orientation.w],
+            "pose_cov": list(msg.pose.covariance), "twist_cov": list(msg.twist.covariance),
+            "linear": [msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z],
+        })
+
+    def on_path(msg):
+        report["path_len"].append(len(msg.poses))
+        report["path_frame"] = msg.header.frame_id
+        report["path_last_stamp"].append(stamp_ns(msg.poses[-1].header.stamp) if msg.poses else None)
+
+    def on_diag(msg):
+        for s in msg.status:
+            report["diagnostics"].append({"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level),
+                                          "name": s.name, "message": s.message,
+                                          "values": {kv.key: kv.value for kv in s.values}})
+
+    node.create_subscription(Odometry, odom_topic, on_odom, 10)
+    latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL, history=QoSHistoryPolicy.KEEP_LAST)
+    node.create_subscription(Path, path_topic, on_path, latched)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+
+    # Wait until the node's image subscription is matched.
+    deadline = time.time() + args.timeout
+    while img_pub.get_subscription_count() == 0 and time.time() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    if img_pub.get_subscription_count() == 0:
+        report["errors"].append("node never subscribed to " + args.image_topic)
+    # Let the reverse direction (our subscriptions) match too.
+    t_end = time.time() + 1.0
+    while time.time() < t_end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+    w, h = args.width, args.height
+    period = 1.0 / args.rate
+    for i in range(args.frames):
+        stamp_total = args.start_sec * 1_000_000_000 + int(round(i * period * 1e9))
+        info = CameraInfo()
+        info.header.stamp.sec, info.header.stamp.nanosec = divmod(stamp_total, 1_000_000_000)
+        info.header.frame_id = "camera_optical_frame"
+        info.width, info.height = w, h
+        info.k = [50.0, 0.0, (w - 1) / 2, 0.0, 50.0, (h - 1) / 2, 0.0, 0.0, 1.0]
+        info.p = [50.0, 0.0, (w - 1) / 2, 0.0, 0.0, 50.0, (h - 1) / 2, 0.0, 0.0, 0.0, 1.0, 0.0]
+        info.distortion_model = "plumb_bob"
+        info.d = [0.0] * 5
+        info_pub.publish(info)
+        img = Image()
+        img.header = info.header
+        img.width, img.height, img.encoding, img.step = w, h, "rgb8", w * 3
+        # A frame counter in the first pixel so a test double can see frames differ.
+        data = bytearray((x * 7 + i) % 256 for x in range(w * h * 3))
+        img.data = bytes(data)
+        img_pub.publish(img)
+        report["sent_stamps"].append(stamp_total)
+        t_next = time.time() + period
+        while time.time() < t_next:
+            rclpy.spin_once(node, timeout_sec=max(0.0, t_next - time.time()))
+
+    # Collect the tail.
+    t_end = time.time() + 2.0
+    while time.time() < t_end and len(report["odom"]) < args.frames:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    t_end = time.time() + 1.5
+    while time.time() < t_end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+    if args.services:
+        report["services"] = exercise_services(node, args.node, args.timeout)
+
+    print(json.dumps(report))
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def call(node, client, request, timeout):
+    if not client.wait_for_service(timeout_sec=timeout):
+        return None
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    return future.result()
+
+
+def exercise_services(node, fqn, timeout):
+    out = {}
+    reset = node.create_client(Trigger, fqn + "/reset")
+    r = call(node, reset, Trigger.Request(), timeout)
+    out["reset"] = None if r is None else {"success": r.success, "message": r.message}
+
+    get = node.create_client(GetParameters, fqn + "/get_parameters")
+    r = call(node, get, GetParameters.Request(names=["camera.height", "odom_frame"]), timeout)
+    out["get"] = None if r is None else [[v.type, v.double_value, v.string_value] for v in r.values]
+
+    setp = node.create_client(SetParameters, fqn + "/set_parameters")
+    ok = Parameter(name="max_gap_s", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.5))
+    static = Parameter(name="odom_frame", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="world"))
+    bad = Parameter(name="max_gap_s", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0))
+    r = call(node, setp, SetParameters.Request(parameters=[ok, static, bad]), timeout)
+    out["set"] = None if r is None else [{"successful": x.successful, "reason": x.reason} for x in r.results]
+    r = call(node, get, GetParameters.Request(names=["max_gap_s"]), timeout)
+    out["after_set"] = None if r is None else [v.double_value for v in r.values]
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

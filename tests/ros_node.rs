@@ -1,0 +1,184 @@
+//! The node against a real ROS 2 peer: rclpy from the ROS 2 Jazzy wheels publishes images and
+//! CameraInfo at 10 Hz and checks what comes back (odometry, path, services, parameters).
+//!
+//! The peer needs a Python with the `ros-jazzy-*` wheels: set `OPENVO_ROS_PYTHON` to it
+//! (`.ci/run` does). Without it these tests say so and skip.
+//!
+//! The node runs in-process with a test double estimator (constant forward motion), because
+//! what is tested here is the ROS plumbing, not the motion estimate.
+
+use std::io::Read;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Matrix6, Translation3, UnitQuaternion};
+use openvo::core::estimator::{EstimateError, MotionEstimator, MotionStep};
+use openvo::core::frame::Frame;
+use openvo::core::geometry::Pose3;
+use openvo::params::ros_args::parse_node_args;
+use serde_json::Value;
+
+/// Test double: the camera moves 1 m/s along its optical axis.
+struct ForwardOneMetrePerSecond;
+
+impl MotionEstimator for ForwardOneMetrePerSecond {
+    fn name(&self) -> &str {
+        "test-double-forward"
+    }
+    fn estimate(&mut self, _: &Frame, _: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        Ok(MotionStep {
+            previous_from_current: Pose3::from_parts(Translation3::new(0.0, 0.0, dt_s), UnitQuaternion::identity()),
+            covariance: Matrix6::identity() * 1e-4,
+            scale_confidence: 1.0,
+        })
+    }
+}
+
+fn ros_python() -> Option<String> {
+    match std::env::var("OPENVO_ROS_PYTHON") {
+        Ok(p) if !p.is_empty() => Some(p),
+        _ => {
+            eprintln!(
+                "SKIPPED: OPENVO_ROS_PYTHON is not set (a Python with the ros-jazzy-* wheels; .ci/run installs one)"
+            );
+            None
+        }
+    }
+}
+
+/// Runs the node with `node_args` and the peer with `peer_args` on `domain`, returns the peer's
+/// report.
+fn run_with_peer(python: &str, domain: u16, node_args: &[&str], peer_args: &[&str]) -> Value {
+    let mut config = parse_node_args(node_args, &|p| std::fs::read_to_string(p).map_err(|e| e.to_string())).unwrap();
+    config.domain_id = domain;
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let node = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+        rt.block_on(openvo::node::run(config, Some(Box::new(ForwardOneMetrePerSecond)), async {
+            let _ = stop_rx.await;
+        }))
+    });
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/ros_peer.py");
+    let mut child = Command::new(python)
+        .arg(script)
+        .args(peer_args)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start the rclpy peer");
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("rclpy peer did not finish in 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut out = String::new();
+    child.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let _ = stop_tx.send(());
+    let summary = node.join().unwrap().expect("node ran");
+    assert!(status.success(), "peer failed: {out}");
+    eprintln!("node summary: {summary:?}");
+    serde_json::from_str(out.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("peer report is not JSON ({e}): {out}"))
+}
+
+fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+fn check_odometry(report: &Value, frames: usize, odom_frame: &str, base_frame: &str) {
+    assert!(report["errors"].as_array().unwrap().is_empty(), "{}", report["errors"]);
+    let sent: Vec<i64> = report["sent_stamps"].as_array().unwrap().iter().map(|s| s.as_i64().unwrap()).collect();
+    let odom = report["odom"].as_array().unwrap();
+    assert!(odom.len() * 10 >= frames * 9, "only {} odometry messages for {frames} images", odom.len());
+    let mut last_x = -1.0;
+    for o in odom {
+        let stamp = o["stamp_ns"].as_i64().unwrap();
+        assert!(sent.contains(&stamp), "odometry stamp {stamp} is not an input stamp");
+        assert_eq!(o["frame_id"], odom_frame);
+        assert_eq!(o["child_frame_id"], base_frame);
+        let numbers: Vec<f64> = [&o["position"], &o["orientation"], &o["pose_cov"], &o["twist_cov"], &o["linear"]]
+            .iter()
+            .flat_map(|v| f64s(v))
+            .collect();
+        assert!(numbers.iter().all(|v| v.is_finite()), "non-finite odometry {o}");
+        let cov = f64s(&o["pose_cov"]);
+        assert!((0..6).all(|i| cov[i * 6 + i] > 0.0), "zero pose variance {cov:?}");
+        let x = f64s(&o["position"])[0];
+        assert!(x >= last_x, "x went back from {last_x} to {x}");
+        last_x = x;
+    }
+    // 1 m/s forward along the optical axis = 1 m/s along base x.
+    let first = odom.first().unwrap();
+    let last = odom.last().unwrap();
+    let dt = (last["stamp_ns"].as_i64().unwrap() - first["stamp_ns"].as_i64().unwrap()) as f64 * 1e-9;
+    let dx = f64s(&last["position"])[0] - f64s(&first["position"])[0];
+    assert!((dx - dt).abs() < 1e-6, "moved {dx} m in {dt} s");
+    assert!((f64s(&last["linear"])[0] - 1.0).abs() < 1e-6);
+    // The path ends at the latest pose and is in the odometry frame.
+    assert_eq!(report["path_frame"], odom_frame);
+    let path_last = report["path_last_stamp"].as_array().unwrap();
+    assert!(!path_last.is_empty());
+    assert_eq!(path_last.last().unwrap().as_i64().unwrap(), last["stamp_ns"].as_i64().unwrap());
+}
+
+#[test]
+fn odometry_path_services_and_parameters_with_a_real_ros2_peer() {
+    let Some(python) = ros_python() else { return };
+    let report = run_with_peer(&python, 41, &[], &["--frames", "30", "--services"]);
+    check_odometry(&report, 30, "odom", "base_link");
+
+    let services = &report["services"];
+    assert_eq!(services["reset"]["success"], true, "{services}");
+    let got = services["get"].as_array().unwrap();
+    assert_eq!(got[0][0], 3); // PARAMETER_DOUBLE
+    assert_eq!(got[0][1], 1.65);
+    assert_eq!(got[1][2], "odom");
+    let set = services["set"].as_array().unwrap();
+    assert_eq!(set[0]["successful"], true, "{set:?}");
+    assert_eq!(set[1]["successful"], false, "static parameter changed at run time: {set:?}");
+    assert!(set[1]["reason"].as_str().unwrap().contains("restart"), "{set:?}");
+    assert_eq!(set[2]["successful"], false, "out-of-range value accepted: {set:?}");
+    assert_eq!(f64s(&services["after_set"]), vec![2.5]);
+
+    let diag = report["diagnostics"].as_array().unwrap();
+    let last = diag.last().expect("diagnostics published");
+    assert_eq!(last["values"]["estimator"], "test-double-forward");
+    assert!(last["values"]["frames_in"].as_str().unwrap().parse::<u64>().unwrap() > 0);
+}
+
+#[test]
+fn namespace_node_name_and_remaps_with_a_real_ros2_peer() {
+    let Some(python) = ros_python() else { return };
+    let node_args = [
+        "--ros-args",
+        "-r",
+        "__ns:=/car",
+        "-r",
+        "__node:=vo",
+        "-r",
+        "image:=/front/image_raw",
+        "-p",
+        "odom_frame:=world",
+        "-p",
+        "base_frame:=car",
+    ];
+    let peer_args = [
+        "--frames",
+        "20",
+        "--image-topic",
+        "/front/image_raw",
+        "--info-topic",
+        "/front/camera_info",
+        "--node",
+        "/car/vo",
+    ];
+    let report = run_with_peer(&python, 42, &node_args, &peer_args);
+    check_odometry(&report, 20, "world", "car");
+}

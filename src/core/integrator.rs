@@ -74,7 +74,7 @@ impl PoseIntegrator {
     /// frame) and returns the body twist over `dt_s`. A non-finite step is refused (`None`) and
     /// the pose is left as it was.
     pub fn apply(&mut self, step: &Pose3, step_covariance: &Matrix6<f64>, dt_s: f64) -> Option<BodyTwist> {
-        if !is_finite(step) || step_covariance.iter().any(|v| !v.is_finite()) || !(dt_s > 0.0) {
+        if !is_finite(step) || step_covariance.iter().any(|v| !v.is_finite()) || dt_s.is_nan() || dt_s <= 0.0 {
             return None;
         }
         let rotation = self.odom_from_base.rotation.to_rotation_matrix().into_inner();

@@ -139,7 +139,7 @@ pub struct NodeCore {
 
 /// Logs the first few occurrences of a recurring problem, then every hundredth.
 fn should_log(count: u64) -> bool {
-    count <= 5 || count % 100 == 0
+    count <= 5 || count.is_multiple_of(100)
 }
 
 impl NodeCore {

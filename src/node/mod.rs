@@ -236,7 +236,7 @@ pub async fn run(
     };
     let clock_qos = qos::sensor_data();
     let clock_sub = node
-        .create_subscription::<Clock>(&topic!("/clock".to_string(), Clock, clock_qos), Some(clock_qos))
+        .create_subscription::<Clock>(&topic!("/clock", Clock, clock_qos), Some(clock_qos))
         .map_err(dds("clock"))?;
 
     use crate::msgs::diagnostic_msgs::DiagnosticArray;
@@ -249,20 +249,14 @@ pub async fn run(
         .create_publisher::<Path>(&topic!(path_topic, Path, qos::latched(1)), Some(qos::latched(1)))
         .map_err(dds("path"))?;
     let tf_pub = node
-        .create_publisher::<TFMessage>(
-            &topic!("/tf".to_string(), TFMessage, qos::reliable(100)),
-            Some(qos::reliable(100)),
-        )
+        .create_publisher::<TFMessage>(&topic!("/tf", TFMessage, qos::reliable(100)), Some(qos::reliable(100)))
         .map_err(dds("tf"))?;
     let tf_static_pub = node
-        .create_publisher::<TFMessage>(
-            &topic!("/tf_static".to_string(), TFMessage, qos::latched(1)),
-            Some(qos::latched(1)),
-        )
+        .create_publisher::<TFMessage>(&topic!("/tf_static", TFMessage, qos::latched(1)), Some(qos::latched(1)))
         .map_err(dds("tf_static"))?;
     let diag_pub = node
         .create_publisher::<DiagnosticArray>(
-            &topic!("/diagnostics".to_string(), DiagnosticArray, qos::reliable(10)),
+            &topic!("/diagnostics", DiagnosticArray, qos::reliable(10)),
             Some(qos::reliable(10)),
         )
         .map_err(dds("diagnostics"))?;

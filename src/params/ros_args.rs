@@ -183,3 +183,16 @@ mod tests {
         assert!(parse_node_args(&["--ros-args", "-r", "__node:=bad-name"], &no_files).is_err());
     }
 }
+
+#[cfg(test)]
+mod shipped_config_tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_parameter_file_is_valid() {
+        let text = include_str!("../../config/openvo.yaml");
+        let file = |_: &str| Ok(text.to_string());
+        let c = parse_node_args(&["--ros-args", "--params-file", "config/openvo.yaml"], &file).unwrap();
+        assert_eq!(c.params, NodeParams::default(), "config/openvo.yaml should spell out the defaults");
+    }
+}

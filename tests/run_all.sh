@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Runs every test with its real peers: rclpy (ROS 2 Jazzy wheels, Python 3.12) and evo.
+# Installs the peers into .venv/ on first use (PyPI only), then runs the Rust tests in release
+# mode inside a private network namespace with only loopback when one can be made, so DDS
+# traffic never leaves the machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+find_python312() {
+  for p in "${PYTHON312:-}" "$(command -v python3.12 || true)" "$HOME/.pyenv/versions/3.12.1/bin/python3" \
+           "$(pyenv root 2>/dev/null)/versions/3.12.1/bin/python3"; do
+    if [ -n "$p" ] && [ -x "$p" ]; then echo "$p"; return 0; fi
+  done
+  return 1
+}
+
+ROS_VENV=.venv/ros
+TOOLS_VENV=.venv/tools
+if [ ! -x "$ROS_VENV/bin/python" ] || ! "$ROS_VENV/bin/python" -c "import rclpy, nav_msgs, std_srvs, diagnostic_msgs, numpy" 2>/dev/null; then
+  PY312=$(find_python312) || { echo "Python 3.12 is needed for the ROS 2 Jazzy wheels" >&2; exit 1; }
+  "$PY312" -m venv "$ROS_VENV"
+  "$ROS_VENV/bin/pip" install -q --upgrade pip
+  "$ROS_VENV/bin/pip" install -q ros-jazzy-rclpy ros-jazzy-rmw-fastrtps-cpp ros-jazzy-sensor-msgs \
+    ros-jazzy-nav-msgs ros-jazzy-geometry-msgs ros-jazzy-std-msgs ros-jazzy-rosgraph-msgs \
+    ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs numpy
+fi
+if [ ! -x "$TOOLS_VENV/bin/evo_ape" ]; then
+  python3 -m venv "$TOOLS_VENV"
+  "$TOOLS_VENV/bin/pip" install -q --upgrade pip
+  "$TOOLS_VENV/bin/pip" install -q evo numpy
+fi
+
+export OPENVO_ROS_PYTHON="$PWD/$ROS_VENV/bin/python"
+export OPENVO_EVO_APE="$PWD/$TOOLS_VENV/bin/evo_ape"
+export MPLBACKEND=Agg
+
+cargo build --release --all-targets
+if unshare -n true 2>/dev/null; then
+  exec unshare -n bash -c 'ip link set lo up && cargo test --release "$@"' bash "$@"
+else
+  echo "note: cannot make a private network namespace; DDS tests use the host's interfaces" >&2
+  exec cargo test --release "$@"
+fi

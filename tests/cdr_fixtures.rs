@@ -4,6 +4,8 @@
 //! for byte except where the ROS 2 serializer left alignment padding uninitialised. With
 //! `OPENVO_ROS_PYTHON` set, rclpy also decodes our bytes.
 
+mod common;
+
 use openvo::msgs::cdr::{from_payload, to_payload};
 use openvo::msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use openvo::msgs::geometry_msgs::*;
@@ -183,7 +185,7 @@ fn every_message_matches_ros2_bytes() {
 
     // And rclpy decodes what we wrote.
     let Ok(python) = std::env::var("OPENVO_ROS_PYTHON") else {
-        eprintln!("SKIPPED the rclpy decode of our bytes: OPENVO_ROS_PYTHON is not set");
+        common::skip("rclpy decode of our bytes: OPENVO_ROS_PYTHON is not set");
         return;
     };
     let dir = tempfile::tempdir().unwrap();

@@ -6,6 +6,8 @@
 //! licence forbids copying); the tests say so and skip when it is absent. The perturbation is a
 //! deterministic formula applied identically here and in the reference script.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -20,7 +22,7 @@ fn gt_dir() -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!("SKIPPED: {} is absent (KITTI ground truth, read from shared data only)", dir.display());
+        common::skip(&format!("{} is absent (KITTI ground truth, read from shared data only)", dir.display()));
         None
     }
 }
@@ -94,7 +96,7 @@ fn ate_equals_evo_ape_with_align_origin() {
     let evo = match std::env::var("OPENVO_EVO_APE") {
         Ok(p) if !p.is_empty() => p,
         _ => {
-            eprintln!("SKIPPED: OPENVO_EVO_APE is not set (path to evo_ape; .ci/run installs evo)");
+            common::skip("OPENVO_EVO_APE is not set (path to evo_ape; .ci/run installs evo)");
             return;
         }
     };

@@ -7,6 +7,8 @@
 //! The node runs in-process with a test double estimator (constant forward motion), because
 //! what is tested here is the ROS plumbing, not the motion estimate.
 
+mod common;
+
 use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -38,9 +40,7 @@ fn ros_python() -> Option<String> {
     match std::env::var("OPENVO_ROS_PYTHON") {
         Ok(p) if !p.is_empty() => Some(p),
         _ => {
-            eprintln!(
-                "SKIPPED: OPENVO_ROS_PYTHON is not set (a Python with the ros-jazzy-* wheels; .ci/run installs one)"
-            );
+            common::skip("OPENVO_ROS_PYTHON is not set (a Python with the ros-jazzy-* wheels; .ci/run installs one)");
             None
         }
     }

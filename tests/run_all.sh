@@ -9,7 +9,9 @@ cd "$(dirname "$0")/.."
 find_python312() {
   for p in "${PYTHON312:-}" "$(command -v python3.12 || true)" "$HOME/.pyenv/versions/3.12.1/bin/python3" \
            "$(pyenv root 2>/dev/null)/versions/3.12.1/bin/python3"; do
-    if [ -n "$p" ] && [ -x "$p" ]; then echo "$p"; return 0; fi
+    if [ -n "$p" ] && [ -x "$p" ] && "$p" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null; then
+      echo "$p"; return 0
+    fi
   done
   return 1
 }
@@ -33,11 +35,26 @@ fi
 export OPENVO_ROS_PYTHON="$PWD/$ROS_VENV/bin/python"
 export OPENVO_EVO_APE="$PWD/$TOOLS_VENV/bin/evo_ape"
 export MPLBACKEND=Agg
+# Tests that need a peer or shared data fail instead of skipping when it is missing.
+export OPENVO_REQUIRE_PEERS=1
 
 cargo build --release --all-targets
-if unshare -n true 2>/dev/null; then
-  exec unshare -n bash -c 'ip link set lo up && cargo test --release "$@"' bash "$@"
-else
-  echo "note: cannot make a private network namespace; DDS tests use the host's interfaces" >&2
-  exec cargo test --release "$@"
-fi
+LOG=$(mktemp)
+run_tests() {
+  if unshare -n true 2>/dev/null; then
+    unshare -n bash -c 'ip link set lo up && cargo test --release "$@"' bash "$@"
+  else
+    echo "note: cannot make a private network namespace; DDS tests use the host's interfaces" >&2
+    cargo test --release "$@"
+  fi
+}
+set +e
+run_tests "$@" 2>&1 | tee "$LOG"
+status=${PIPESTATUS[0]}
+set -e
+# One closing line over all test binaries (cargo prints one per binary).
+totals=$(awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+             END { printf "%d passed, %d failed", p, f }' "$LOG")
+rm -f "$LOG"
+echo "tests: $totals"
+exit "$status"

@@ -10,3 +10,4 @@ pub mod eval;
 pub mod msgs;
 pub mod node;
 pub mod params;
+pub mod priors;

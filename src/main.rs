@@ -28,6 +28,31 @@ enum Command {
     Params,
     /// KITTI/XVO metrics of a trajectory against ground truth.
     Eval(EvalArgs),
+    /// Dense optical flow between two images (Middlebury .flo, optional colour picture).
+    Flow(FlowArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FlowPreset {
+    Fast,
+    Medium,
+}
+
+#[derive(clap::Args)]
+struct FlowArgs {
+    /// First image.
+    first: PathBuf,
+    /// Second image.
+    second: PathBuf,
+    /// Output .flo file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Colour visualisation (PNG).
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Speed/accuracy preset.
+    #[arg(long, value_enum, default_value = "medium")]
+    preset: FlowPreset,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -70,6 +95,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Eval(args) => run_eval(args),
+        Command::Flow(args) => run_flow(args),
     }
 }
 
@@ -136,5 +162,32 @@ fn write_plot(
         .save(&png_path)
         .with_context(|| format!("writing {}", png_path.display()))?;
     eprintln!("plot written to {} and {}", svg_path.display(), png_path.display());
+    Ok(())
+}
+
+fn load_gray(path: &std::path::Path) -> Result<openvo::priors::pyramid::ImageF32> {
+    let img = image::open(path).with_context(|| format!("reading {}", path.display()))?.to_luma8();
+    let (w, h) = img.dimensions();
+    let gray = openvo::core::frame::GrayImage::new(w, h, img.into_raw())
+        .with_context(|| format!("{} has no pixels", path.display()))?;
+    Ok(openvo::priors::pyramid::ImageF32::from_gray(&gray))
+}
+
+fn run_flow(args: FlowArgs) -> Result<()> {
+    use openvo::priors::flow::{dense_flow, flow_to_rgb, FlowParams};
+    let (a, b) = (load_gray(&args.first)?, load_gray(&args.second)?);
+    let params = match args.preset {
+        FlowPreset::Fast => FlowParams::FAST,
+        FlowPreset::Medium => FlowParams::MEDIUM,
+    };
+    let start = std::time::Instant::now();
+    let flow = dense_flow(&a, &b, &params)?;
+    let elapsed = start.elapsed();
+    let file = std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    flow.write_flo(std::io::BufWriter::new(file))?;
+    if let Some(png) = &args.png {
+        flow_to_rgb(&flow, None).save(png).with_context(|| format!("writing {}", png.display()))?;
+    }
+    eprintln!("{}x{} flow in {:.1} ms", flow.width, flow.height, elapsed.as_secs_f64() * 1e3);
     Ok(())
 }

@@ -372,6 +372,34 @@ pub fn end_point_error(a: &FlowField, b: &FlowField, mask: Option<&[bool]>) -> f
     }
 }
 
+/// A colour picture of a flow field: hue is the direction, saturation the magnitude (white = no
+/// motion, full colour = the largest motion in the field or `max_magnitude`).
+pub fn flow_to_rgb(flow: &FlowField, max_magnitude: Option<f32>) -> image::RgbImage {
+    let max = max_magnitude.unwrap_or_else(|| {
+        flow.u.iter().zip(&flow.v).map(|(u, v)| (u * u + v * v).sqrt()).filter(|m| m.is_finite()).fold(1e-6, f32::max)
+    });
+    let mut img = image::RgbImage::new(flow.width as u32, flow.height as u32);
+    for (i, px) in img.pixels_mut().enumerate() {
+        let (u, v) = (flow.u[i], flow.v[i]);
+        let mag = ((u * u + v * v).sqrt() / max).clamp(0.0, 1.0);
+        let hue = (v.atan2(u).to_degrees() + 360.0) % 360.0;
+        let c = mag;
+        let h = hue / 60.0;
+        let x = c * (1.0 - (h % 2.0 - 1.0).abs());
+        let (r, g, b) = match h as u32 {
+            0 => (c, x, 0.0),
+            1 => (x, c, 0.0),
+            2 => (0.0, c, x),
+            3 => (0.0, x, c),
+            4 => (x, 0.0, c),
+            _ => (c, 0.0, x),
+        };
+        let m = 1.0 - c;
+        *px = image::Rgb([((r + m) * 255.0) as u8, ((g + m) * 255.0) as u8, ((b + m) * 255.0) as u8]);
+    }
+    img
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -442,32 +470,4 @@ mod tests {
         assert!(FlowField::read_flo(&bytes[..20]).is_err());
         assert!(FlowField::read_flo(b"nope").is_err());
     }
-}
-
-/// A colour picture of a flow field: hue is the direction, saturation the magnitude (white = no
-/// motion, full colour = the largest motion in the field or `max_magnitude`).
-pub fn flow_to_rgb(flow: &FlowField, max_magnitude: Option<f32>) -> image::RgbImage {
-    let max = max_magnitude.unwrap_or_else(|| {
-        flow.u.iter().zip(&flow.v).map(|(u, v)| (u * u + v * v).sqrt()).filter(|m| m.is_finite()).fold(1e-6, f32::max)
-    });
-    let mut img = image::RgbImage::new(flow.width as u32, flow.height as u32);
-    for (i, px) in img.pixels_mut().enumerate() {
-        let (u, v) = (flow.u[i], flow.v[i]);
-        let mag = ((u * u + v * v).sqrt() / max).clamp(0.0, 1.0);
-        let hue = (v.atan2(u).to_degrees() + 360.0) % 360.0;
-        let c = mag;
-        let h = hue / 60.0;
-        let x = c * (1.0 - (h % 2.0 - 1.0).abs());
-        let (r, g, b) = match h as u32 {
-            0 => (c, x, 0.0),
-            1 => (x, c, 0.0),
-            2 => (0.0, c, x),
-            3 => (0.0, x, c),
-            4 => (x, 0.0, c),
-            _ => (c, 0.0, x),
-        };
-        let m = 1.0 - c;
-        *px = image::Rgb([((r + m) * 255.0) as u8, ((g + m) * 255.0) as u8, ((b + m) * 255.0) as u8]);
-    }
-    img
 }

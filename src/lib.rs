@@ -6,8 +6,12 @@
 
 pub mod convert;
 pub mod core;
+pub mod estimators;
 pub mod eval;
+pub mod geometry;
+pub mod io;
 pub mod msgs;
 pub mod node;
 pub mod params;
 pub mod priors;
+pub mod runner;

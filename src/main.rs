@@ -30,6 +30,47 @@ enum Command {
     Eval(EvalArgs),
     /// Dense optical flow between two images (Middlebury .flo, optional colour picture).
     Flow(FlowArgs),
+    /// Run the pipeline offline over every frame of an image folder (KITTI layout).
+    Run(RunArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Folder with image_0/ (or image_2/, or images directly) and times.txt.
+    input: PathBuf,
+    /// Frame rate, when there is no times.txt (or to override it).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Use every k-th frame (a lower frame rate).
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Camera height above the ground, metres.
+    #[arg(long, default_value_t = 1.65)]
+    camera_height: f64,
+    /// Camera pitch, degrees, positive looking down.
+    #[arg(long, default_value_t = 0.0)]
+    camera_pitch_deg: f64,
+    /// Horizontal field of view, degrees.
+    #[arg(long, conflicts_with_all = ["fx", "calib"])]
+    hfov: Option<f64>,
+    /// Focal length, pixels.
+    #[arg(long, conflicts_with = "calib")]
+    fx: Option<f64>,
+    /// KITTI calibration file (first 3x4 projection matrix).
+    #[arg(long)]
+    calib: Option<String>,
+    /// Write the camera trajectory in TUM format.
+    #[arg(long)]
+    tum: Option<PathBuf>,
+    /// Write the camera trajectory in KITTI format.
+    #[arg(long)]
+    kitti: Option<PathBuf>,
+    /// Ground truth (KITTI or TUM, full frame rate) to evaluate against.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// With --gt: write a plot, PATH.svg and PATH.png.
+    #[arg(long, requires = "gt")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -96,6 +137,7 @@ fn main() -> Result<()> {
         }
         Command::Eval(args) => run_eval(args),
         Command::Flow(args) => run_flow(args),
+        Command::Run(args) => run_offline(args),
     }
 }
 
@@ -189,5 +231,60 @@ fn run_flow(args: FlowArgs) -> Result<()> {
         flow_to_rgb(&flow, None).save(png).with_context(|| format!("writing {}", png.display()))?;
     }
     eprintln!("{}x{} flow in {:.1} ms", flow.width, flow.height, elapsed.as_secs_f64() * 1e3);
+    Ok(())
+}
+
+fn run_offline(args: RunArgs) -> Result<()> {
+    use openvo::runner::{run_folder, CameraPriors, RunOptions};
+    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height);
+    mount.pitch = args.camera_pitch_deg.to_radians();
+    let options = RunOptions {
+        mount,
+        camera: CameraPriors { hfov_deg: args.hfov, fx: args.fx, calib: args.calib.clone() },
+        stride: args.stride,
+        fps: args.fps,
+        progress: true,
+    };
+    let result = run_folder(&args.input, &options)?;
+    let stamps: Vec<f64> = result.outputs.iter().map(|o| o.stamp_ns as f64 * 1e-9).collect();
+    if let Some(path) = &args.tum {
+        std::fs::write(path, eval::trajectory::to_tum(&result.camera_poses, &stamps))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.kitti {
+        std::fs::write(path, eval::trajectory::to_kitti(&result.camera_poses))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let n = result.outputs.len();
+    eprintln!(
+        "{n} frames in {:.1} s ({:.1} frames/s); {} unreadable, {} dropped, {} without a measured step",
+        result.seconds,
+        n as f64 / result.seconds.max(1e-9),
+        result.unreadable.len(),
+        result.dropped,
+        result.degraded.len()
+    );
+    for why in result.unreadable.iter().chain(&result.degraded).take(20) {
+        eprintln!("  {why}");
+    }
+    if let Some(gt_path) = &args.gt {
+        let gt = eval::read_trajectory(&gt_path.to_string_lossy(), None)?;
+        let est = eval::Trajectory { poses: result.camera_poses.clone(), stamps: Some(stamps) };
+        if !result.unreadable.is_empty() || result.dropped > 0 {
+            bail!("frames were lost, so the estimate no longer matches the ground truth frame for frame");
+        }
+        let report = eval::evaluate(&gt, &est, EvalOptions { stride: args.stride })?;
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "frames": report.frames, "path_length_m": report.path_length_m, "t_err_percent": report.t_err_percent,
+                "r_err_deg_per_100m": report.r_err_deg_per_100m, "ate_m": report.ate_m, "s_err": report.s_err,
+                "rpe_trans_rmse_m": report.rpe_trans_rmse_m, "rpe_rot_mean_deg": report.rpe_rot_mean_deg,
+            }))?
+        );
+        if let Some(plot) = &args.plot {
+            write_plot(plot, &gt, &est, &report, args.stride)?;
+        }
+    }
     Ok(())
 }

@@ -1,0 +1,251 @@
+//! The geometric estimator: weight-free, metric, monocular.
+//!
+//! Dense flow (forward and backward, [`crate::priors::flow`]) sampled on a grid with a
+//! forward–backward check → essential matrix in RANSAC → rotation and translation direction;
+//! the road in front of the car triangulated with a unit baseline and fitted with a plane whose
+//! distance from the camera, against the known camera height, gives the metric scale. This is
+//! the classical baseline that the OpenVO network is measured against and the estimator the node
+//! runs until trained weights ship.
+
+use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
+
+use crate::core::camera::PinholeCamera;
+use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
+use crate::core::frame::{Frame, GrayImage};
+use crate::core::geometry::Pose3;
+use crate::geometry::plane::fit_plane;
+use crate::geometry::two_view::{relative_pose, RansacParams};
+use crate::priors::flow::{dense_flow, FlowField, FlowParams};
+use crate::priors::pyramid::ImageF32;
+
+/// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
+/// FoV is known, degrees. (A dashcam-like default; a wrong FoV goes almost straight into the
+/// scale, so configure it when known.)
+pub const DEFAULT_HFOV_DEG: f64 = 80.0;
+
+/// Settings of the geometric estimator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeometricConfig {
+    /// Camera height above the ground, metres (the metric-scale prior).
+    pub camera_height: f64,
+    /// Up direction of the ground plane in the camera's optical frame.
+    pub ground_up_in_camera: Vector3<f64>,
+    /// Images wider than this are downscaled before flow, pixels.
+    pub max_width: u32,
+    /// Flow settings.
+    pub flow: FlowParams,
+    /// Spacing of the flow samples, pixels of the processed image.
+    pub grid_step: usize,
+    /// Forward–backward consistency limit, pixels.
+    pub fb_threshold: f32,
+    /// Epipolar (Sampson) threshold, pixels.
+    pub epipolar_threshold_px: f64,
+    /// Below this median flow (pixels) the camera is taken as not moving.
+    pub stationary_flow_px: f32,
+}
+
+impl GeometricConfig {
+    /// Defaults for a camera mounted at `base_from_camera` (height = its z).
+    pub fn for_mount(base_from_camera: &Pose3) -> Self {
+        let up_in_camera = base_from_camera.rotation.inverse() * Vector3::z();
+        GeometricConfig {
+            camera_height: base_from_camera.translation.vector.z,
+            ground_up_in_camera: up_in_camera,
+            max_width: 640,
+            flow: FlowParams::MEDIUM,
+            grid_step: 8,
+            fb_threshold: 1.0,
+            epipolar_threshold_px: 1.0,
+            stationary_flow_px: 0.3,
+        }
+    }
+}
+
+/// The estimator.
+pub struct GeometricEstimator {
+    config: GeometricConfig,
+    /// Speed of the last measured step, m/s (used when the road is not visible).
+    last_speed: Option<f64>,
+    /// The processed previous image, by stamp, so each image is prepared once.
+    cache: Option<(i64, ImageF32)>,
+}
+
+impl GeometricEstimator {
+    /// A new estimator.
+    pub fn new(config: GeometricConfig) -> Self {
+        GeometricEstimator { config, last_speed: None, cache: None }
+    }
+
+    fn prepare(&mut self, frame: &Frame) -> ImageF32 {
+        if let Some((stamp, img)) = &self.cache {
+            if *stamp == frame.stamp_ns {
+                return img.clone();
+            }
+        }
+        resize_to_width(&frame.image, self.config.max_width)
+    }
+}
+
+/// Downscales (area average of a bilinear pyramid step) so that the width is at most `max_width`.
+fn resize_to_width(img: &GrayImage, max_width: u32) -> ImageF32 {
+    let mut f = ImageF32::from_gray(img);
+    while f.width > max_width as usize * 3 / 2 {
+        f = f.downsample();
+    }
+    if f.width > max_width as usize {
+        let scale = f.width as f32 / max_width as f32;
+        let (w, h) = (max_width as usize, ((f.height as f32 / scale).round() as usize).max(1));
+        let mut data = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                data.push(f.sample((x as f32 + 0.5) * scale - 0.5, (y as f32 + 0.5) * scale - 0.5));
+            }
+        }
+        f = ImageF32 { width: w, height: h, data };
+    }
+    f
+}
+
+/// Intrinsics of the frame, or the default field of view.
+fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
+    match frame.camera {
+        Some(c) => Ok(c),
+        None => PinholeCamera::from_hfov(DEFAULT_HFOV_DEG, frame.image.width, frame.image.height)
+            .map_err(|e| EstimateError::MissingInput(e.to_string())),
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
+fn consistent_matches(
+    forward: &FlowField,
+    backward: &FlowField,
+    step: usize,
+    fb: f32,
+) -> Vec<(Vector2<f64>, Vector2<f64>)> {
+    let (w, h) = (forward.width, forward.height);
+    let mut out = Vec::new();
+    let margin = step / 2;
+    for y in (margin..h.saturating_sub(margin)).step_by(step) {
+        for x in (margin..w.saturating_sub(margin)).step_by(step) {
+            let (u, v) = forward.at(x, y);
+            let (x1, y1) = (x as f32 + u, y as f32 + v);
+            if x1 < 0.0 || y1 < 0.0 || x1 > (w - 1) as f32 || y1 > (h - 1) as f32 {
+                continue;
+            }
+            let (bu, bv) = backward.sample(x1, y1);
+            if ((u + bu).powi(2) + (v + bv).powi(2)).sqrt() > fb {
+                continue;
+            }
+            out.push((Vector2::new(x as f64, y as f64), Vector2::new(x1 as f64, y1 as f64)));
+        }
+    }
+    out
+}
+
+impl MotionEstimator for GeometricEstimator {
+    fn name(&self) -> &str {
+        "geometric"
+    }
+
+    fn reset(&mut self) {
+        self.last_speed = None;
+        self.cache = None;
+    }
+
+    fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        let (pw, ph) = (previous.image.width, previous.image.height);
+        if (pw, ph) != (current.image.width, current.image.height) {
+            return Err(EstimateError::SizeChanged {
+                previous: (pw, ph),
+                current: (current.image.width, current.image.height),
+            });
+        }
+        let camera = intrinsics(current)?;
+        let i0 = self.prepare(previous);
+        let i1 = resize_to_width(&current.image, self.config.max_width);
+        self.cache = Some((current.stamp_ns, i1.clone()));
+        let s = i0.width as f64 / pw as f64;
+        let (fx, fy) = (camera.fx * s, camera.fy * s);
+        let (cx, cy) = ((camera.cx + 0.5) * s - 0.5, (camera.cy + 0.5) * s - 0.5);
+
+        let fwd = dense_flow(&i0, &i1, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
+        let bwd = dense_flow(&i1, &i0, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
+        let matches = consistent_matches(&fwd, &bwd, self.config.grid_step, self.config.fb_threshold);
+        if matches.len() < 30 {
+            return Err(EstimateError::TrackingFailed(format!("only {} consistent flow samples", matches.len())));
+        }
+        let motion = median(matches.iter().map(|(a, b)| (b - a).norm()).collect()).unwrap_or(0.0);
+        if motion < self.config.stationary_flow_px as f64 {
+            self.last_speed = Some(0.0);
+            return Ok(MotionStep {
+                previous_from_current: Pose3::identity(),
+                covariance: Matrix6::from_diagonal(&nalgebra::Vector6::new(1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6)),
+                scale_confidence: 0.9,
+            });
+        }
+        let norm = |p: &Vector2<f64>| Vector2::new((p.x - cx) / fx, (p.y - cy) / fy);
+        let (x1, x2): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = matches.iter().map(|(a, b)| (norm(a), norm(b))).unzip();
+        let params = RansacParams { threshold: self.config.epipolar_threshold_px / fx, iterations: 200, seed: 0x5eed };
+        let pose = relative_pose(&x1, &x2, &params)
+            .ok_or_else(|| EstimateError::TrackingFailed("no essential matrix".into()))?;
+        let inliers = pose.inliers.iter().filter(|i| **i).count();
+        if inliers < 20 {
+            return Err(EstimateError::TrackingFailed(format!("only {inliers} epipolar inliers")));
+        }
+
+        // Metric scale from the road: inlier points below the horizon, in the central part.
+        let (w, h) = (i0.width as f64, i0.height as f64);
+        let road: Vec<Vector3<f64>> = matches
+            .iter()
+            .zip(&x1)
+            .zip(&pose.depths)
+            .filter_map(|(((p, _), x), d)| {
+                let (l1, _) = (*d)?;
+                let below = p.y > cy + 0.05 * h;
+                let central = (p.x - w / 2.0).abs() < 0.35 * w;
+                (below && central).then(|| Vector3::new(x.x, x.y, 1.0) * l1)
+            })
+            .collect();
+        let depth_scale = median(road.iter().map(|p| p.z).collect()).unwrap_or(1.0);
+        let plane =
+            fit_plane(&road, &self.config.ground_up_in_camera, 15f64.to_radians(), 0.01 * depth_scale, 150, 0x9a7e);
+        let (scale, scale_confidence, scale_sigma) = match plane.filter(|p| p.inliers >= 15 && p.distance > 1e-9) {
+            Some(plane) => (
+                self.config.camera_height / plane.distance,
+                (plane.inliers as f64 / road.len().max(1) as f64).min(1.0),
+                0.05,
+            ),
+            None => match self.last_speed {
+                Some(speed) => (speed * dt_s, 0.1, 0.3),
+                None => return Err(EstimateError::TrackingFailed("road plane not found and no previous speed".into())),
+            },
+        };
+        if !scale.is_finite() {
+            return Err(EstimateError::TrackingFailed("non-finite scale".into()));
+        }
+        self.last_speed = Some(scale / dt_s.max(1e-6));
+
+        let r: Matrix3<f64> = pose.rotation;
+        let t = pose.translation * scale;
+        // camera2_from_camera1 = (R, t); previous_from_current is its inverse.
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r.transpose()));
+        let translation = -(r.transpose() * t);
+        let step = Pose3::from_parts(Translation3::from(translation), rotation);
+
+        // Heuristic covariance (not yet calibrated on held-out data): scale uncertainty along the
+        // motion plus a floor; rotation from the epipolar noise over the inliers.
+        let along = translation.norm() * scale_sigma;
+        let t_var = along * along + 0.02f64.powi(2);
+        let r_var = (1.0 / fx).powi(2) * 100.0 / inliers as f64 + 1e-8;
+        let covariance = Matrix6::from_diagonal(&nalgebra::Vector6::new(t_var, t_var, t_var, r_var, r_var, r_var));
+        Ok(MotionStep { previous_from_current: step, covariance, scale_confidence })
+    }
+}

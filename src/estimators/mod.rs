@@ -1,0 +1,3 @@
+//! Motion estimators that plug into the core pipeline.
+
+pub mod geometric;

@@ -150,6 +150,93 @@ fn consistent_matches(
     out
 }
 
+/// Pinhole intrinsics at the processed resolution.
+#[derive(Debug, Clone, Copy)]
+struct Intrinsics {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+}
+
+/// Refines the metric scale `s` of the step by aligning the road directly: road pixels of image
+/// 0 are mapped into image 1 by the plane-induced homography `K (R + s t nᵀ / h) K⁻¹` and the
+/// scale that minimises the (mean-normalised, truncated) photometric error is kept. This removes
+/// the bias of flow that underestimates the large motion of the road near the image bottom.
+/// Returns `None` when the road does not constrain the scale (flat cost).
+#[allow(clippy::too_many_arguments)]
+fn refine_scale_on_road(
+    i0: &ImageF32,
+    i1: &ImageF32,
+    k: Intrinsics,
+    r: &Matrix3<f64>,
+    t_unit: &Vector3<f64>,
+    normal: &Vector3<f64>,
+    height: f64,
+    s0: f64,
+    range: f64,
+) -> Option<(f64, f64)> {
+    let (w, h) = (i0.width, i0.height);
+    // Road pixels: rays that meet the plane within 30 m, central 60 % of the columns.
+    let mut pixels = Vec::new();
+    for v in (0..h).step_by(2) {
+        for u in ((w as f64 * 0.2) as usize..(w as f64 * 0.8) as usize).step_by(2) {
+            let ray = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+            let along = normal.dot(&ray);
+            if along <= 0.0 {
+                continue;
+            }
+            let depth = height / along;
+            if depth < 30.0 {
+                pixels.push((u, v, ray));
+            }
+        }
+    }
+    if pixels.len() < 200 {
+        return None;
+    }
+    let cost = |s: f64| -> f64 {
+        let m = r + (t_unit * normal.transpose()) * (s / height);
+        let mut diffs = Vec::with_capacity(pixels.len());
+        for (u, v, ray) in &pixels {
+            let q = m * ray;
+            if q.z <= 1e-6 {
+                continue;
+            }
+            let (x, y) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+            if x < 0.0 || y < 0.0 || x > (w - 1) as f64 || y > (h - 1) as f64 {
+                continue;
+            }
+            diffs.push(i1.sample(x as f32, y as f32) - i0.data[v * w + u]);
+        }
+        if diffs.len() < pixels.len() / 3 {
+            return f64::INFINITY;
+        }
+        let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+        diffs.iter().map(|d| ((d - mean).abs().min(30.0)) as f64).sum::<f64>() / diffs.len() as f64
+    };
+    // Log-spaced candidates over s0 / range .. s0 * range, 24 per octave... of the range's log.
+    let steps = (24.0 * range.log2()).ceil().max(8.0) as usize * 2;
+    let candidates: Vec<f64> = (0..=steps).map(|i| s0 * range.powf(2.0 * i as f64 / steps as f64 - 1.0)).collect();
+    let costs: Vec<f64> = candidates.iter().map(|&s| cost(s)).collect();
+    let (best, &best_cost) = costs.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    if !best_cost.is_finite() || best == 0 || best == steps {
+        return None;
+    }
+    let mut finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
+    finite.sort_by(f64::total_cmp);
+    let median_cost = finite[finite.len() / 2];
+    if best_cost > 0.9 * median_cost {
+        return None;
+    }
+    // Parabola through the best and its neighbours (in log scale).
+    let (c0, c1, c2) = (costs[best - 1], best_cost, costs[best + 1]);
+    let denom = c0 - 2.0 * c1 + c2;
+    let offset = if denom > 1e-12 { (0.5 * (c0 - c2) / denom).clamp(-0.5, 0.5) } else { 0.0 };
+    let log_step = (candidates[best + 1] / candidates[best]).ln();
+    Some((candidates[best] * (offset * log_step).exp(), best_cost))
+}
+
 impl MotionEstimator for GeometricEstimator {
     fn name(&self) -> &str {
         "geometric"
@@ -217,16 +304,34 @@ impl MotionEstimator for GeometricEstimator {
         let depth_scale = median(road.iter().map(|p| p.z).collect()).unwrap_or(1.0);
         let plane =
             fit_plane(&road, &self.config.ground_up_in_camera, 15f64.to_radians(), 0.01 * depth_scale, 150, 0x9a7e);
+        let k = Intrinsics { fx, fy, cx, cy };
+        let height = self.config.camera_height;
+        let refine = |normal: &Vector3<f64>, s0: f64, range: f64| {
+            refine_scale_on_road(&i0, &i1, k, &pose.rotation, &pose.translation, normal, height, s0, range)
+                .map(|(s, _)| s)
+        };
         let (scale, scale_confidence, scale_sigma) = match plane.filter(|p| p.inliers >= 15 && p.distance > 1e-9) {
-            Some(plane) => (
-                self.config.camera_height / plane.distance,
-                (plane.inliers as f64 / road.len().max(1) as f64).min(1.0),
-                0.05,
-            ),
-            None => match self.last_speed {
-                Some(speed) => (speed * dt_s, 0.1, 0.3),
-                None => return Err(EstimateError::TrackingFailed("road plane not found and no previous speed".into())),
-            },
+            Some(plane) => {
+                let s0 = height / plane.distance;
+                let support = (plane.inliers as f64 / road.len().max(1) as f64).min(1.0);
+                match refine(&plane.normal, s0, 2.0) {
+                    Some(s) => (s, support, 0.03),
+                    None => (s0, 0.5 * support, 0.08),
+                }
+            }
+            None => {
+                // No road plane from the flow (large road motion at low frame rates, few road
+                // points): align the road at the nominal ground orientation over a wide range.
+                let nominal = -self.config.ground_up_in_camera;
+                let s0 = self.last_speed.map(|v| v * dt_s).filter(|s| *s > 1e-3).unwrap_or(10.0 * dt_s);
+                match (refine(&nominal, s0, 8.0), self.last_speed) {
+                    (Some(s), _) => (s, 0.3, 0.1),
+                    (None, Some(speed)) => (speed * dt_s, 0.1, 0.3),
+                    (None, None) => {
+                        return Err(EstimateError::TrackingFailed("road not found and no previous speed".into()))
+                    }
+                }
+            }
         };
         if !scale.is_finite() {
             return Err(EstimateError::TrackingFailed("non-finite scale".into()));

@@ -34,7 +34,9 @@ impl Projection {
         }
         let span = (hi.0 - lo.0).max(hi.1 - lo.1).max(1e-3);
         let scale = (SIZE as f64 - 2.0 * MARGIN) / span;
-        Projection { axes, min: lo, scale }
+        // Centre the narrower axis.
+        let min = ((lo.0 + hi.0) / 2.0 - span / 2.0, (lo.1 + hi.1) / 2.0 - span / 2.0);
+        Projection { axes, min, scale }
     }
 
     fn pixel(&self, p: &Vector3<f64>) -> (f64, f64) {

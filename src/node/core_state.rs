@@ -112,8 +112,8 @@ pub enum IntrinsicsSource {
     ConfiguredFocal,
     /// The `camera.hfov_deg` parameter.
     ConfiguredFov,
-    /// None: the estimator must estimate them.
-    Unknown,
+    /// None known: the estimator's default field of view is used.
+    DefaultFov,
 }
 
 /// The node's state machine.
@@ -137,6 +137,16 @@ pub struct NodeCore {
     last_event: Option<String>,
 }
 
+/// The camera mount described by the `camera.*` parameters.
+pub fn mount_from_params(p: &NodeParams) -> CameraMount {
+    CameraMount {
+        translation: nalgebra::Vector3::new(p.double("camera.x"), p.double("camera.y"), p.double("camera.height")),
+        roll: p.double("camera.roll_deg").to_radians(),
+        pitch: p.double("camera.pitch_deg").to_radians(),
+        yaw: p.double("camera.yaw_deg").to_radians(),
+    }
+}
+
 /// Logs the first few occurrences of a recurring problem, then every hundredth.
 fn should_log(count: u64) -> bool {
     count <= 5 || count.is_multiple_of(100)
@@ -147,13 +157,7 @@ impl NodeCore {
     /// diagnostics say so, but no motion is ever published.
     pub fn new(params: Arc<Mutex<NodeParams>>, estimator: Option<BoxedEstimator>) -> Self {
         let p = params.lock().map(|p| p.clone()).unwrap_or_default();
-        let mount = CameraMount {
-            translation: nalgebra::Vector3::new(p.double("camera.x"), p.double("camera.y"), p.double("camera.height")),
-            roll: p.double("camera.roll_deg").to_radians(),
-            pitch: p.double("camera.pitch_deg").to_radians(),
-            yaw: p.double("camera.yaw_deg").to_radians(),
-        };
-        let base_from_camera = mount.base_from_camera();
+        let base_from_camera = mount_from_params(&p).base_from_camera();
         let policy = ClockPolicy { max_gap_s: p.double("max_gap_s"), backward_reset_s: p.double("backward_reset_s") };
         let estimator_name = estimator.as_ref().map(|e| e.name().to_string()).unwrap_or_else(|| "none".into());
         NodeCore {
@@ -171,7 +175,7 @@ impl NodeCore {
             latencies: LatencyWindow::default(),
             last_tracking: None,
             last_scale_confidence: 0.0,
-            last_intrinsics: IntrinsicsSource::Unknown,
+            last_intrinsics: IntrinsicsSource::DefaultFov,
             last_image_stamp: None,
             last_event: None,
         }
@@ -288,7 +292,7 @@ impl NodeCore {
                 return Some(cam);
             }
         }
-        self.last_intrinsics = IntrinsicsSource::Unknown;
+        self.last_intrinsics = IntrinsicsSource::DefaultFov;
         None
     }
 

@@ -16,8 +16,9 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, ParameterValue, ServiceTypeName};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
+use crate::estimators::geometric::{GeometricConfig, GeometricEstimator};
 use crate::msgs::rosgraph_msgs::Clock;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use crate::msgs::std_srvs::{TriggerRequest, TriggerResponse};
@@ -71,17 +72,21 @@ pub fn run_from_args(args: &[String]) -> Result<(), NodeError> {
     })
 }
 
-/// The estimator the binary ships. None exists yet in this build, so the node publishes no
-/// motion (it never invents any) and says so in its log and diagnostics.
-fn shipped_estimator(_config: &NodeConfig) -> Option<BoxedEstimator> {
-    error!("this build of openvo ships no trained motion estimator: the node will count frames and publish diagnostics, but no odometry");
-    None
+/// The estimator the binary ships: the geometric estimator (flow, essential matrix, road-plane
+/// scale from `camera.height`), until trained network weights ship.
+fn shipped_estimator(config: &NodeConfig) -> Option<BoxedEstimator> {
+    let mount = core_state::mount_from_params(&config.params);
+    let estimator = GeometricEstimator::new(GeometricConfig::for_mount(&mount.base_from_camera()));
+    Some(Box::new(estimator))
 }
 
 fn init_logging(level: Option<&str>) {
-    let filter = level.map(|l| tracing_subscriber::EnvFilter::new(format!("openvo={l},warn"))).unwrap_or_else(|| {
-        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "openvo=info,warn".into())
-    });
+    let filter = level
+        .map(|l| tracing_subscriber::EnvFilter::new(format!("openvo={l},ros2_client=warn,rustdds=error,warn")))
+        .unwrap_or_else(|| {
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "openvo=info,ros2_client=warn,rustdds=error,warn".into())
+        });
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
 }
 

@@ -1,0 +1,99 @@
+//! The shipped binary, started as the README starts it, on real data over real DDS: an rclpy
+//! peer replays the KITTI 06 clip (`../shared/data/kitti/06_f0000-0050`, read from there only)
+//! as raw mono8 images with their real stamps; the node's `/openvo/odom` is compared with the
+//! ground truth. No intrinsics are given (camera height is the only prior), as a user would run
+//! it on an unknown dashcam.
+
+mod common;
+
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Quaternion, Translation3, UnitQuaternion};
+use openvo::core::geometry::{CameraMount, Pose3};
+use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
+use serde_json::Value;
+
+#[test]
+fn binary_node_on_the_kitti_clip_over_dds() {
+    let clip = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti/06_f0000-0050");
+    if !clip.is_dir() {
+        return common::skip(&format!("{} is absent (real KITTI clip, shared data only)", clip.display()));
+    }
+    let Ok(python) = std::env::var("OPENVO_ROS_PYTHON") else {
+        return common::skip("OPENVO_ROS_PYTHON is not set");
+    };
+    // Raw frames for the peer (it has no PNG decoder).
+    let dir = tempfile::tempdir().unwrap();
+    let times: Vec<f64> =
+        std::fs::read_to_string(clip.join("times.txt")).unwrap().lines().map(|l| l.trim().parse().unwrap()).collect();
+    let mut files = Vec::new();
+    let mut stamps = Vec::new();
+    let (mut width, mut height) = (0, 0);
+    for (i, t) in times.iter().enumerate() {
+        let img = image::open(clip.join(format!("image_0/{i:06}.png"))).unwrap().to_luma8();
+        (width, height) = img.dimensions();
+        let name = format!("frame_{i:06}.raw");
+        std::fs::write(dir.path().join(&name), img.as_raw()).unwrap();
+        files.push(name);
+        stamps.push(1_000_000_000i64 * 1_700_000_000 + (t * 1e9).round() as i64);
+    }
+    let manifest = serde_json::json!({"width": width, "height": height, "stamps_ns": stamps, "files": files});
+    std::fs::write(dir.path().join("manifest.json"), manifest.to_string()).unwrap();
+
+    let domain = "43";
+    let mut node = Command::new(env!("CARGO_BIN_EXE_openvo"))
+        .args(["node", "--ros-args", "-p", "input_qos:=reliable", "-p", "camera.height:=1.65"])
+        .env("ROS_DOMAIN_ID", domain)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start openvo node");
+    let peer = Command::new(&python)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/replay_frames.py"))
+        .args(["--dir", dir.path().to_str().unwrap(), "--rate", "10"])
+        .env("ROS_DOMAIN_ID", domain)
+        .stdout(Stdio::piped())
+        .spawn();
+    let mut peer = peer.expect("start rclpy peer");
+    let deadline = Instant::now() + Duration::from_secs(240);
+    while peer.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = peer.kill();
+            let _ = node.kill();
+            panic!("replay did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut out = String::new();
+    peer.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    // SIGTERM: the node must stop cleanly.
+    let _ = Command::new("kill").args(["-TERM", &node.id().to_string()]).status();
+    let status = node.wait().unwrap();
+    assert!(status.success(), "node exit status {status}");
+
+    let report: Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+    let odom = report["odom"].as_array().unwrap();
+    assert_eq!(odom.len(), files.len(), "every frame gives odometry (reliable input)");
+    let base_from_camera = CameraMount::forward_at_height(1.65).base_from_camera();
+    let poses: Vec<Pose3> = odom
+        .iter()
+        .map(|o| {
+            let p: Vec<f64> = o["p"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let q: Vec<f64> = o["q"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let odom_from_base = Pose3::from_parts(
+                Translation3::new(p[0], p[1], p[2]),
+                UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2])),
+            );
+            base_from_camera.inverse() * odom_from_base * base_from_camera
+        })
+        .collect();
+    let gt = read_trajectory(clip.join("poses.txt").to_str().unwrap(), None).unwrap();
+    let r = evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
+    eprintln!("KITTI 06 clip through the node over DDS: ATE {:.3} m, s_err {:.4}", r.ate_m, r.s_err);
+    // The geometric estimator with an 80 deg FoV guess measures ATE 1.58 m / s_err 0.064 offline;
+    // the node must give the same quality (same core).
+    assert!(r.ate_m < 3.0, "ATE {} m", r.ate_m);
+    assert!(r.s_err < 0.10, "s_err {}", r.s_err);
+}

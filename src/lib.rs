@@ -15,3 +15,4 @@ pub mod node;
 pub mod params;
 pub mod priors;
 pub mod runner;
+pub mod synth;

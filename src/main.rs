@@ -32,6 +32,103 @@ enum Command {
     Flow(FlowArgs),
     /// Run the pipeline offline over every frame of an image folder (KITTI layout).
     Run(RunArgs),
+    /// Render a synthetic driving sequence with exact ground truth (KITTI layout).
+    Synth(SynthArgs),
+    /// Render a synthetic drive, run the pipeline on it and evaluate against its ground truth.
+    Demo(DemoArgs),
+}
+
+#[derive(clap::Args, Clone)]
+struct SynthCommon {
+    /// Seed of the world, the route and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Frames.
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// Frame rate, Hz.
+    #[arg(long, default_value_t = 10.0)]
+    fps: f64,
+    /// Image width, pixels.
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    /// Image height, pixels.
+    #[arg(long, default_value_t = 384)]
+    height: u32,
+    /// Horizontal field of view, degrees.
+    #[arg(long, default_value_t = 80.0)]
+    hfov: f64,
+    /// Camera height, metres.
+    #[arg(long, default_value_t = 1.65)]
+    camera_height: f64,
+    /// Camera pitch, degrees (positive down).
+    #[arg(long, default_value_t = 0.0)]
+    camera_pitch_deg: f64,
+    /// Top speed of the vehicle model, m/s.
+    #[arg(long, default_value_t = 20.0)]
+    max_speed: f64,
+    /// Drive along a recorded trajectory instead (KITTI poses file; 10 Hz stamps unless --route-times).
+    #[arg(long)]
+    route: Option<PathBuf>,
+    /// Stamps of --route, seconds per line.
+    #[arg(long, requires = "route")]
+    route_times: Option<PathBuf>,
+    /// Sensor noise, grey levels.
+    #[arg(long, default_value_t = 1.5)]
+    noise: f32,
+}
+
+impl SynthCommon {
+    fn config(&self) -> Result<openvo::synth::SynthConfig> {
+        use openvo::synth::{trajectory::VehicleModel, RouteSource, SynthConfig};
+        let mut c = SynthConfig::default_with_seed(self.seed);
+        c.frames = self.frames;
+        c.fps = self.fps;
+        c.width = self.width;
+        c.height = self.height;
+        c.hfov_deg = self.hfov;
+        c.noise_sigma = self.noise;
+        c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
+        c.mount.pitch = self.camera_pitch_deg.to_radians();
+        c.route = match &self.route {
+            None => RouteSource::Model(VehicleModel { max_speed: self.max_speed, ..Default::default() }),
+            Some(path) => {
+                let poses = eval::read_trajectory(&path.to_string_lossy(), Some(TrajectoryFormat::Kitti))?.poses;
+                let stamps = match &self.route_times {
+                    Some(t) => std::fs::read_to_string(t)
+                        .with_context(|| format!("reading {}", t.display()))?
+                        .lines()
+                        .filter(|l| !l.trim().is_empty())
+                        .map(|l| l.trim().parse::<f64>().with_context(|| format!("bad stamp '{l}'")))
+                        .collect::<Result<Vec<f64>>>()?,
+                    None => (0..poses.len()).map(|i| i as f64 * 0.1).collect(),
+                };
+                RouteSource::Recorded { poses, stamps }
+            }
+        };
+        Ok(c)
+    }
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    /// Output folder (KITTI layout).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write ground-truth optical flow (flow/NNNNNN.flo).
+    #[arg(long)]
+    flow: bool,
+    #[command(flatten)]
+    common: SynthCommon,
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// Where to write the sequence, the trajectory and the plot (default: a temporary folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    common: SynthCommon,
 }
 
 #[derive(clap::Args)]
@@ -76,6 +173,7 @@ struct RunArgs {
 #[derive(Clone, Copy, ValueEnum)]
 enum FlowPreset {
     Fast,
+    Balanced,
     Medium,
 }
 
@@ -138,6 +236,8 @@ fn main() -> Result<()> {
         Command::Eval(args) => run_eval(args),
         Command::Flow(args) => run_flow(args),
         Command::Run(args) => run_offline(args),
+        Command::Synth(args) => run_synth(args),
+        Command::Demo(args) => run_demo(args),
     }
 }
 
@@ -220,6 +320,7 @@ fn run_flow(args: FlowArgs) -> Result<()> {
     let (a, b) = (load_gray(&args.first)?, load_gray(&args.second)?);
     let params = match args.preset {
         FlowPreset::Fast => FlowParams::FAST,
+        FlowPreset::Balanced => FlowParams::BALANCED,
         FlowPreset::Medium => FlowParams::MEDIUM,
     };
     let start = std::time::Instant::now();
@@ -287,4 +388,52 @@ fn run_offline(args: RunArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn run_synth(args: SynthArgs) -> Result<()> {
+    let seq = openvo::synth::Sequence::new(args.common.config()?)?;
+    let start = std::time::Instant::now();
+    seq.write_kitti(&args.out, args.flow, true)?;
+    eprintln!(
+        "{} frames ({:.0} m) written to {} in {:.1} s",
+        seq.len(),
+        path_length(&seq.relative_poses()),
+        args.out.display(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn path_length(poses: &[openvo::core::geometry::Pose3]) -> f64 {
+    poses.windows(2).map(|w| (w[1].translation.vector - w[0].translation.vector).norm()).sum()
+}
+
+fn run_demo(args: DemoArgs) -> Result<()> {
+    let temp;
+    let out = match &args.out {
+        Some(p) => p.clone(),
+        None => {
+            temp = std::env::temp_dir().join(format!("openvo-demo-{}", std::process::id()));
+            temp.clone()
+        }
+    };
+    let seq = openvo::synth::Sequence::new(args.common.config()?)?;
+    eprintln!("rendering {} frames of seed {} to {} ...", seq.len(), args.common.seed, out.display());
+    seq.write_kitti(&out, false, true)?;
+    let run = RunArgs {
+        input: out.clone(),
+        fps: None,
+        stride: 1,
+        camera_height: args.common.camera_height,
+        camera_pitch_deg: args.common.camera_pitch_deg,
+        hfov: None,
+        fx: None,
+        calib: None,
+        tum: Some(out.join("estimate_tum.txt")),
+        kitti: Some(out.join("estimate_kitti.txt")),
+        gt: Some(out.join("poses.txt")),
+        plot: Some(out.join("trajectory")),
+    };
+    eprintln!("running the pipeline (no intrinsics given; camera height {} m) ...", args.common.camera_height);
+    run_offline(run)
 }

@@ -29,9 +29,17 @@ impl FlowField {
 
     /// Bilinear sample of the flow, clamped to the border.
     pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
-        let img = |d: &Vec<f32>| ImageF32 { width: self.width, height: self.height, data: d.clone() };
-        // Used rarely (checks); the clone keeps ImageF32 the only sampler.
-        (img(&self.u).sample(x, y), img(&self.v).sample(x, y))
+        let x = x.clamp(0.0, (self.width - 1) as f32);
+        let y = y.clamp(0.0, (self.height - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let lerp = |d: &[f32]| {
+            let top = d[y0 * self.width + x0] * (1.0 - fx) + d[y0 * self.width + x1] * fx;
+            let bottom = d[y1 * self.width + x0] * (1.0 - fx) + d[y1 * self.width + x1] * fx;
+            top * (1.0 - fy) + bottom * fy
+        };
+        (lerp(&self.u), lerp(&self.v))
     }
 
     /// Flow at an integer pixel.
@@ -118,6 +126,10 @@ impl FlowParams {
     /// Fast: half-resolution finest level, sparse patches.
     pub const FAST: FlowParams =
         FlowParams { patch: 8, stride: 6, iterations: 8, min_side: 8, finest_level: 1, coarse_search: 6 };
+    /// Balanced: full resolution, patches every 6 pixels, fewer iterations (about half the time
+    /// of medium).
+    pub const BALANCED: FlowParams =
+        FlowParams { patch: 8, stride: 6, iterations: 8, min_side: 8, finest_level: 0, coarse_search: 6 };
     /// Medium: full resolution, patches every 4 pixels.
     pub const MEDIUM: FlowParams =
         FlowParams { patch: 8, stride: 4, iterations: 12, min_side: 8, finest_level: 0, coarse_search: 6 };

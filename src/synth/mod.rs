@@ -1,0 +1,297 @@
+//! Synthetic driving sequences with exact ground truth (`openvo synth`): a procedural street
+//! ([`world`]) along a vehicle route ([`trajectory`]), ray cast ([`render`]) through any pinhole
+//! camera at any frame rate. Deterministic for a given configuration and seed.
+
+pub mod noise;
+pub mod render;
+pub mod trajectory;
+pub mod world;
+
+use std::path::Path;
+
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+
+use crate::core::camera::PinholeCamera;
+use crate::core::geometry::{CameraMount, Pose3};
+use crate::geometry::rng::SplitMix64;
+use crate::priors::flow::FlowField;
+use render::{project, render, Exposure, View};
+use trajectory::{Route, VehicleModel};
+use world::World;
+
+/// Where the vehicle drives.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RouteSource {
+    /// The vehicle model.
+    Model(VehicleModel),
+    /// A real drive: camera poses (KITTI format) and their stamps (seconds).
+    Recorded {
+        /// `world_from_camera` poses.
+        poses: Vec<Pose3>,
+        /// Stamps, seconds.
+        stamps: Vec<f64>,
+    },
+}
+
+/// Everything that defines a sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthConfig {
+    /// Seed of the world, the route model and the noise.
+    pub seed: u64,
+    /// Frames to render.
+    pub frames: usize,
+    /// Frame rate, Hz.
+    pub fps: f64,
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    /// Principal point offset from the image centre, pixels.
+    pub principal_offset: (f64, f64),
+    /// Camera mount on the vehicle.
+    pub mount: CameraMount,
+    /// The route.
+    pub route: RouteSource,
+    /// Sensor noise, grey levels (σ).
+    pub noise_sigma: f32,
+    /// Exposure changes per frame (relative σ).
+    pub exposure_jitter: f32,
+    /// Timestamp jitter, seconds (σ).
+    pub stamp_jitter_s: f64,
+    /// Probability that a frame is dropped.
+    pub drop_probability: f64,
+}
+
+impl SynthConfig {
+    /// A 640×384, 80° camera at 1.65 m on a 10 Hz model drive.
+    pub fn default_with_seed(seed: u64) -> Self {
+        SynthConfig {
+            seed,
+            frames: 100,
+            fps: 10.0,
+            width: 640,
+            height: 384,
+            hfov_deg: 80.0,
+            principal_offset: (0.0, 0.0),
+            mount: CameraMount::forward_at_height(1.65),
+            route: RouteSource::Model(VehicleModel::default()),
+            noise_sigma: 1.5,
+            exposure_jitter: 0.02,
+            stamp_jitter_s: 0.0,
+            drop_probability: 0.0,
+        }
+    }
+
+    /// The camera's intrinsics.
+    pub fn camera(&self) -> Result<PinholeCamera, crate::core::camera::CameraError> {
+        let c = PinholeCamera::from_hfov(self.hfov_deg, self.width, self.height)?;
+        PinholeCamera::new(
+            c.fx,
+            c.fy,
+            c.cx + self.principal_offset.0,
+            c.cy + self.principal_offset.1,
+            self.width,
+            self.height,
+        )
+    }
+}
+
+/// A synthetic sequence ready to render frame by frame.
+pub struct Sequence {
+    /// Configuration it was made from.
+    pub config: SynthConfig,
+    /// Intrinsics.
+    pub camera: PinholeCamera,
+    /// The world.
+    pub world: World,
+    /// Stamps of the kept frames, seconds.
+    pub stamps: Vec<f64>,
+    /// `world_from_camera` (optical frame) of each kept frame.
+    pub world_from_camera: Vec<Pose3>,
+    exposures: Vec<Exposure>,
+}
+
+/// Why a sequence cannot be made or written.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// Bad configuration.
+    #[error("synth configuration: {0}")]
+    Config(String),
+    /// Writing failed.
+    #[error("writing {path}: {why}")]
+    Write {
+        /// The file.
+        path: String,
+        /// The cause.
+        why: String,
+    },
+}
+
+impl Sequence {
+    /// Plans a sequence: route, world, stamps and poses (no rendering yet).
+    pub fn new(config: SynthConfig) -> Result<Self, SynthError> {
+        if !(config.fps > 0.0 && config.fps <= 1000.0) || config.frames < 2 {
+            return Err(SynthError::Config(format!(
+                "need fps in (0, 1000] and at least 2 frames, got {} Hz, {} frames",
+                config.fps, config.frames
+            )));
+        }
+        let camera = config.camera().map_err(|e| SynthError::Config(e.to_string()))?;
+        let duration = config.frames as f64 / config.fps + 1.0;
+        let route = match &config.route {
+            RouteSource::Model(model) => Route::from_model(model, duration, config.seed),
+            RouteSource::Recorded { poses, stamps } => Route::from_camera_poses(poses, stamps)
+                .ok_or_else(|| SynthError::Config("recorded route needs 2+ poses with stamps".into()))?,
+        };
+        let world = World::generate(&route, config.seed);
+        let base_from_camera = config.mount.base_from_camera();
+        let mut rng = SplitMix64::new(config.seed ^ 0x73_7461_6d70);
+        let (mut stamps, mut poses, mut exposures) = (Vec::new(), Vec::new(), Vec::new());
+        let mut gain = 1.0f32;
+        for k in 0..config.frames {
+            let jitter = if config.stamp_jitter_s > 0.0 {
+                config.stamp_jitter_s * (rng.unit() * 2.0 - 1.0) * 1.732
+            } else {
+                0.0
+            };
+            let t = (k as f64 / config.fps + jitter).max(0.0);
+            gain = (gain * (1.0 + config.exposure_jitter * (rng.unit() as f32 * 2.0 - 1.0) * 1.732)).clamp(0.6, 1.4);
+            let dropped = config.drop_probability > 0.0 && k > 0 && rng.unit() < config.drop_probability;
+            if dropped || t > route.duration() {
+                continue;
+            }
+            let s = route.at(t);
+            let world_from_base =
+                Pose3::from_parts(Translation3::new(s.x, s.y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, s.yaw));
+            stamps.push(t);
+            poses.push(world_from_base * base_from_camera);
+            exposures.push(Exposure {
+                gain,
+                noise_sigma: config.noise_sigma,
+                noise_seed: config.seed.wrapping_mul(1000).wrapping_add(k as u64),
+            });
+        }
+        if poses.len() < 2 {
+            return Err(SynthError::Config("the route is shorter than two frames".into()));
+        }
+        Ok(Sequence { config, camera, world, stamps, world_from_camera: poses, exposures })
+    }
+
+    /// Frames in the sequence.
+    pub fn len(&self) -> usize {
+        self.stamps.len()
+    }
+
+    /// Whether there is no frame.
+    pub fn is_empty(&self) -> bool {
+        self.stamps.is_empty()
+    }
+
+    /// Renders frame `k`.
+    pub fn render(&self, k: usize) -> View {
+        render(&self.world, &self.camera, &self.world_from_camera[k], &self.exposures[k])
+    }
+
+    /// `camera_first_from_camera_k`: the KITTI ground-truth convention.
+    pub fn relative_poses(&self) -> Vec<Pose3> {
+        let first = self.world_from_camera[0].inverse();
+        self.world_from_camera.iter().map(|p| first * p).collect()
+    }
+
+    /// Ground-truth flow from frame `k` to `k + 1` given frame `k`'s depth (static world; sky
+    /// pixels move with the rotation only).
+    pub fn ground_truth_flow(&self, k: usize, depth_k: &crate::core::frame::DepthImage) -> FlowField {
+        let c = &self.camera;
+        let next_from_this = self.world_from_camera[k + 1].inverse() * self.world_from_camera[k];
+        let (w, h) = (c.width as usize, c.height as usize);
+        let mut u = vec![0.0f32; w * h];
+        let mut v = vec![0.0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let ray = Vector3::new((x as f64 - c.cx) / c.fx, (y as f64 - c.cy) / c.fy, 1.0);
+                let d = depth_k.metres[i];
+                let q = if d.is_finite() {
+                    next_from_this * Point3::from(ray * d as f64)
+                } else {
+                    Point3::from(next_from_this.rotation * ray)
+                };
+                if let Some((px, py)) = project(c, &q) {
+                    u[i] = (px - x as f64) as f32;
+                    v[i] = (py - y as f64) as f32;
+                } else {
+                    u[i] = f32::NAN;
+                    v[i] = f32::NAN;
+                }
+            }
+        }
+        FlowField { width: w, height: h, u, v }
+    }
+
+    /// Writes the sequence as a KITTI-layout folder: `image_0/NNNNNN.png`, `depth/NNNNNN.png`
+    /// (16-bit millimetres, 0 = sky), `poses.txt`, `times.txt`, `calib.txt`, and with `flow` the
+    /// ground-truth flow `flow/NNNNNN.flo` from each frame to the next.
+    pub fn write_kitti(&self, out: &Path, flow: bool, progress: bool) -> Result<(), SynthError> {
+        let werr = |p: &Path, e: &dyn std::fmt::Display| SynthError::Write {
+            path: p.display().to_string(),
+            why: e.to_string(),
+        };
+        for sub in ["image_0", "depth"].iter().chain(flow.then_some(&"flow")) {
+            std::fs::create_dir_all(out.join(sub)).map_err(|e| werr(&out.join(sub), &e))?;
+        }
+        let bar =
+            if progress { indicatif::ProgressBar::new(self.len() as u64) } else { indicatif::ProgressBar::hidden() };
+        let mut previous: Option<View> = None;
+        for k in 0..self.len() {
+            let view = self.render(k);
+            let img_path = out.join(format!("image_0/{k:06}.png"));
+            image::GrayImage::from_raw(view.image.width, view.image.height, view.image.pixels.clone())
+                .ok_or_else(|| werr(&img_path, &"bad buffer"))?
+                .save(&img_path)
+                .map_err(|e| werr(&img_path, &e))?;
+            let depth_path = out.join(format!("depth/{k:06}.png"));
+            let mm: Vec<u16> = view
+                .depth
+                .metres
+                .iter()
+                .map(|d| if d.is_finite() { (d * 1000.0).round().clamp(1.0, 65535.0) as u16 } else { 0 })
+                .collect();
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(view.depth.width, view.depth.height, mm)
+                .ok_or_else(|| werr(&depth_path, &"bad buffer"))?
+                .save(&depth_path)
+                .map_err(|e| werr(&depth_path, &e))?;
+            if flow {
+                if let Some(prev) = &previous {
+                    let f = self.ground_truth_flow(k - 1, &prev.depth);
+                    let flo_path = out.join(format!("flow/{:06}.flo", k - 1));
+                    let file = std::fs::File::create(&flo_path).map_err(|e| werr(&flo_path, &e))?;
+                    f.write_flo(std::io::BufWriter::new(file)).map_err(|e| werr(&flo_path, &e))?;
+                }
+                previous = Some(view);
+            }
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let write =
+            |name: &str, text: String| std::fs::write(out.join(name), text).map_err(|e| werr(&out.join(name), &e));
+        write("poses.txt", crate::eval::trajectory::to_kitti(&self.relative_poses()))?;
+        write("times.txt", self.stamps.iter().map(|t| format!("{t:.9}\n")).collect())?;
+        let c = &self.camera;
+        write("calib.txt", format!("P0: {:.9e} 0 {:.9e} 0 0 {:.9e} {:.9e} 0 0 0 1 0\n", c.fx, c.cx, c.fy, c.cy))?;
+        write(
+            "synth.json",
+            serde_json::json!({
+                "seed": self.config.seed, "fps": self.config.fps, "frames": self.len(), "width": c.width, "height": c.height,
+                "hfov_deg": self.config.hfov_deg, "camera_height_m": self.config.mount.translation.z,
+                "camera_pitch_deg": self.config.mount.pitch.to_degrees(), "noise_sigma": self.config.noise_sigma,
+            })
+            .to_string(),
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

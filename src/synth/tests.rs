@@ -1,0 +1,108 @@
+//! Geometric truth of the renderer: frames, depth, poses and intrinsics agree exactly.
+
+use super::*;
+
+fn clean_sequence(seed: u64, fps: f64) -> Sequence {
+    let mut config = SynthConfig::default_with_seed(seed);
+    config.frames = 6;
+    config.fps = fps;
+    config.width = 320;
+    config.height = 192;
+    config.noise_sigma = 0.0;
+    config.exposure_jitter = 0.0;
+    Sequence::new(config).unwrap()
+}
+
+/// Warps frame k+1 into frame k with frame k's depth, the poses and K; returns the absolute
+/// photometric errors of the pixels that land inside frame k+1.
+fn warp_errors(seq: &Sequence, k: usize) -> Vec<f32> {
+    warp_errors_with(seq, k, seq.world_from_camera[k + 1])
+}
+
+/// As [`warp_errors`], with frame k+1 rendered at its true pose but warped as if it were at
+/// `claimed`.
+fn warp_errors_with(seq: &Sequence, k: usize, claimed: Pose3) -> Vec<f32> {
+    let (a, b) = (seq.render(k), seq.render(k + 1));
+    let mut poses = seq.world_from_camera.clone();
+    poses[k + 1] = claimed;
+    let claimed_seq = Sequence {
+        world_from_camera: poses,
+        config: seq.config.clone(),
+        camera: seq.camera,
+        world: seq.world.clone(),
+        stamps: seq.stamps.clone(),
+        exposures: seq.exposures.clone(),
+    };
+    let flow = claimed_seq.ground_truth_flow(k, &a.depth);
+    let next = crate::priors::pyramid::ImageF32::from_gray(&b.image);
+    let (w, h) = (a.image.width as usize, a.image.height as usize);
+    let mut errors = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if !a.depth.metres[i].is_finite() {
+                continue; // sky: no parallax-free truth at infinity for clouds drawn per direction
+            }
+            let (px, py) = (x as f32 + flow.u[i], y as f32 + flow.v[i]);
+            if !(px >= 0.0 && py >= 0.0 && px <= (w - 1) as f32 && py <= (h - 1) as f32) {
+                continue;
+            }
+            errors.push((next.sample(px, py) - a.image.pixels[i] as f32).abs());
+        }
+    }
+    errors
+}
+
+#[test]
+fn warping_with_true_depth_and_pose_reproduces_the_image() {
+    for (seed, fps) in [(1u64, 10.0), (2, 5.0)] {
+        let seq = clean_sequence(seed, fps);
+        let mut e = warp_errors(&seq, 2);
+        assert!(e.len() > 10_000, "too few comparable pixels: {}", e.len());
+        e.sort_by(f32::total_cmp);
+        let median = e[e.len() / 2];
+        let p80 = e[e.len() * 8 / 10];
+        // Bilinear resampling of a textured image and occlusion edges leave small residuals.
+        assert!(median < 3.0 && p80 < 8.0, "seed {seed}: median {median}, p80 {p80}");
+    }
+}
+
+#[test]
+fn a_wrong_pose_does_not_reproduce_the_image() {
+    // The same check must fail when the geometry is wrong: turn frame k+1's camera by 1°.
+    let seq = clean_sequence(1, 10.0);
+    let mut good = warp_errors(&seq, 2);
+    let turn =
+        Pose3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, 1f64.to_radians(), 0.0));
+    let mut bad = warp_errors_with(&seq, 2, seq.world_from_camera[3] * turn);
+    good.sort_by(f32::total_cmp);
+    bad.sort_by(f32::total_cmp);
+    assert!(
+        bad[bad.len() / 2] > 2.0 * good[good.len() / 2].max(0.5),
+        "good {} bad {}",
+        good[good.len() / 2],
+        bad[bad.len() / 2]
+    );
+}
+
+#[test]
+fn deterministic_for_a_seed() {
+    let a = clean_sequence(7, 10.0);
+    let b = clean_sequence(7, 10.0);
+    assert_eq!(a.render(3).image, b.render(3).image);
+    assert_eq!(a.stamps, b.stamps);
+    let c = clean_sequence(8, 10.0);
+    assert_ne!(a.render(3).image, c.render(3).image);
+}
+
+#[test]
+fn depth_is_the_camera_height_over_the_ray_on_flat_road() {
+    let seq = clean_sequence(3, 10.0);
+    let view = seq.render(0);
+    let c = &seq.camera;
+    // The bottom-centre pixel sees the road: depth = h / ((v - cy) / fy) for a level camera.
+    let (x, y) = (c.width as usize / 2, c.height as usize - 1);
+    let d = view.depth.metres[y * c.width as usize + x] as f64;
+    let expected = 1.65 / ((y as f64 - c.cy) / c.fy);
+    assert!((d - expected).abs() < 1e-3 * expected, "{d} vs {expected}");
+}

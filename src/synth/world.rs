@@ -1,0 +1,324 @@
+//! A procedural street along a route: asphalt with lane markings, kerbs and sidewalks, building
+//! blocks with windowed facades, parked cars, poles and trees. Everything is a function of world
+//! coordinates, so any view of it is consistent (the ground truth of flow and depth is exact).
+
+use nalgebra::{Point3, Vector3};
+
+use super::noise::{fbm2, hash3};
+use super::trajectory::Route;
+use crate::geometry::rng::SplitMix64;
+
+/// Surface kinds, for texturing and masks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Material {
+    /// Road, sidewalk and verge (z = 0).
+    Ground,
+    /// Building facade or roof.
+    Facade,
+    /// Car body.
+    Car,
+    /// Pole or trunk.
+    Pole,
+    /// Tree crown.
+    Foliage,
+}
+
+/// An oriented box standing on (or above) the ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneBox {
+    /// Centre of the footprint, world metres.
+    pub centre: Point3<f64>,
+    /// Half extents along the box's own x (along the road), y, z axes.
+    pub half: Vector3<f64>,
+    /// Yaw of the box's x axis.
+    pub yaw: f64,
+    /// What it is.
+    pub material: Material,
+    /// Per-object appearance seed.
+    pub tint: f32,
+}
+
+/// Distance from the road centreline on a raster, with the arc length of the nearest route
+/// point (for dashed markings).
+#[derive(Debug, Clone)]
+struct RoadField {
+    origin: (f64, f64),
+    cell: f64,
+    cols: usize,
+    rows: usize,
+    distance: Vec<f32>,
+    arc: Vec<f32>,
+    side: Vec<i8>,
+}
+
+/// The generated world.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// Seed of everything.
+    pub seed: u64,
+    /// Half width of the carriageway, metres.
+    pub road_half_width: f64,
+    /// Sidewalk width, metres.
+    pub sidewalk_width: f64,
+    /// Objects.
+    pub boxes: Vec<SceneBox>,
+    /// Direction towards the sun (unit, z up).
+    pub sun: Vector3<f64>,
+    field: RoadField,
+}
+
+const FIELD_RADIUS: f64 = 40.0;
+
+impl RoadField {
+    fn build(route: &Route) -> Self {
+        // Route samples every metre.
+        let mut samples = Vec::new();
+        let mut arc = 0.0;
+        let states = route.states();
+        let mut last = states[0];
+        samples.push((last.x, last.y, last.yaw, 0.0));
+        for s in &states[1..] {
+            let d = ((s.x - last.x).powi(2) + (s.y - last.y).powi(2)).sqrt();
+            if d >= 1.0 {
+                arc += d;
+                samples.push((s.x, s.y, s.yaw, arc));
+                last = *s;
+            }
+        }
+        let (mut lo, mut hi) = ((f64::INFINITY, f64::INFINITY), (f64::NEG_INFINITY, f64::NEG_INFINITY));
+        for (x, y, _, _) in &samples {
+            lo = (lo.0.min(*x), lo.1.min(*y));
+            hi = (hi.0.max(*x), hi.1.max(*y));
+        }
+        let cell = 0.5;
+        let origin = (lo.0 - FIELD_RADIUS - 10.0, lo.1 - FIELD_RADIUS - 10.0);
+        let cols = ((hi.0 - origin.0 + FIELD_RADIUS + 10.0) / cell) as usize + 1;
+        let rows = ((hi.1 - origin.1 + FIELD_RADIUS + 10.0) / cell) as usize + 1;
+        let mut distance = vec![FIELD_RADIUS as f32; cols * rows];
+        let mut arcs = vec![0.0f32; cols * rows];
+        let mut side = vec![0i8; cols * rows];
+        let r = (FIELD_RADIUS / cell) as isize;
+        for &(x, y, yaw, a) in &samples {
+            let (cx, cy) = (((x - origin.0) / cell) as isize, ((y - origin.1) / cell) as isize);
+            let (nx, ny) = (-yaw.sin(), yaw.cos());
+            for j in (cy - r).max(0)..(cy + r).min(rows as isize) {
+                for i in (cx - r).max(0)..(cx + r).min(cols as isize) {
+                    let (px, py) = (origin.0 + (i as f64 + 0.5) * cell, origin.1 + (j as f64 + 0.5) * cell);
+                    let d = ((px - x).powi(2) + (py - y).powi(2)).sqrt() as f32;
+                    let k = j as usize * cols + i as usize;
+                    if d < distance[k] {
+                        distance[k] = d;
+                        arcs[k] = a as f32;
+                        side[k] = if (px - x) * nx + (py - y) * ny >= 0.0 { 1 } else { -1 };
+                    }
+                }
+            }
+        }
+        RoadField { origin, cell, cols, rows, distance, arc: arcs, side }
+    }
+
+    /// (distance to the centreline, arc length, side) at a world point, bilinear in distance.
+    fn at(&self, x: f64, y: f64) -> (f64, f64, i8) {
+        let fx = (x - self.origin.0) / self.cell - 0.5;
+        let fy = (y - self.origin.1) / self.cell - 0.5;
+        if fx < 0.0 || fy < 0.0 || fx >= (self.cols - 1) as f64 || fy >= (self.rows - 1) as f64 {
+            return (FIELD_RADIUS, 0.0, 1);
+        }
+        let (i, j) = (fx as usize, fy as usize);
+        let (tx, ty) = ((fx - i as f64) as f32, (fy - j as f64) as f32);
+        let k = j * self.cols + i;
+        let d = &self.distance;
+        let top = d[k] * (1.0 - tx) + d[k + 1] * tx;
+        let bottom = d[k + self.cols] * (1.0 - tx) + d[k + self.cols + 1] * tx;
+        let nearest = if tx < 0.5 {
+            if ty < 0.5 {
+                k
+            } else {
+                k + self.cols
+            }
+        } else if ty < 0.5 {
+            k + 1
+        } else {
+            k + self.cols + 1
+        };
+        ((top * (1.0 - ty) + bottom * ty) as f64, self.arc[nearest] as f64, self.side[nearest])
+    }
+}
+
+impl World {
+    /// Generates a street along `route`.
+    pub fn generate(route: &Route, seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed ^ 0x0077_6f72_6c64);
+        let road_half_width = 5.0 + 2.0 * rng.unit();
+        let sidewalk_width = 2.0 + 1.5 * rng.unit();
+        let field = RoadField::build(route);
+        let sun_az = rng.unit() * std::f64::consts::TAU;
+        let sun_el = 0.3 + 0.8 * rng.unit();
+        let sun = Vector3::new(sun_el.cos() * sun_az.cos(), sun_el.cos() * sun_az.sin(), sun_el.sin());
+        let mut world = World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, field };
+        world.place_objects(route, &mut rng);
+        world
+    }
+
+    fn footprint_clear(&self, b: &SceneBox, clearance: f64) -> bool {
+        let (c, s) = (b.yaw.cos(), b.yaw.sin());
+        for fx in [-1.0, -0.5, 0.0, 0.5, 1.0] {
+            for fy in [-1.0, -0.5, 0.0, 0.5, 1.0] {
+                let (lx, ly) = (fx * b.half.x, fy * b.half.y);
+                let (x, y) = (b.centre.x + c * lx - s * ly, b.centre.y + s * lx + c * ly);
+                if self.field.at(x, y).0 < clearance {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    fn overlaps(&self, b: &SceneBox) -> bool {
+        let r = b.half.x.hypot(b.half.y);
+        self.boxes.iter().any(|o| {
+            let ro = o.half.x.hypot(o.half.y);
+            (o.centre.x - b.centre.x).hypot(o.centre.y - b.centre.y) < 0.8 * (r + ro)
+        })
+    }
+
+    fn place_objects(&mut self, route: &Route, rng: &mut SplitMix64) {
+        let states = route.states();
+        let total = route.length();
+        let mut arc = 0.0;
+        let mut next_building = [0.0f64, 0.0];
+        let mut next_small = 0.0;
+        let mut last = states[0];
+        let edge = self.road_half_width + self.sidewalk_width;
+        for s in states {
+            arc += (s.x - last.x).hypot(s.y - last.y);
+            last = *s;
+            let (nx, ny) = (-s.yaw.sin(), s.yaw.cos());
+            for (k, side) in [(0usize, 1.0f64), (1, -1.0)] {
+                if arc < next_building[k] {
+                    continue;
+                }
+                let width = 8.0 + 14.0 * rng.unit();
+                next_building[k] = arc + width + 1.0 + 6.0 * rng.unit();
+                if rng.unit() < 0.15 {
+                    continue; // a gap between blocks
+                }
+                let depth = 8.0 + 10.0 * rng.unit();
+                let height = 5.0 + 25.0 * rng.unit().powi(2);
+                let lateral = edge + 0.5 + 4.0 * rng.unit() + depth / 2.0;
+                let b = SceneBox {
+                    centre: Point3::new(s.x + side * nx * lateral, s.y + side * ny * lateral, 0.0),
+                    half: Vector3::new(width / 2.0, depth / 2.0, height / 2.0),
+                    yaw: s.yaw,
+                    material: Material::Facade,
+                    tint: rng.unit() as f32,
+                };
+                if self.footprint_clear(&b, edge) && !self.overlaps(&b) {
+                    self.boxes.push(b);
+                }
+            }
+            if arc >= next_small && arc < total {
+                next_small = arc + 6.0 + 8.0 * rng.unit();
+                let side = if rng.unit() < 0.5 { 1.0 } else { -1.0 };
+                let kind = rng.unit();
+                let (half, lateral, material, z) = if kind < 0.45 {
+                    (Vector3::new(2.2, 0.9, 0.75), self.road_half_width - 1.1, Material::Car, 0.0)
+                } else if kind < 0.7 {
+                    (Vector3::new(0.12, 0.12, 2.5), self.road_half_width + 0.5, Material::Pole, 0.0)
+                } else {
+                    (Vector3::new(0.2, 0.2, 1.5), self.road_half_width + self.sidewalk_width - 0.6, Material::Pole, 0.0)
+                };
+                let b = SceneBox {
+                    centre: Point3::new(s.x + side * nx * lateral, s.y + side * ny * lateral, z),
+                    half,
+                    yaw: s.yaw,
+                    material,
+                    tint: rng.unit() as f32,
+                };
+                let clearance =
+                    if material == Material::Car { self.road_half_width - 2.1 } else { self.road_half_width };
+                if self.footprint_clear(&b, clearance) && !self.overlaps(&b) {
+                    self.boxes.push(b);
+                    if kind >= 0.7 {
+                        // A tree: crown above the trunk.
+                        let crown = SceneBox {
+                            centre: Point3::new(b.centre.x, b.centre.y, 2.6),
+                            half: Vector3::new(1.4, 1.4, 1.2),
+                            yaw: s.yaw + rng.unit(),
+                            material: Material::Foliage,
+                            tint: rng.unit() as f32,
+                        };
+                        self.boxes.push(crown);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Brightness (0–255 before exposure) of the ground at a world point.
+    pub fn ground_albedo(&self, x: f64, y: f64) -> f32 {
+        let seed = self.seed;
+        let (d, arc, _) = self.field.at(x, y);
+        let fine = fbm2(x, y, 0.6, 5, seed ^ 1);
+        if d < self.road_half_width {
+            // Asphalt (fine grain over larger patches), dashed lane lines, edge lines.
+            let grain = fbm2(x, y, 0.2, 4, seed ^ 5);
+            let patches = fbm2(x, y, 2.5, 3, seed ^ 6);
+            let mut v = 45.0 + 70.0 * grain + 45.0 * patches;
+            if (d - self.road_half_width / 2.0).abs() < 0.08 && (arc % 9.0) < 4.5 {
+                v = 215.0 + 20.0 * fine;
+            }
+            if (d - (self.road_half_width - 0.35)).abs() < 0.08 {
+                v = 205.0 + 20.0 * fine;
+            }
+            v
+        } else if d < self.road_half_width + 0.25 {
+            170.0 + 40.0 * fine // kerb
+        } else if d < self.road_half_width + self.sidewalk_width {
+            // Paving slabs with joints.
+            let (u, w) = (x.rem_euclid(0.6), y.rem_euclid(0.6));
+            let joint = u < 0.03 || w < 0.03;
+            let slab = hash3((x / 0.6).floor() as i64, (y / 0.6).floor() as i64, 3, seed) * 30.0;
+            if joint {
+                90.0 + 20.0 * fine
+            } else {
+                130.0 + slab + 40.0 * fine
+            }
+        } else {
+            55.0 + 90.0 * fbm2(x, y, 3.0, 6, seed ^ 2) // verge
+        }
+    }
+
+    /// Brightness of a box surface at local face coordinates `(u, v)` (metres) on face `face`.
+    pub fn box_albedo(&self, b: &SceneBox, face: usize, u: f64, v: f64) -> f32 {
+        let seed = self.seed ^ ((b.tint * 1e6) as u64);
+        let fine = fbm2(u, v + face as f64 * 100.0, 0.8, 5, seed);
+        match b.material {
+            Material::Facade => {
+                let base = 90.0 + 110.0 * b.tint;
+                if face >= 4 {
+                    return base * 0.7 + 40.0 * fine; // roof / underside
+                }
+                let (cu, cv) = (u.rem_euclid(3.0), v.rem_euclid(3.2));
+                let window = cu > 0.8 && cu < 2.2 && cv > 1.0 && cv < 2.6 && v > 1.0;
+                if window {
+                    35.0 + 50.0 * hash3((u / 3.0).floor() as i64, (v / 3.2).floor() as i64, face as i64, seed)
+                        + 20.0 * fine
+                } else {
+                    base + 45.0 * fine - 20.0
+                }
+            }
+            Material::Car => {
+                let body = 60.0 + 170.0 * b.tint;
+                if v > 0.9 && face < 4 {
+                    40.0 + 30.0 * fine // windows
+                } else {
+                    body + 25.0 * fine
+                }
+            }
+            Material::Pole => 110.0 + 60.0 * fine,
+            Material::Foliage => 30.0 + 110.0 * fbm2(u * 3.0, v * 3.0, 0.5, 4, seed),
+            Material::Ground => self.ground_albedo(u, v),
+        }
+    }
+}

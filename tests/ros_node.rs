@@ -182,3 +182,29 @@ fn namespace_node_name_and_remaps_with_a_real_ros2_peer() {
     let report = run_with_peer(&python, 42, &node_args, &peer_args);
     check_odometry(&report, 20, "world", "car");
 }
+
+#[test]
+fn compressed_images_and_sim_time_with_a_real_ros2_peer() {
+    let Some(python) = ros_python() else { return };
+    let node_args = ["--ros-args", "-p", "use_sim_time:=true", "-p", "diagnostics_period_s:=0.2"];
+    let report = run_with_peer(&python, 44, &node_args, &["--frames", "20", "--compressed", "--clock", "--start-sec", "1000"]);
+    check_odometry(&report, 20, "odom", "base_link");
+    // Diagnostics are stamped with the simulated clock (the peer's /clock, 1000 s + ...), not
+    // with wall time; before the first /clock they carry 0.
+    let stamps: Vec<i64> = report["diag_stamps_ns"].as_array().unwrap().iter().map(|v| v.as_i64().unwrap()).collect();
+    let sim: Vec<&i64> = stamps.iter().filter(|s| **s >= 1_000_000_000_000).collect();
+    assert!(!sim.is_empty(), "no diagnostics on sim time: {stamps:?}");
+    assert!(stamps.iter().all(|s| *s < 2_000_000_000_000), "a diagnostics stamp on wall time: {stamps:?}");
+}
+
+#[test]
+fn malformed_images_are_dropped_with_a_reason_and_odometry_continues() {
+    let Some(python) = ros_python() else { return };
+    let report = run_with_peer(&python, 45, &["--ros-args", "-p", "diagnostics_period_s:=0.2"], &["--frames", "24", "--malformed"]);
+    check_odometry(&report, 24, "odom", "base_link");
+    let sent = report["malformed_sent"].as_u64().unwrap();
+    assert!(sent >= 8);
+    let last = report["diagnostics"].as_array().unwrap().last().cloned().expect("diagnostics");
+    let undecodable: u64 = last["values"]["frames_undecodable"].as_str().unwrap().parse().unwrap();
+    assert!(undecodable * 10 >= sent * 9, "{undecodable} of {sent} malformed images counted");
+}

@@ -7,19 +7,31 @@ sets a parameter through the standard parameter services, and prints one JSON re
 """
 import argparse
 import json
+import struct
 import sys
 import time
+import zlib
 
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, QoSDurabilityPolicy, QoSReliabilityPolicy, QoSHistoryPolicy, qos_profile_sensor_data
 
-from sensor_msgs.msg import Image, CameraInfo
+from sensor_msgs.msg import Image, CameraInfo, CompressedImage
+from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry, Path
 from std_srvs.srv import Trigger
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rcl_interfaces.msg import Parameter, ParameterValue, ParameterType
 from diagnostic_msgs.msg import DiagnosticArray
+
+
+def png_gray(width, height, pixels):
+    """A minimal 8-bit greyscale PNG (no extra Python packages needed)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    raw = b"".join(b"\x00" + bytes(pixels[y * width:(y + 1) * width]) for y in range(height))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
 
 
 def stamp_ns(stamp):
@@ -40,6 +52,10 @@ def main():
     ap.add_argument("--start-sec", type=int, default=1000)
     ap.add_argument("--services", action="store_true", help="exercise reset and parameter services")
     ap.add_argument("--timeout", type=float, default=30.0)
+    ap.add_argument("--compressed", action="store_true", help="send PNG CompressedImage instead of raw")
+    ap.add_argument("--clock", action="store_true", help="publish rosgraph_msgs/Clock at each frame's stamp")
+    ap.add_argument("--malformed", action="store_true",
+                    help="interleave malformed images (bad encoding, short data, zero size, small step)")
     args = ap.parse_args()
     odom_topic = args.odom_topic or args.node + "/odom"
     path_topic = args.path_topic or args.node + "/path"
@@ -49,7 +65,11 @@ def main():
     report = {"sent_stamps": [], "odom": [], "path_len": [], "path_last_stamp": [], "path_frame": None,
               "diagnostics": [], "errors": []}
 
-    img_pub = node.create_publisher(Image, args.image_topic, qos_profile_sensor_data)
+    if args.compressed:
+        img_pub = node.create_publisher(CompressedImage, args.image_topic + "/compressed", qos_profile_sensor_data)
+    else:
+        img_pub = node.create_publisher(Image, args.image_topic, qos_profile_sensor_data)
+    clock_pub = node.create_publisher(Clock, "/clock", 10)
     info_pub = node.create_publisher(CameraInfo, args.info_topic, 10)
 
     def on_odom(msg):
@@ -69,6 +89,7 @@ def main():
         report["path_last_stamp"].append(stamp_ns(msg.poses[-1].header.stamp) if msg.poses else None)
 
     def on_diag(msg):
+        report.setdefault("diag_stamps_ns", []).append(stamp_ns(msg.header.stamp))
         for s in msg.status:
             report["diagnostics"].append({"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level),
                                           "name": s.name, "message": s.message,
@@ -104,14 +125,39 @@ def main():
         info.distortion_model = "plumb_bob"
         info.d = [0.0] * 5
         info_pub.publish(info)
-        img = Image()
-        img.header = info.header
-        img.width, img.height, img.encoding, img.step = w, h, "rgb8", w * 3
-        # A frame counter in the first pixel so a test double can see frames differ.
-        data = bytearray((x * 7 + i) % 256 for x in range(w * h * 3))
-        img.data = bytes(data)
+        if args.clock:
+            clock_pub.publish(Clock(clock=info.header.stamp))
+        if args.compressed:
+            img = CompressedImage()
+            img.header = info.header
+            img.format = "png"
+            img.data = png_gray(w, h, [(x * 7 + i) % 256 for x in range(w * h)])
+        else:
+            img = Image()
+            img.header = info.header
+            img.width, img.height, img.encoding, img.step = w, h, "rgb8", w * 3
+            # Frames differ (a counter in the pattern).
+            img.data = bytes(bytearray((x * 7 + i) % 256 for x in range(w * h * 3)))
         img_pub.publish(img)
         report["sent_stamps"].append(stamp_total)
+        if args.malformed and not args.compressed and i % 3 == 1:
+            kind = (i // 3) % 4
+            bad = Image()
+            bad.header = info.header
+            if kind == 0:
+                bad.width, bad.height, bad.encoding, bad.step = w, h, "bayer_rggb8", w
+                bad.data = bytes(w * h)
+            elif kind == 1:
+                bad.width, bad.height, bad.encoding, bad.step = w, h, "mono8", w
+                bad.data = bytes(w * h // 2)
+            elif kind == 2:
+                bad.width, bad.height, bad.encoding, bad.step = 0, 0, "mono8", 0
+            else:
+                bad.width, bad.height, bad.encoding, bad.step = w, h, "rgb8", w
+                bad.data = bytes(w * h * 3)
+            img_pub.publish(bad)
+            report.setdefault("malformed_sent", 0)
+            report["malformed_sent"] += 1
         t_next = time.time() + period
         while time.time() < t_next:
             rclpy.spin_once(node, timeout_sec=max(0.0, t_next - time.time()))

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Accuracy of the shipped estimator, as markdown table rows for BENCHMARKS.md:
+#  - the real KITTI 06 clip (../shared/data/kitti/06_f0000-0050) at strides 1/2/3, no intrinsics
+#    given (default 80 deg FoV) and with its calibration;
+#  - held-out synthetic drives (seeds the tests do not use) at several frame rates and FoVs.
+# Usage: benches/accuracy.sh [OPENVO_BINARY]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=${1:-target/release/openvo}
+[ -x "$BIN" ] || cargo build --release
+KITTI=../shared/data/kitti/06_f0000-0050
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+
+metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"; }
+
+echo "| input | rate | intrinsics | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
+if [ -d "$KITTI" ]; then
+  for stride in 1 2 3; do
+    for calib in "" "--calib $KITTI/calib_P0P1_rows.txt"; do
+      out=$("$BIN" run "$KITTI" --stride "$stride" $calib --gt "$KITTI/poses.txt" 2>"$TMP/err")
+      fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
+      rate=$(python3 -c "print(f'{10/$stride:.1f} Hz')")
+      label=$([ -n "$calib" ] && echo "calibration" || echo "none (80 deg default)")
+      m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
+      echo "| KITTI 06 clip (real) | $rate | $label | $m | $fps |"
+    done
+  done
+fi
+for seed in 101 102; do
+  for fps in 5 10 20; do
+    for hfov in 60 90; do
+      frames=$(python3 -c "print(int(30*$fps))")
+      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$frames" --hfov "$hfov" 2>/dev/null
+      out=$("$BIN" run "$TMP/s" --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>"$TMP/err")
+      fpsr=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
+      m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
+      echo "| synthetic seed $seed, ${hfov} deg | $fps Hz | hfov given | $m | $fpsr |"
+      rm -rf "$TMP/s"
+    done
+  done
+done

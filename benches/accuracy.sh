@@ -12,7 +12,7 @@ KITTI=../shared/data/kitti/06_f0000-0050
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 
-metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"; }
+metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"; }
 
 echo "| input | rate | intrinsics | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
 echo "|---|---|---|---|---|---|---|---|---|---|"

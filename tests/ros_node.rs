@@ -187,7 +187,8 @@ fn namespace_node_name_and_remaps_with_a_real_ros2_peer() {
 fn compressed_images_and_sim_time_with_a_real_ros2_peer() {
     let Some(python) = ros_python() else { return };
     let node_args = ["--ros-args", "-p", "use_sim_time:=true", "-p", "diagnostics_period_s:=0.2"];
-    let report = run_with_peer(&python, 44, &node_args, &["--frames", "20", "--compressed", "--clock", "--start-sec", "1000"]);
+    let report =
+        run_with_peer(&python, 44, &node_args, &["--frames", "20", "--compressed", "--clock", "--start-sec", "1000"]);
     check_odometry(&report, 20, "odom", "base_link");
     // Diagnostics are stamped with the simulated clock (the peer's /clock, 1000 s + ...), not
     // with wall time; before the first /clock they carry 0.
@@ -200,7 +201,12 @@ fn compressed_images_and_sim_time_with_a_real_ros2_peer() {
 #[test]
 fn malformed_images_are_dropped_with_a_reason_and_odometry_continues() {
     let Some(python) = ros_python() else { return };
-    let report = run_with_peer(&python, 45, &["--ros-args", "-p", "diagnostics_period_s:=0.2"], &["--frames", "24", "--malformed"]);
+    let report = run_with_peer(
+        &python,
+        45,
+        &["--ros-args", "-p", "diagnostics_period_s:=0.2"],
+        &["--frames", "24", "--malformed"],
+    );
     check_odometry(&report, 24, "odom", "base_link");
     let sent = report["malformed_sent"].as_u64().unwrap();
     assert!(sent >= 8);

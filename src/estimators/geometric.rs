@@ -23,6 +23,11 @@ use crate::priors::pyramid::ImageF32;
 /// scale, so configure it when known.)
 pub const DEFAULT_HFOV_DEG: f64 = 80.0;
 
+/// Largest change of speed accepted between steps, m/s² (about 1 g).
+const MAX_ACCELERATION: f64 = 10.0;
+/// Largest speed accepted for a first step, m/s (250 km/h).
+const MAX_SPEED: f64 = 70.0;
+
 /// Settings of the geometric estimator.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GeometricConfig {
@@ -336,7 +341,26 @@ impl MotionEstimator for GeometricEstimator {
         if !scale.is_finite() {
             return Err(EstimateError::TrackingFailed("non-finite scale".into()));
         }
-        self.last_speed = Some(scale / dt_s.max(1e-6));
+        // A car cannot change speed faster than ~1 g: a step whose speed jumps beyond that from the
+        // previous one is a wrong scale (a false road alignment), replaced by constant speed.
+        let dt = dt_s.max(1e-6);
+        let (scale, scale_confidence, scale_sigma) = match self.last_speed {
+            Some(previous) => {
+                let speed = scale / dt;
+                let (lo, hi) =
+                    ((previous - MAX_ACCELERATION * dt - 1.0).max(0.0), previous + MAX_ACCELERATION * dt + 1.0);
+                if speed < lo || speed > hi {
+                    (previous * dt, 0.1, 0.3)
+                } else {
+                    (scale, scale_confidence, scale_sigma)
+                }
+            }
+            None if scale / dt > MAX_SPEED => {
+                return Err(EstimateError::TrackingFailed(format!("implausible speed {:.0} m/s", scale / dt)))
+            }
+            None => (scale, scale_confidence, scale_sigma),
+        };
+        self.last_speed = Some(scale / dt);
 
         let r: Matrix3<f64> = pose.rotation;
         let t = pose.translation * scale;

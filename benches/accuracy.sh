@@ -29,7 +29,7 @@ if [ -d "$KITTI" ]; then
   done
 fi
 for seed in 101 102; do
-  for fps in 5 10 20; do
+  for fps in 2.5 5 10 20; do
     for hfov in 60 90; do
       frames=$(python3 -c "print(int(30*$fps))")
       "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$frames" --hfov "$hfov" 2>/dev/null

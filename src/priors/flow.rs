@@ -208,21 +208,25 @@ fn search_patch(
     let (inv11, inv12, inv22) = ((h22 + reg) / det, -h12 / det, (h11 + reg) / det);
     let (mut u, mut v) = init;
     let max_move = 2.0 * n as f32;
+    // The warped patch is sampled once per iteration into this buffer.
+    let mut warped = vec![0.0f32; n * n];
     for _ in 0..p.iterations {
         let mut w_mean = 0.0f32;
-        for y in y0..y0 + n {
-            for x in x0..x0 + n {
-                w_mean += i1.sample(x as f32 + u, y as f32 + v);
+        for (j, y) in (y0..y0 + n).enumerate() {
+            for (i, x) in (x0..x0 + n).enumerate() {
+                let value = i1.sample(x as f32 + u, y as f32 + v);
+                warped[j * n + i] = value;
+                w_mean += value;
             }
         }
         w_mean /= count;
         let (mut b1, mut b2) = (0.0f32, 0.0f32);
-        for y in y0..y0 + n {
-            for x in x0..x0 + n {
-                let i = y * i0.width + x;
-                let e = (i1.sample(x as f32 + u, y as f32 + v) - w_mean) - (i0.data[i] - t_mean);
-                b1 += (gx.data[i] - mgx) * e;
-                b2 += (gy.data[i] - mgy) * e;
+        for (j, y) in (y0..y0 + n).enumerate() {
+            for (i, x) in (x0..x0 + n).enumerate() {
+                let k = y * i0.width + x;
+                let e = (warped[j * n + i] - w_mean) - (i0.data[k] - t_mean);
+                b1 += (gx.data[k] - mgx) * e;
+                b2 += (gy.data[k] - mgy) * e;
             }
         }
         let (du, dv) = (inv11 * b1 + inv12 * b2, inv12 * b1 + inv22 * b2);

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Regenerates BENCHMARKS.md: runs every benchmark on this machine and writes the file.
+# Needs the test peers (tests/run_all.sh makes .venv/ros and .venv/tools) and installs
+# opencv-python-headless into .venv/tools for the flow comparison. Takes about 20 minutes on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --all-targets
+BIN=target/release/openvo
+[ -x .venv/tools/bin/python ] || { echo "run tests/run_all.sh first (it makes .venv/)" >&2; exit 1; }
+.venv/tools/bin/pip install -q numpy opencv-python-headless
+OUT=$(mktemp)
+{
+  echo "# Benchmarks"
+  echo
+  echo "Regenerate with \`benches/run_all.sh\`. Machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(free -g | awk '/Mem:/ {print $2}') GiB, no GPU; $(date -u +%Y-%m-%d)."
+  echo
+  echo "## Accuracy (\`benches/accuracy.sh\`)"
+  echo
+  echo "The shipped geometric estimator; KITTI/XVO protocol (first-frame alignment only, metric)."
+  echo "The KITTI clip is shorter than 100 m, so t_err/r_err are undefined there. Synthetic drives use"
+  echo "seeds no test uses, 30 s each, 640x384, camera at 1.65 m; frames/s includes PNG decoding."
+  echo
+  benches/accuracy.sh "$BIN"
+  echo
+  echo "## Per-stage latency (\`cargo bench --bench stages\`)"
+  echo
+  cargo bench --bench stages 2>/dev/null | grep -E '^\||^throughput|^per-stage'
+  echo
+  echo "## Message path over DDS (\`cargo bench --bench message_path\`)"
+  echo
+  echo "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw"
+  echo "640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator."
+  echo
+  OPENVO_ROS_PYTHON=$PWD/.venv/ros/bin/python unshare -n bash -c 'ip link set lo up && cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'
+  echo
+  echo "## Optical flow against OpenCV DIS (\`benches/flow_vs_opencv.py\`)"
+  echo
+  echo "End-point error against the exact flow of synthetic frame pairs (640x384, 10 Hz), time per pair;"
+  echo "OpenCV with 2 threads, openvo with 2 threads (time measured inside \`openvo flow\`)."
+  echo
+  .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
+} > "$OUT"
+mv "$OUT" BENCHMARKS.md
+echo "BENCHMARKS.md written"

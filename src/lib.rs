@@ -4,6 +4,7 @@
 //! adapters: the ROS 2 node ([`node`]), message conversions ([`convert`]), configuration
 //! ([`params`]) and the evaluator ([`eval`]).
 
+pub mod bag;
 pub mod convert;
 pub mod core;
 pub mod estimators;

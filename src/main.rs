@@ -36,6 +36,52 @@ enum Command {
     Synth(SynthArgs),
     /// Render a synthetic drive, run the pipeline on it and evaluate against its ground truth.
     Demo(DemoArgs),
+    /// rosbag2 MCAP bags: play onto DDS, record from DDS, list contents.
+    Bag {
+        #[command(subcommand)]
+        action: BagCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BagCommand {
+    /// Publish a bag's messages on DDS with their original timing.
+    Play {
+        /// The bag (.mcap file or rosbag2 directory).
+        bag: PathBuf,
+        /// Speed factor.
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Repeat until stopped.
+        #[arg(long = "loop")]
+        looped: bool,
+        /// Publish rosgraph_msgs/Clock on /clock with the bag time.
+        #[arg(long)]
+        clock: bool,
+        /// Only these topics.
+        #[arg(long, num_args = 1..)]
+        topics: Vec<String>,
+        /// Seconds to wait for subscribers before the first message.
+        #[arg(long, default_value_t = 1.0)]
+        settle: f64,
+    },
+    /// Record topics from DDS into an MCAP bag until SIGINT/SIGTERM (or --duration).
+    Record {
+        /// Output bag.
+        #[arg(short = 'o', long)]
+        output: PathBuf,
+        /// Topics, as TOPIC or TOPIC:pkg/msg/Type (the type is discovered when omitted).
+        #[arg(required = true)]
+        topics: Vec<String>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+    },
+    /// List a bag's topics, types and message counts.
+    Info {
+        /// The bag.
+        bag: PathBuf,
+    },
 }
 
 #[derive(clap::Args, Clone)]
@@ -114,7 +160,10 @@ impl SynthCommon {
 struct SynthArgs {
     /// Output folder (KITTI layout).
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+    /// Also (or only) write a rosbag2 MCAP bag: images, CameraInfo, depth, ground-truth odometry.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
     /// Also write ground-truth optical flow (flow/NNNNNN.flo).
     #[arg(long)]
     flow: bool,
@@ -133,8 +182,16 @@ struct DemoArgs {
 
 #[derive(clap::Args)]
 struct RunArgs {
-    /// Folder with image_0/ (or image_2/, or images directly) and times.txt.
+    /// A rosbag2 MCAP bag (file or directory), or a folder with image_0/ (or image_2/, or
+    /// images directly) and times.txt.
     input: PathBuf,
+    /// Bags: the image topic (default: the first Image or CompressedImage topic).
+    #[arg(long)]
+    image_topic: Option<String>,
+    /// Write the odometry (nav_msgs/Odometry on /openvo/odom, the final nav_msgs/Path on
+    /// /openvo/path) to a rosbag2 MCAP file.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
     /// Frame rate, when there is no times.txt (or to override it).
     #[arg(long)]
     fps: Option<f64>,
@@ -238,6 +295,7 @@ fn main() -> Result<()> {
         Command::Run(args) => run_offline(args),
         Command::Synth(args) => run_synth(args),
         Command::Demo(args) => run_demo(args),
+        Command::Bag { action } => run_bag_command(action),
     }
 }
 
@@ -336,7 +394,7 @@ fn run_flow(args: FlowArgs) -> Result<()> {
 }
 
 fn run_offline(args: RunArgs) -> Result<()> {
-    use openvo::runner::{run_folder, CameraPriors, RunOptions};
+    use openvo::runner::{run_input, CameraPriors, RunOptions};
     let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height);
     mount.pitch = args.camera_pitch_deg.to_radians();
     let options = RunOptions {
@@ -344,9 +402,13 @@ fn run_offline(args: RunArgs) -> Result<()> {
         camera: CameraPriors { hfov_deg: args.hfov, fx: args.fx, calib: args.calib.clone() },
         stride: args.stride,
         fps: args.fps,
+        image_topic: args.image_topic.clone(),
         progress: true,
     };
-    let result = run_folder(&args.input, &options)?;
+    let result = run_input(&args.input, &options)?;
+    if let Some(path) = &args.mcap {
+        write_odometry_bag(path, &result.outputs)?;
+    }
     let stamps: Vec<f64> = result.outputs.iter().map(|o| o.stamp_ns as f64 * 1e-9).collect();
     if let Some(path) = &args.tum {
         std::fs::write(path, eval::trajectory::to_tum(&result.camera_poses, &stamps))
@@ -368,10 +430,13 @@ fn run_offline(args: RunArgs) -> Result<()> {
     for why in result.unreadable.iter().chain(&result.degraded).take(20) {
         eprintln!("  {why}");
     }
+    if let Some(damage) = &result.damage {
+        eprintln!("input ended early: {damage}");
+    }
     if let Some(gt_path) = &args.gt {
         let gt = eval::read_trajectory(&gt_path.to_string_lossy(), None)?;
         let est = eval::Trajectory { poses: result.camera_poses.clone(), stamps: Some(stamps) };
-        if !result.unreadable.is_empty() || result.dropped > 0 {
+        if !result.unreadable.is_empty() || result.dropped > 0 || result.damage.is_some() {
             bail!("frames were lost, so the estimate no longer matches the ground truth frame for frame");
         }
         let report = eval::evaluate(&gt, &est, EvalOptions { stride: args.stride })?;
@@ -390,15 +455,45 @@ fn run_offline(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+fn write_odometry_bag(path: &std::path::Path, outputs: &[openvo::core::pipeline::PoseOutput]) -> Result<()> {
+    use openvo::convert::outputs::{odometry_msg, pose_stamped_msg, OutputFrames};
+    let frames = OutputFrames { odom: "odom".into(), base: "base_link".into() };
+    let mut bag = openvo::bag::BagWriter::create(&path.to_string_lossy())?;
+    for out in outputs {
+        bag.write("/openvo/odom", out.stamp_ns.max(0) as u64, &odometry_msg(out, &frames))?;
+    }
+    if let Some(last) = outputs.last() {
+        let path_msg = openvo::msgs::nav_msgs::Path {
+            header: openvo::msgs::Header {
+                stamp: openvo::msgs::Time::from_nanos(last.stamp_ns),
+                frame_id: frames.odom.clone(),
+            },
+            poses: outputs.iter().map(|o| pose_stamped_msg(o, &frames)).collect(),
+        };
+        bag.write("/openvo/path", last.stamp_ns.max(0) as u64, &path_msg)?;
+    }
+    bag.finish()?;
+    eprintln!("odometry written to {}", path.display());
+    Ok(())
+}
+
 fn run_synth(args: SynthArgs) -> Result<()> {
     let seq = openvo::synth::Sequence::new(args.common.config()?)?;
     let start = std::time::Instant::now();
-    seq.write_kitti(&args.out, args.flow, true)?;
+    if let Some(bag) = &args.mcap {
+        seq.write_mcap(bag, true)?;
+        eprintln!("bag written to {}", bag.display());
+    }
+    if args.mcap.is_some() && args.out.is_none() {
+        return Ok(());
+    }
+    let Some(out) = &args.out else { bail!("give --out DIR (KITTI folder) and/or --mcap FILE") };
+    seq.write_kitti(out, args.flow, true)?;
     eprintln!(
         "{} frames ({:.0} m) written to {} in {:.1} s",
         seq.len(),
         path_length(&seq.relative_poses()),
-        args.out.display(),
+        out.display(),
         start.elapsed().as_secs_f64()
     );
     Ok(())
@@ -422,6 +517,8 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     seq.write_kitti(&out, false, true)?;
     let run = RunArgs {
         input: out.clone(),
+        image_topic: None,
+        mcap: None,
         fps: None,
         stride: 1,
         camera_height: args.common.camera_height,
@@ -436,4 +533,95 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     };
     eprintln!("running the pipeline (no intrinsics given; camera height {} m) ...", args.common.camera_height);
     run_offline(run)
+}
+
+fn domain_id() -> Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(s) if !s.trim().is_empty() => s.trim().parse::<u16>().with_context(|| format!("ROS_DOMAIN_ID '{s}'")),
+        _ => Ok(0),
+    }
+}
+
+fn run_bag_command(action: BagCommand) -> Result<()> {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "openvo=info,ros2_client=warn,rustdds=error,warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+    match action {
+        BagCommand::Info { bag } => {
+            let r = openvo::bag::BagReader::open(&bag)?;
+            for (topic, ty) in r.topics() {
+                let n = r.messages.iter().filter(|m| m.topic == topic).count();
+                println!("{topic:<40} {ty:<40} {n}");
+            }
+            if let Some(d) = r.damage {
+                println!("damaged: {d}");
+            }
+            Ok(())
+        }
+        BagCommand::Play { bag, rate, looped, clock, topics, settle } => {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc_flag(flag)?;
+            let options = openvo::bag::dds::PlayOptions {
+                rate,
+                looped,
+                clock,
+                topics,
+                settle: std::time::Duration::from_secs_f64(settle.max(0.0)),
+                domain_id: domain_id()?,
+            };
+            let n = openvo::bag::dds::play(&bag, &options, &|| stop.load(std::sync::atomic::Ordering::Relaxed))?;
+            eprintln!("{n} messages played");
+            Ok(())
+        }
+        BagCommand::Record { output, topics, duration } => {
+            let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+            runtime.block_on(async {
+                let specs = openvo::bag::dds::resolve_types(&topics, domain_id()?).await?;
+                let stop = async move {
+                    match duration {
+                        Some(d) => {
+                            tokio::select! {
+                                _ = tokio::time::sleep(std::time::Duration::from_secs_f64(d)) => {}
+                                _ = termination() => {}
+                            }
+                        }
+                        None => termination().await,
+                    }
+                };
+                let n = openvo::bag::dds::record(&output, &specs, domain_id()?, stop).await?;
+                eprintln!("{n} messages recorded to {}", output.display());
+                Ok(())
+            })
+        }
+    }
+}
+
+async fn termination() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// Sets `flag` on SIGINT/SIGTERM (for the blocking player).
+fn ctrlc_flag(flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    std::thread::spawn(move || {
+        runtime.block_on(termination());
+        flag.store(true, std::sync::atomic::Ordering::Relaxed);
+    });
+    Ok(())
 }

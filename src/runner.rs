@@ -1,17 +1,22 @@
-//! The offline runner: the core pipeline over every frame of an image folder, as the node would
-//! run it live (same pipeline, same estimator).
+//! The offline runner: the core pipeline over every frame of an image folder or a rosbag2 MCAP
+//! bag, as the node would run it live (same pipeline, same estimator, same conversions).
 
 use std::path::Path;
 use std::time::Instant;
 
+use crate::bag::{BagError, BagReader};
+use crate::convert::camera_info::pinhole_from_camera_info;
+use crate::convert::image::{decode_compressed, decode_image};
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
-use crate::core::frame::Frame;
+use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
 use crate::estimators::geometric::{GeometricConfig, GeometricEstimator};
 use crate::io::calib::read_projection;
 use crate::io::image_folder::{FolderError, ImageFolder};
+use crate::msgs::cdr::from_payload;
+use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 
 /// Camera and mount priors, named as the node's parameters.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -33,8 +38,10 @@ pub struct RunOptions {
     pub camera: CameraPriors,
     /// Use every `stride`-th frame (a lower frame rate).
     pub stride: usize,
-    /// Fixed frame rate instead of `times.txt`.
+    /// Fixed frame rate instead of the stamps (folders: instead of `times.txt`).
     pub fps: Option<f64>,
+    /// Bags: the image topic (default: the first Image or CompressedImage topic).
+    pub image_topic: Option<String>,
     /// Show a progress bar.
     pub progress: bool,
 }
@@ -52,6 +59,8 @@ pub struct RunResult {
     pub degraded: Vec<String>,
     /// Frames dropped by the clock.
     pub dropped: usize,
+    /// Where and why the input ended early (a damaged bag), if it did.
+    pub damage: Option<String>,
     /// Wall time of the run, seconds.
     pub seconds: f64,
 }
@@ -62,6 +71,9 @@ pub enum RunError {
     /// The input folder is unusable.
     #[error(transparent)]
     Folder(#[from] FolderError),
+    /// The bag is unusable.
+    #[error(transparent)]
+    Bag(#[from] BagError),
     /// The calibration is unusable.
     #[error(transparent)]
     Calib(#[from] crate::io::calib::CalibError),
@@ -90,75 +102,203 @@ fn camera_for(priors: &CameraPriors, width: u32, height: u32) -> Result<Option<P
     Ok(None)
 }
 
+/// The pipeline and the bookkeeping of one run, fed one frame at a time.
+struct Session {
+    pipeline: Pipeline<GeometricEstimator>,
+    base_from_camera: Pose3,
+    priors: CameraPriors,
+    camera_cache: Option<((u32, u32), Option<PinholeCamera>)>,
+    result: RunResult,
+    bar: indicatif::ProgressBar,
+    start: Instant,
+}
+
+impl Session {
+    fn new(options: &RunOptions, frames: usize) -> Self {
+        let base_from_camera = options.mount.base_from_camera();
+        let estimator = GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera));
+        // Offline every kept frame is a real step: no gap limit below ten strides.
+        let stride = options.stride.max(1) as f64;
+        let policy = ClockPolicy { max_gap_s: 10.0 * stride, backward_reset_s: 1.0 };
+        let bar = if options.progress {
+            indicatif::ProgressBar::new(frames as u64)
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Session {
+            pipeline: Pipeline::new(estimator, base_from_camera, policy),
+            base_from_camera,
+            priors: options.camera.clone(),
+            camera_cache: None,
+            result: RunResult {
+                outputs: Vec::new(),
+                camera_poses: Vec::new(),
+                unreadable: Vec::new(),
+                degraded: Vec::new(),
+                dropped: 0,
+                damage: None,
+                seconds: 0.0,
+            },
+            bar,
+            start: Instant::now(),
+        }
+    }
+
+    fn unreadable(&mut self, why: String) {
+        self.bar.inc(1);
+        self.bar.println(format!("skipped: {why}"));
+        self.result.unreadable.push(why);
+    }
+
+    /// Processes one decoded image; `camera` overrides the priors (a bag's CameraInfo).
+    fn frame(
+        &mut self,
+        label: &str,
+        stamp_ns: i64,
+        image: GrayImage,
+        camera: Option<PinholeCamera>,
+    ) -> Result<(), RunError> {
+        self.bar.inc(1);
+        let size = (image.width, image.height);
+        let camera = match camera {
+            Some(c) => Some(c),
+            None => match &self.camera_cache {
+                Some((s, c)) if *s == size => *c,
+                _ => {
+                    let c = camera_for(&self.priors, size.0, size.1)?;
+                    self.camera_cache = Some((size, c));
+                    c
+                }
+            },
+        };
+        match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
+            Ok(out) => {
+                if let Tracking::Degraded(why) = &out.tracking {
+                    self.result.degraded.push(format!("{label}: {why}"));
+                }
+                self.result
+                    .camera_poses
+                    .push(self.base_from_camera.inverse() * out.odom_from_base * self.base_from_camera);
+                self.result.outputs.push(out);
+            }
+            Err(reason) => {
+                self.bar.println(format!("{label} dropped: {reason}"));
+                self.result.dropped += 1;
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(mut self, input: &Path) -> Result<RunResult, RunError> {
+        self.bar.finish_and_clear();
+        self.result.seconds = self.start.elapsed().as_secs_f64();
+        if self.result.outputs.is_empty() {
+            return Err(RunError::NothingUsable(input.display().to_string()));
+        }
+        Ok(self.result)
+    }
+}
+
 /// Runs the pipeline over a KITTI-layout folder.
 pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
     let folder = ImageFolder::open(dir, options.fps)?;
-    let stride = options.stride.max(1);
-    let base_from_camera = options.mount.base_from_camera();
-    let estimator = GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera));
-    // Offline, every frame of the (possibly strided) sequence is a real step: no gap limit
-    // below the stride's own spacing.
-    let policy = ClockPolicy { max_gap_s: 10.0 * stride as f64, backward_reset_s: 1.0 };
-    let mut pipeline = Pipeline::new(estimator, base_from_camera, policy);
-    let indices: Vec<usize> = (0..folder.files.len()).step_by(stride).collect();
-    let bar = if options.progress {
-        indicatif::ProgressBar::new(indices.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let start = Instant::now();
-    let mut result = RunResult {
-        outputs: Vec::new(),
-        camera_poses: Vec::new(),
-        unreadable: Vec::new(),
-        degraded: Vec::new(),
-        dropped: 0,
-        seconds: 0.0,
-    };
-    let camera_from_base = base_from_camera.inverse();
-    let mut camera_cache: Option<((u32, u32), Option<PinholeCamera>)> = None;
+    let indices: Vec<usize> = (0..folder.files.len()).step_by(options.stride.max(1)).collect();
+    let mut session = Session::new(options, indices.len());
     for &i in &indices {
-        bar.inc(1);
-        let image = match folder.load(i) {
-            Ok(image) => image,
-            Err(e) => {
-                bar.println(format!("skipped: {e}"));
-                result.unreadable.push(e.to_string());
-                continue;
-            }
-        };
-        let size = (image.width, image.height);
-        let camera = match &camera_cache {
-            Some((s, c)) if *s == size => *c,
-            _ => {
-                let c = camera_for(&options.camera, size.0, size.1)?;
-                camera_cache = Some((size, c));
-                c
-            }
-        };
-        let frame = Frame { stamp_ns: (folder.stamps[i] * 1e9).round() as i64, image, camera, depth: None };
-        match pipeline.process(frame) {
-            Ok(out) => {
-                if let Tracking::Degraded(why) = &out.tracking {
-                    result.degraded.push(format!("frame {i}: {why}"));
-                }
-                result.camera_poses.push(camera_from_base * out.odom_from_base * base_from_camera);
-                result.outputs.push(out);
-            }
-            Err(reason) => {
-                bar.println(format!("frame {i} dropped: {reason}"));
-                result.dropped += 1;
-            }
+        match folder.load(i) {
+            Ok(image) => session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?,
+            Err(e) => session.unreadable(e.to_string()),
         }
     }
-    bar.finish_and_clear();
-    result.seconds = start.elapsed().as_secs_f64();
-    if result.outputs.is_empty() {
-        return Err(RunError::NothingUsable(dir.display().to_string()));
+    session.finish(dir)
+}
+
+const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
+const COMPRESSED_TYPE: &str = "sensor_msgs/msg/CompressedImage";
+const CAMERA_INFO_TYPE: &str = "sensor_msgs/msg/CameraInfo";
+
+/// Runs the pipeline over the images of a rosbag2 MCAP bag (header stamps give Δt; a CameraInfo
+/// topic next to the image topic gives the intrinsics unless the priors do).
+pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
+    let bag = BagReader::open(path)?;
+    let topics = bag.topics();
+    let (image_topic, image_type) = match &options.image_topic {
+        Some(t) => topics
+            .iter()
+            .find(|(name, _)| name == t)
+            .cloned()
+            .ok_or_else(|| RunError::Option(format!("topic {t} is not in the bag; it has {topics:?}")))?,
+        None => topics.iter().find(|(_, ty)| ty == IMAGE_TYPE || ty == COMPRESSED_TYPE).cloned().ok_or_else(|| {
+            RunError::Option(format!("no Image or CompressedImage topic in the bag; it has {topics:?}"))
+        })?,
+    };
+    if image_type != IMAGE_TYPE && image_type != COMPRESSED_TYPE {
+        return Err(RunError::Option(format!("{image_topic} carries {image_type}, not images")));
     }
-    Ok(result)
+    let image_ns =
+        image_topic.trim_end_matches("/compressed").rsplit_once('/').map(|(ns, _)| ns.to_string()).unwrap_or_default();
+    let info_topic =
+        topics.iter().find(|(t, ty)| ty == CAMERA_INFO_TYPE && t.starts_with(&image_ns)).map(|(t, _)| t.clone());
+    let use_info = options.camera == CameraPriors::default();
+    let count = bag.messages.iter().filter(|m| m.topic == image_topic).count();
+    let mut session = Session::new(options, count.div_ceil(options.stride.max(1)));
+    let mut info: Option<CameraInfo> = None;
+    let mut index = 0usize;
+    for (record, m) in bag.messages.iter().enumerate() {
+        if use_info && Some(&m.topic) == info_topic.as_ref() {
+            match from_payload::<CameraInfo>(&m.data) {
+                Ok(ci) => info = Some(ci),
+                Err(e) => session.bar.println(format!("record {record} ({}): bad CameraInfo: {e}", m.topic)),
+            }
+            continue;
+        }
+        if m.topic != image_topic {
+            continue;
+        }
+        let i = index;
+        index += 1;
+        if !i.is_multiple_of(options.stride.max(1)) {
+            continue;
+        }
+        let label = format!("image {i} (record {record})");
+        let decoded = if image_type == IMAGE_TYPE {
+            from_payload::<Image>(&m.data)
+                .map_err(|e| e.to_string())
+                .and_then(|msg| decode_image(&msg).map(|img| (msg.header.stamp, img)).map_err(|e| e.to_string()))
+        } else {
+            from_payload::<CompressedImage>(&m.data)
+                .map_err(|e| e.to_string())
+                .and_then(|msg| decode_compressed(&msg).map(|img| (msg.header.stamp, img)).map_err(|e| e.to_string()))
+        };
+        match decoded {
+            Ok((stamp, image)) => {
+                let stamp_ns = match options.fps {
+                    Some(fps) => (i as f64 / fps * 1e9).round() as i64,
+                    None => stamp.as_nanos(),
+                };
+                let camera = info.as_ref().and_then(|ci| pinhole_from_camera_info(ci, image.width, image.height).ok());
+                session.frame(&label, stamp_ns, image, camera)?;
+            }
+            Err(why) => session.unreadable(format!("{label}: {why}")),
+        }
+    }
+    session.result.damage = bag.damage.clone();
+    if let Some(d) = &bag.damage {
+        session.bar.println(format!("bag damaged: {d}"));
+    }
+    session.finish(path)
+}
+
+/// Runs a folder or a bag, by what `input` is.
+pub fn run_input(input: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
+    let is_bag = input.extension().is_some_and(|e| e == "mcap") || input.join("metadata.yaml").is_file();
+    if is_bag {
+        run_bag(input, options)
+    } else {
+        run_folder(input, options)
+    }
 }

@@ -26,14 +26,15 @@ if [ ! -x "$ROS_VENV/bin/python" ] || ! "$ROS_VENV/bin/python" -c "import rclpy,
     ros-jazzy-nav-msgs ros-jazzy-geometry-msgs ros-jazzy-std-msgs ros-jazzy-rosgraph-msgs \
     ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs numpy
 fi
-if [ ! -x "$TOOLS_VENV/bin/evo_ape" ]; then
-  python3 -m venv "$TOOLS_VENV"
+if [ ! -x "$TOOLS_VENV/bin/evo_ape" ] || ! "$TOOLS_VENV/bin/python" -c "import mcap_ros2, rosbags, numpy" 2>/dev/null; then
+  [ -x "$TOOLS_VENV/bin/python" ] || python3 -m venv "$TOOLS_VENV"
   "$TOOLS_VENV/bin/pip" install -q --upgrade pip
-  "$TOOLS_VENV/bin/pip" install -q evo numpy
+  "$TOOLS_VENV/bin/pip" install -q evo numpy mcap mcap-ros2-support rosbags
 fi
 
 export OPENVO_ROS_PYTHON="$PWD/$ROS_VENV/bin/python"
 export OPENVO_EVO_APE="$PWD/$TOOLS_VENV/bin/evo_ape"
+export OPENVO_TOOLS_PYTHON="$PWD/$TOOLS_VENV/bin/python"
 export MPLBACKEND=Agg
 # Tests that need a peer or shared data fail instead of skipping when it is missing.
 export OPENVO_REQUIRE_PEERS=1

@@ -293,5 +293,84 @@ impl Sequence {
     }
 }
 
+impl Sequence {
+    /// Writes the sequence as a rosbag2 MCAP bag: `/camera/image_raw` (mono8 Image),
+    /// `/camera/camera_info`, `/camera/depth/image_raw` (16UC1 millimetres, 0 = sky) and the
+    /// ground truth as `nav_msgs/Odometry` on `/ground_truth/odom` (`odom_from_base`, the first
+    /// frame at the origin). Log times equal the header stamps.
+    pub fn write_mcap(&self, path: &Path, progress: bool) -> Result<(), SynthError> {
+        use crate::bag::BagWriter;
+        use crate::convert::outputs::pose_msg;
+        use crate::msgs::geometry_msgs::{PoseWithCovariance, TwistWithCovariance};
+        use crate::msgs::nav_msgs::Odometry;
+        use crate::msgs::sensor_msgs::{CameraInfo, Image};
+        use crate::msgs::{Header, Time};
+        let werr = |e: crate::bag::BagError| SynthError::Write { path: path.display().to_string(), why: e.to_string() };
+        let mut bag = BagWriter::create(&path.to_string_lossy()).map_err(werr)?;
+        let c = &self.camera;
+        let base_from_camera = self.config.mount.base_from_camera();
+        let camera_from_base = base_from_camera.inverse();
+        let first = self.world_from_camera[0];
+        let bar =
+            if progress { indicatif::ProgressBar::new(self.len() as u64) } else { indicatif::ProgressBar::hidden() };
+        // Stamps start at a realistic epoch, as a recording would.
+        let epoch_ns: i64 = 1_700_000_000_000_000_000;
+        for k in 0..self.len() {
+            let view = self.render(k);
+            let stamp_ns = epoch_ns + (self.stamps[k] * 1e9).round() as i64;
+            let header = Header { stamp: Time::from_nanos(stamp_ns), frame_id: "camera_optical_frame".into() };
+            let t = stamp_ns as u64;
+            let info = CameraInfo {
+                header: header.clone(),
+                height: c.height,
+                width: c.width,
+                distortion_model: "plumb_bob".into(),
+                d: vec![0.0; 5],
+                k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
+                r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                p: [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                ..Default::default()
+            };
+            bag.write("/camera/camera_info", t, &info).map_err(werr)?;
+            let image = Image {
+                header: header.clone(),
+                height: c.height,
+                width: c.width,
+                encoding: "mono8".into(),
+                is_bigendian: 0,
+                step: c.width,
+                data: view.image.pixels,
+            };
+            bag.write("/camera/image_raw", t, &image).map_err(werr)?;
+            let mut depth_bytes = Vec::with_capacity(view.depth.metres.len() * 2);
+            for d in &view.depth.metres {
+                let mm = if d.is_finite() { (d * 1000.0).round().clamp(1.0, 65535.0) as u16 } else { 0 };
+                depth_bytes.extend_from_slice(&mm.to_le_bytes());
+            }
+            let depth = Image {
+                header,
+                height: c.height,
+                width: c.width,
+                encoding: "16UC1".into(),
+                is_bigendian: 0,
+                step: c.width * 2,
+                data: depth_bytes,
+            };
+            bag.write("/camera/depth/image_raw", t, &depth).map_err(werr)?;
+            let odom_from_base = base_from_camera * (first.inverse() * self.world_from_camera[k]) * camera_from_base;
+            let gt = Odometry {
+                header: Header { stamp: Time::from_nanos(stamp_ns), frame_id: "odom".into() },
+                child_frame_id: "base_link".into(),
+                pose: PoseWithCovariance { pose: pose_msg(&odom_from_base), covariance: [0.0; 36] },
+                twist: TwistWithCovariance::default(),
+            };
+            bag.write("/ground_truth/odom", t, &gt).map_err(werr)?;
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        bag.finish().map_err(werr)
+    }
+}
+
 #[cfg(test)]
 mod tests;

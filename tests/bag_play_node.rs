@@ -1,0 +1,125 @@
+//! A recorded synthetic bag played into the shipped node over DDS, the node's odometry recorded
+//! back to MCAP, all with the `openvo` binary (`bag play`, `node`, `bag record`) as a user runs
+//! them; the recorded odometry is checked against the bag's ground truth and against
+//! `openvo run` of the same bag (same core: the same numbers).
+
+mod common;
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use openvo::bag::BagReader;
+use openvo::core::geometry::{CameraMount, Pose3};
+use openvo::eval::{evaluate, EvalOptions, Trajectory};
+use openvo::msgs::cdr::from_payload;
+use openvo::msgs::nav_msgs::Odometry;
+use openvo::runner::{run_bag, CameraPriors, RunOptions};
+use openvo::synth::{Sequence, SynthConfig};
+
+fn openvo(args: &[&str], domain: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_openvo"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", domain)
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start openvo")
+}
+
+fn terminate(child: &mut Child) -> std::process::ExitStatus {
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("process did not stop on SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn pose_from_odometry(o: &Odometry) -> Pose3 {
+    let p = &o.pose.pose;
+    Pose3::from_parts(
+        nalgebra::Translation3::new(p.position.x, p.position.y, p.position.z),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            p.orientation.w,
+            p.orientation.x,
+            p.orientation.y,
+            p.orientation.z,
+        )),
+    )
+}
+
+#[test]
+fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
+    if std::env::var_os("OPENVO_ROS_PYTHON").is_none() && std::env::var_os("OPENVO_REQUIRE_PEERS").is_none() {
+        // Not a peer test, but a DDS test: run it with the others.
+        return common::skip("DDS tests run with tests/run_all.sh (private loopback namespace)");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = SynthConfig::default_with_seed(62);
+    config.frames = 50;
+    let seq = Sequence::new(config).unwrap();
+    let bag = dir.path().join("synth.mcap");
+    seq.write_mcap(&bag, false).unwrap();
+    let recorded = dir.path().join("odom.mcap");
+
+    let domain = "46";
+    let mut node = openvo(&["node", "--ros-args", "-p", "input_qos:=reliable"], domain);
+    let mut recorder =
+        openvo(&["bag", "record", "-o", recorded.to_str().unwrap(), "/openvo/odom:nav_msgs/msg/Odometry"], domain);
+    std::thread::sleep(Duration::from_secs(2));
+    let play = Command::new(env!("CARGO_BIN_EXE_openvo"))
+        .args([
+            "bag",
+            "play",
+            bag.to_str().unwrap(),
+            "--topics",
+            "/camera/image_raw",
+            "/camera/camera_info",
+            "--settle",
+            "4",
+        ])
+        .env("ROS_DOMAIN_ID", domain)
+        .status()
+        .unwrap();
+    assert!(play.success());
+    // Let the node finish its queue (it processes every frame of a reliable input) and the
+    // recorder receive the last odometry.
+    std::thread::sleep(Duration::from_secs(4));
+    assert!(terminate(&mut recorder).success());
+    assert!(terminate(&mut node).success());
+
+    let rec = BagReader::open(&recorded).unwrap();
+    let odom: Vec<Odometry> =
+        rec.messages.iter().filter(|m| m.topic == "/openvo/odom").map(|m| from_payload(&m.data).unwrap()).collect();
+    assert_eq!(odom.len(), seq.len(), "one odometry per played image");
+    let base_from_camera = CameraMount::forward_at_height(1.65).base_from_camera();
+    let live: Vec<Pose3> =
+        odom.iter().map(|o| base_from_camera.inverse() * pose_from_odometry(o) * base_from_camera).collect();
+    let gt = Trajectory { poses: seq.relative_poses(), stamps: None };
+    let report = evaluate(&gt, &Trajectory { poses: live.clone(), stamps: None }, EvalOptions::default()).unwrap();
+    eprintln!(
+        "synthetic bag through the node: ATE {:.3} m, s_err {:.4} over {:.1} m",
+        report.ate_m, report.s_err, report.path_length_m
+    );
+    assert!(report.s_err < 0.1, "s_err {}", report.s_err);
+    assert!(report.ate_m < 0.05 * report.path_length_m.max(10.0), "ATE {}", report.ate_m);
+
+    // Same core offline: `openvo run` of the same bag gives the same poses.
+    let options = RunOptions {
+        mount: CameraMount::forward_at_height(1.65),
+        camera: CameraPriors::default(),
+        stride: 1,
+        fps: None,
+        image_topic: None,
+        progress: false,
+    };
+    let offline = run_bag(&bag, &options).unwrap();
+    for (a, b) in live.iter().zip(&offline.camera_poses) {
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-6, "live {a:?} offline {b:?}");
+    }
+}

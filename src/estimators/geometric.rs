@@ -27,6 +27,8 @@ pub const DEFAULT_HFOV_DEG: f64 = 80.0;
 const MAX_ACCELERATION: f64 = 10.0;
 /// Largest speed accepted for a first step, m/s (250 km/h).
 const MAX_SPEED: f64 = 70.0;
+/// Raw speed measurements kept for the plausibility check.
+const SPEED_HISTORY: usize = 5;
 
 /// Settings of the geometric estimator.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,12 +75,14 @@ pub struct GeometricEstimator {
     last_speed: Option<f64>,
     /// The processed previous image, by stamp, so each image is prepared once.
     cache: Option<(i64, ImageF32)>,
+    /// The last raw speed measurements, m/s.
+    speed_history: std::collections::VecDeque<f64>,
 }
 
 impl GeometricEstimator {
     /// A new estimator.
     pub fn new(config: GeometricConfig) -> Self {
-        GeometricEstimator { config, last_speed: None, cache: None }
+        GeometricEstimator { config, last_speed: None, cache: None, speed_history: std::collections::VecDeque::new() }
     }
 
     fn prepare(&mut self, frame: &Frame) -> ImageF32 {
@@ -250,6 +254,7 @@ impl MotionEstimator for GeometricEstimator {
     fn reset(&mut self) {
         self.last_speed = None;
         self.cache = None;
+        self.speed_history.clear();
     }
 
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
@@ -341,24 +346,24 @@ impl MotionEstimator for GeometricEstimator {
         if !scale.is_finite() {
             return Err(EstimateError::TrackingFailed("non-finite scale".into()));
         }
-        // A car cannot change speed faster than ~1 g: a step whose speed jumps beyond that from the
-        // previous one is a wrong scale (a false road alignment), replaced by constant speed.
+        // The speed is checked against the median of the last raw measurements: a step far from
+        // it is a wrong scale (a false road alignment) and is replaced by that median. Raw
+        // measurements enter the history whether accepted or not, so a real change of speed
+        // takes over within a few frames and a wrong speed can neither run away nor lock in.
         let dt = dt_s.max(1e-6);
-        let (scale, scale_confidence, scale_sigma) = match self.last_speed {
-            Some(previous) => {
-                let speed = scale / dt;
-                let (lo, hi) =
-                    ((previous - MAX_ACCELERATION * dt - 1.0).max(0.0), previous + MAX_ACCELERATION * dt + 1.0);
-                if speed < lo || speed > hi {
-                    (previous * dt, 0.1, 0.3)
-                } else {
-                    (scale, scale_confidence, scale_sigma)
-                }
-            }
-            None if scale / dt > MAX_SPEED => {
-                return Err(EstimateError::TrackingFailed(format!("implausible speed {:.0} m/s", scale / dt)))
-            }
-            None => (scale, scale_confidence, scale_sigma),
+        let speed = scale / dt;
+        if self.last_speed.is_none() && speed > MAX_SPEED {
+            return Err(EstimateError::TrackingFailed(format!("implausible speed {speed:.0} m/s")));
+        }
+        let prior =
+            (self.speed_history.len() >= 3).then(|| median(self.speed_history.iter().copied().collect())).flatten();
+        self.speed_history.push_back(speed.min(MAX_SPEED));
+        while self.speed_history.len() > SPEED_HISTORY {
+            self.speed_history.pop_front();
+        }
+        let (scale, scale_confidence, scale_sigma) = match prior {
+            Some(p) if (speed - p).abs() > 0.3 * p + MAX_ACCELERATION * dt + 1.0 => (p * dt, 0.1, 0.3),
+            _ => (scale, scale_confidence, scale_sigma),
         };
         self.last_speed = Some(scale / dt);
 

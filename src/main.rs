@@ -587,10 +587,10 @@ fn run_bag_command(action: BagCommand) -> Result<()> {
                         Some(d) => {
                             tokio::select! {
                                 _ = tokio::time::sleep(std::time::Duration::from_secs_f64(d)) => {}
-                                _ = termination() => {}
+                                _ = openvo::node::shutdown_signal() => {}
                             }
                         }
-                        None => termination().await,
+                        None => openvo::node::shutdown_signal().await,
                     }
                 };
                 let n = openvo::bag::dds::record(&output, &specs, domain_id()?, stop).await?;
@@ -601,26 +601,11 @@ fn run_bag_command(action: BagCommand) -> Result<()> {
     }
 }
 
-async fn termination() {
-    use tokio::signal::unix::{signal, SignalKind};
-    match signal(SignalKind::terminate()) {
-        Ok(mut term) => {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        }
-        Err(_) => {
-            let _ = tokio::signal::ctrl_c().await;
-        }
-    }
-}
-
 /// Sets `flag` on SIGINT/SIGTERM (for the blocking player).
 fn ctrlc_flag(flag: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     std::thread::spawn(move || {
-        runtime.block_on(termination());
+        runtime.block_on(openvo::node::shutdown_signal());
         flag.store(true, std::sync::atomic::Ordering::Relaxed);
     });
     Ok(())

@@ -81,7 +81,9 @@ fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
             "/camera/image_raw",
             "/camera/camera_info",
             "--settle",
-            "4",
+            "5",
+            "--rate",
+            "0.5",
         ])
         .env("ROS_DOMAIN_ID", domain)
         .status()
@@ -89,14 +91,15 @@ fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
     assert!(play.success());
     // Let the node finish its queue (it processes every frame of a reliable input) and the
     // recorder receive the last odometry.
-    std::thread::sleep(Duration::from_secs(4));
+    std::thread::sleep(Duration::from_secs(6));
     assert!(terminate(&mut recorder).success());
     assert!(terminate(&mut node).success());
 
     let rec = BagReader::open(&recorded).unwrap();
     let odom: Vec<Odometry> =
         rec.messages.iter().filter(|m| m.topic == "/openvo/odom").map(|m| from_payload(&m.data).unwrap()).collect();
-    assert_eq!(odom.len(), seq.len(), "one odometry per played image");
+    let stamps: Vec<i64> = odom.iter().map(|o| o.header.stamp.as_nanos()).collect();
+    assert_eq!(odom.len(), seq.len(), "one odometry per played image; recorded stamps {stamps:?}");
     let base_from_camera = CameraMount::forward_at_height(1.65).base_from_camera();
     let live: Vec<Pose3> =
         odom.iter().map(|o| base_from_camera.inverse() * pose_from_odometry(o) * base_from_camera).collect();

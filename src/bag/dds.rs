@@ -171,8 +171,8 @@ pub fn play(path: &std::path::Path, options: &PlayOptions, stop: &dyn Fn() -> bo
             break;
         }
     }
-    // Give reliable readers time to receive the tail.
-    std::thread::sleep(Duration::from_millis(500));
+    // Give reliable readers time to receive (and repair) the tail before the writers go away.
+    std::thread::sleep(Duration::from_secs(2));
     info!("played {published} messages from {}", path.display());
     Ok(published)
 }

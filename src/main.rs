@@ -536,20 +536,11 @@ fn run_demo(args: DemoArgs) -> Result<()> {
 }
 
 fn domain_id() -> Result<u16> {
-    match std::env::var("ROS_DOMAIN_ID") {
-        Ok(s) if !s.trim().is_empty() => s.trim().parse::<u16>().with_context(|| format!("ROS_DOMAIN_ID '{s}'")),
-        _ => Ok(0),
-    }
+    Ok(openvo::node::domain_id_from_env()?)
 }
 
 fn run_bag_command(action: BagCommand) -> Result<()> {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "openvo=info,ros2_client=warn,rustdds=error,warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
+    openvo::node::init_logging(None);
     match action {
         BagCommand::Info { bag } => {
             let r = openvo::bag::BagReader::open(&bag)?;

@@ -80,7 +80,9 @@ fn shipped_estimator(config: &NodeConfig) -> Option<BoxedEstimator> {
     Some(Box::new(estimator))
 }
 
-fn init_logging(level: Option<&str>) {
+/// Logs to stderr with `tracing`: `openvo` at `level` (default `RUST_LOG` or info), DDS layers
+/// at warn/error.
+pub fn init_logging(level: Option<&str>) {
     let filter = level
         .map(|l| tracing_subscriber::EnvFilter::new(format!("openvo={l},ros2_client=warn,rustdds=error,warn")))
         .unwrap_or_else(|| {
@@ -114,7 +116,7 @@ pub async fn shutdown_signal() {
 }
 
 /// `ROS_DOMAIN_ID`, as rcl reads it (ros2-client does not).
-fn domain_id_from_env() -> Result<u16, NodeError> {
+pub fn domain_id_from_env() -> Result<u16, NodeError> {
     match std::env::var("ROS_DOMAIN_ID") {
         Ok(s) if !s.trim().is_empty() => s.trim().parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| {
             NodeError::Config(ParamError::BadArgument(format!("ROS_DOMAIN_ID '{s}' is not an integer in 0..=232")))

@@ -15,7 +15,7 @@ use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::Pose3;
 use crate::geometry::plane::fit_plane;
 use crate::geometry::two_view::{relative_pose, RansacParams};
-use crate::priors::flow::{dense_flow, FlowField, FlowParams};
+use crate::priors::flow::{dense_flow_between, flow_pyramid, FlowField, FlowParams};
 use crate::priors::pyramid::ImageF32;
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -73,8 +73,9 @@ pub struct GeometricEstimator {
     config: GeometricConfig,
     /// Speed of the last measured step, m/s (used when the road is not visible).
     last_speed: Option<f64>,
-    /// The processed previous image, by stamp, so each image is prepared once.
-    cache: Option<(i64, ImageF32)>,
+    /// The flow pyramid of the last current frame, by stamp: it is the next step's previous
+    /// frame, so each image is resized and pyramided once.
+    cache: Option<(i64, Vec<ImageF32>)>,
     /// The last raw speed measurements, m/s.
     speed_history: std::collections::VecDeque<f64>,
 }
@@ -85,13 +86,139 @@ impl GeometricEstimator {
         GeometricEstimator { config, last_speed: None, cache: None, speed_history: std::collections::VecDeque::new() }
     }
 
-    fn prepare(&mut self, frame: &Frame) -> ImageF32 {
-        if let Some((stamp, img)) = &self.cache {
-            if *stamp == frame.stamp_ns {
-                return img.clone();
-            }
+    /// The step between the frames of pyramids `p0` and `p1` (`original_width`: the frames'
+    /// width before resizing, which `camera` refers to).
+    fn measure(
+        &mut self,
+        p0: &[ImageF32],
+        p1: &[ImageF32],
+        camera: &PinholeCamera,
+        original_width: u32,
+        dt_s: f64,
+    ) -> Result<MotionStep, EstimateError> {
+        let (i0, i1) = (&p0[0], &p1[0]);
+        let s = i0.width as f64 / original_width as f64;
+        let (fx, fy) = (camera.fx * s, camera.fy * s);
+        let (cx, cy) = ((camera.cx + 0.5) * s - 0.5, (camera.cy + 0.5) * s - 0.5);
+
+        let flow = |a: &[ImageF32], b: &[ImageF32]| {
+            dense_flow_between(a, b, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))
+        };
+        let (fwd, bwd) = (flow(p0, p1)?, flow(p1, p0)?);
+        let matches = consistent_matches(&fwd, &bwd, self.config.grid_step, self.config.fb_threshold);
+        if matches.len() < 30 {
+            return Err(EstimateError::TrackingFailed(format!("only {} consistent flow samples", matches.len())));
         }
-        resize_to_width(&frame.image, self.config.max_width)
+        let motion = median(matches.iter().map(|(a, b)| (b - a).norm()).collect()).unwrap_or(0.0);
+        if motion < self.config.stationary_flow_px as f64 {
+            self.last_speed = Some(0.0);
+            return Ok(MotionStep {
+                previous_from_current: Pose3::identity(),
+                covariance: Matrix6::from_diagonal(&nalgebra::Vector6::new(1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6)),
+                scale_confidence: 0.9,
+            });
+        }
+        let norm = |p: &Vector2<f64>| Vector2::new((p.x - cx) / fx, (p.y - cy) / fy);
+        let (x1, x2): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = matches.iter().map(|(a, b)| (norm(a), norm(b))).unzip();
+        let params = RansacParams { threshold: self.config.epipolar_threshold_px / fx, iterations: 200, seed: 0x5eed };
+        let pose = relative_pose(&x1, &x2, &params)
+            .ok_or_else(|| EstimateError::TrackingFailed("no essential matrix".into()))?;
+        let inliers = pose.inliers.iter().filter(|i| **i).count();
+        if inliers < 20 {
+            return Err(EstimateError::TrackingFailed(format!("only {inliers} epipolar inliers")));
+        }
+
+        // Metric scale from the road: inlier points below the horizon, in the central part.
+        let (w, h) = (i0.width as f64, i0.height as f64);
+        let road: Vec<Vector3<f64>> = matches
+            .iter()
+            .zip(&x1)
+            .zip(&pose.depths)
+            .filter_map(|(((p, _), x), d)| {
+                let (l1, _) = (*d)?;
+                let below = p.y > cy + 0.05 * h;
+                let central = (p.x - w / 2.0).abs() < 0.35 * w;
+                (below && central).then(|| Vector3::new(x.x, x.y, 1.0) * l1)
+            })
+            .collect();
+        let depth_scale = median(road.iter().map(|p| p.z).collect()).unwrap_or(1.0);
+        let plane =
+            fit_plane(&road, &self.config.ground_up_in_camera, 15f64.to_radians(), 0.01 * depth_scale, 150, 0x9a7e);
+        let k = Intrinsics { fx, fy, cx, cy };
+        let height = self.config.camera_height;
+        let refine = |normal: &Vector3<f64>, s0: f64, range: f64| {
+            refine_scale_on_road(i0, i1, k, &pose.rotation, &pose.translation, normal, height, s0, range)
+                .map(|(s, _)| s)
+        };
+        let (scale, scale_confidence, scale_sigma) = match plane.filter(|p| p.inliers >= 15 && p.distance > 1e-9) {
+            Some(plane) => {
+                let s0 = height / plane.distance;
+                let support = (plane.inliers as f64 / road.len().max(1) as f64).min(1.0);
+                match refine(&plane.normal, s0, 2.0) {
+                    Some(s) => (s, support, 0.03),
+                    None => (s0, 0.5 * support, 0.08),
+                }
+            }
+            None => {
+                // No road plane from the flow (large road motion at low frame rates, few road
+                // points): align the road at the nominal ground orientation over a wide range.
+                let nominal = -self.config.ground_up_in_camera;
+                let s0 = self.last_speed.map(|v| v * dt_s).filter(|s| *s > 1e-3).unwrap_or(10.0 * dt_s);
+                match (refine(&nominal, s0, 8.0), self.last_speed) {
+                    (Some(s), _) => (s, 0.3, 0.1),
+                    (None, Some(speed)) => (speed * dt_s, 0.1, 0.3),
+                    (None, None) => {
+                        return Err(EstimateError::TrackingFailed("road not found and no previous speed".into()))
+                    }
+                }
+            }
+        };
+        if !scale.is_finite() {
+            return Err(EstimateError::TrackingFailed("non-finite scale".into()));
+        }
+        // The speed is checked against the median of the last raw measurements: a step far from
+        // it is a wrong scale (a false road alignment) and is replaced by that median. Raw
+        // measurements enter the history whether accepted or not, so a real change of speed
+        // takes over within a few frames and a wrong speed can neither run away nor lock in.
+        let dt = dt_s.max(1e-6);
+        let speed = scale / dt;
+        if self.last_speed.is_none() && speed > MAX_SPEED {
+            return Err(EstimateError::TrackingFailed(format!("implausible speed {speed:.0} m/s")));
+        }
+        let prior =
+            (self.speed_history.len() >= 3).then(|| median(self.speed_history.iter().copied().collect())).flatten();
+        self.speed_history.push_back(speed.min(MAX_SPEED));
+        while self.speed_history.len() > SPEED_HISTORY {
+            self.speed_history.pop_front();
+        }
+        let (scale, scale_confidence, scale_sigma) = match prior {
+            Some(p) if (speed - p).abs() > 0.3 * p + MAX_ACCELERATION * dt + 1.0 => (p * dt, 0.1, 0.3),
+            _ => (scale, scale_confidence, scale_sigma),
+        };
+        self.last_speed = Some(scale / dt);
+
+        let r: Matrix3<f64> = pose.rotation;
+        let t = pose.translation * scale;
+        // camera2_from_camera1 = (R, t); previous_from_current is its inverse.
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r.transpose()));
+        let translation = -(r.transpose() * t);
+        let step = Pose3::from_parts(Translation3::from(translation), rotation);
+
+        // Heuristic covariance (not yet calibrated on held-out data): scale uncertainty along the
+        // motion plus a floor; rotation from the epipolar noise over the inliers.
+        let along = translation.norm() * scale_sigma;
+        let t_var = along * along + 0.02f64.powi(2);
+        let r_var = (1.0 / fx).powi(2) * 100.0 / inliers as f64 + 1e-8;
+        let covariance = Matrix6::from_diagonal(&nalgebra::Vector6::new(t_var, t_var, t_var, r_var, r_var, r_var));
+        Ok(MotionStep { previous_from_current: step, covariance, scale_confidence })
+    }
+
+    /// The flow pyramid of a frame (taken from the cache when it is the last current frame).
+    fn pyramid_of(&mut self, frame: &Frame) -> Vec<ImageF32> {
+        match self.cache.take() {
+            Some((stamp, pyramid)) if stamp == frame.stamp_ns => pyramid,
+            _ => flow_pyramid(resize_to_width(&frame.image, self.config.max_width), &self.config.flow),
+        }
     }
 }
 
@@ -266,120 +393,11 @@ impl MotionEstimator for GeometricEstimator {
             });
         }
         let camera = intrinsics(current)?;
-        let i0 = self.prepare(previous);
-        let i1 = resize_to_width(&current.image, self.config.max_width);
-        self.cache = Some((current.stamp_ns, i1.clone()));
-        let s = i0.width as f64 / pw as f64;
-        let (fx, fy) = (camera.fx * s, camera.fy * s);
-        let (cx, cy) = ((camera.cx + 0.5) * s - 0.5, (camera.cy + 0.5) * s - 0.5);
-
-        let fwd = dense_flow(&i0, &i1, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
-        let bwd = dense_flow(&i1, &i0, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
-        let matches = consistent_matches(&fwd, &bwd, self.config.grid_step, self.config.fb_threshold);
-        if matches.len() < 30 {
-            return Err(EstimateError::TrackingFailed(format!("only {} consistent flow samples", matches.len())));
-        }
-        let motion = median(matches.iter().map(|(a, b)| (b - a).norm()).collect()).unwrap_or(0.0);
-        if motion < self.config.stationary_flow_px as f64 {
-            self.last_speed = Some(0.0);
-            return Ok(MotionStep {
-                previous_from_current: Pose3::identity(),
-                covariance: Matrix6::from_diagonal(&nalgebra::Vector6::new(1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6)),
-                scale_confidence: 0.9,
-            });
-        }
-        let norm = |p: &Vector2<f64>| Vector2::new((p.x - cx) / fx, (p.y - cy) / fy);
-        let (x1, x2): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = matches.iter().map(|(a, b)| (norm(a), norm(b))).unzip();
-        let params = RansacParams { threshold: self.config.epipolar_threshold_px / fx, iterations: 200, seed: 0x5eed };
-        let pose = relative_pose(&x1, &x2, &params)
-            .ok_or_else(|| EstimateError::TrackingFailed("no essential matrix".into()))?;
-        let inliers = pose.inliers.iter().filter(|i| **i).count();
-        if inliers < 20 {
-            return Err(EstimateError::TrackingFailed(format!("only {inliers} epipolar inliers")));
-        }
-
-        // Metric scale from the road: inlier points below the horizon, in the central part.
-        let (w, h) = (i0.width as f64, i0.height as f64);
-        let road: Vec<Vector3<f64>> = matches
-            .iter()
-            .zip(&x1)
-            .zip(&pose.depths)
-            .filter_map(|(((p, _), x), d)| {
-                let (l1, _) = (*d)?;
-                let below = p.y > cy + 0.05 * h;
-                let central = (p.x - w / 2.0).abs() < 0.35 * w;
-                (below && central).then(|| Vector3::new(x.x, x.y, 1.0) * l1)
-            })
-            .collect();
-        let depth_scale = median(road.iter().map(|p| p.z).collect()).unwrap_or(1.0);
-        let plane =
-            fit_plane(&road, &self.config.ground_up_in_camera, 15f64.to_radians(), 0.01 * depth_scale, 150, 0x9a7e);
-        let k = Intrinsics { fx, fy, cx, cy };
-        let height = self.config.camera_height;
-        let refine = |normal: &Vector3<f64>, s0: f64, range: f64| {
-            refine_scale_on_road(&i0, &i1, k, &pose.rotation, &pose.translation, normal, height, s0, range)
-                .map(|(s, _)| s)
-        };
-        let (scale, scale_confidence, scale_sigma) = match plane.filter(|p| p.inliers >= 15 && p.distance > 1e-9) {
-            Some(plane) => {
-                let s0 = height / plane.distance;
-                let support = (plane.inliers as f64 / road.len().max(1) as f64).min(1.0);
-                match refine(&plane.normal, s0, 2.0) {
-                    Some(s) => (s, support, 0.03),
-                    None => (s0, 0.5 * support, 0.08),
-                }
-            }
-            None => {
-                // No road plane from the flow (large road motion at low frame rates, few road
-                // points): align the road at the nominal ground orientation over a wide range.
-                let nominal = -self.config.ground_up_in_camera;
-                let s0 = self.last_speed.map(|v| v * dt_s).filter(|s| *s > 1e-3).unwrap_or(10.0 * dt_s);
-                match (refine(&nominal, s0, 8.0), self.last_speed) {
-                    (Some(s), _) => (s, 0.3, 0.1),
-                    (None, Some(speed)) => (speed * dt_s, 0.1, 0.3),
-                    (None, None) => {
-                        return Err(EstimateError::TrackingFailed("road not found and no previous speed".into()))
-                    }
-                }
-            }
-        };
-        if !scale.is_finite() {
-            return Err(EstimateError::TrackingFailed("non-finite scale".into()));
-        }
-        // The speed is checked against the median of the last raw measurements: a step far from
-        // it is a wrong scale (a false road alignment) and is replaced by that median. Raw
-        // measurements enter the history whether accepted or not, so a real change of speed
-        // takes over within a few frames and a wrong speed can neither run away nor lock in.
-        let dt = dt_s.max(1e-6);
-        let speed = scale / dt;
-        if self.last_speed.is_none() && speed > MAX_SPEED {
-            return Err(EstimateError::TrackingFailed(format!("implausible speed {speed:.0} m/s")));
-        }
-        let prior =
-            (self.speed_history.len() >= 3).then(|| median(self.speed_history.iter().copied().collect())).flatten();
-        self.speed_history.push_back(speed.min(MAX_SPEED));
-        while self.speed_history.len() > SPEED_HISTORY {
-            self.speed_history.pop_front();
-        }
-        let (scale, scale_confidence, scale_sigma) = match prior {
-            Some(p) if (speed - p).abs() > 0.3 * p + MAX_ACCELERATION * dt + 1.0 => (p * dt, 0.1, 0.3),
-            _ => (scale, scale_confidence, scale_sigma),
-        };
-        self.last_speed = Some(scale / dt);
-
-        let r: Matrix3<f64> = pose.rotation;
-        let t = pose.translation * scale;
-        // camera2_from_camera1 = (R, t); previous_from_current is its inverse.
-        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r.transpose()));
-        let translation = -(r.transpose() * t);
-        let step = Pose3::from_parts(Translation3::from(translation), rotation);
-
-        // Heuristic covariance (not yet calibrated on held-out data): scale uncertainty along the
-        // motion plus a floor; rotation from the epipolar noise over the inliers.
-        let along = translation.norm() * scale_sigma;
-        let t_var = along * along + 0.02f64.powi(2);
-        let r_var = (1.0 / fx).powi(2) * 100.0 / inliers as f64 + 1e-8;
-        let covariance = Matrix6::from_diagonal(&nalgebra::Vector6::new(t_var, t_var, t_var, r_var, r_var, r_var));
-        Ok(MotionStep { previous_from_current: step, covariance, scale_confidence })
+        let p0 = self.pyramid_of(previous);
+        let p1 = flow_pyramid(resize_to_width(&current.image, self.config.max_width), &self.config.flow);
+        let measured = self.measure(&p0, &p1, &camera, pw, dt_s);
+        // The current frame's pyramid serves as the next step's previous one.
+        self.cache = Some((current.stamp_ns, p1));
+        measured
     }
 }

@@ -344,16 +344,27 @@ pub enum FlowError {
     TooSmall(usize, usize),
 }
 
+/// The pyramid [`dense_flow_between`] works on, so that a caller computing flow both ways (or
+/// over a sequence) builds each image's pyramid once.
+pub fn flow_pyramid(image: ImageF32, params: &FlowParams) -> Vec<ImageF32> {
+    pyramid(image, params.min_side.max(params.patch))
+}
+
 /// Dense flow from `i0` to `i1`.
 pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<FlowField, FlowError> {
-    if (i0.width, i0.height) != (i1.width, i1.height) {
+    dense_flow_between(&flow_pyramid(i0.clone(), params), &flow_pyramid(i1.clone(), params), params)
+}
+
+/// Dense flow from the image of pyramid `p0` to that of `p1` (both from [`flow_pyramid`] with the
+/// same `params`).
+pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<FlowField, FlowError> {
+    let (Some(i0), Some(i1)) = (p0.first(), p1.first()) else { return Err(FlowError::TooSmall(0, 0)) };
+    if (i0.width, i0.height) != (i1.width, i1.height) || p0.len() != p1.len() {
         return Err(FlowError::SizeMismatch((i0.width, i0.height), (i1.width, i1.height)));
     }
     if i0.width < params.patch || i0.height < params.patch {
         return Err(FlowError::TooSmall(i0.width, i0.height));
     }
-    let p0 = pyramid(i0.clone(), params.min_side.max(params.patch));
-    let p1 = pyramid(i1.clone(), params.min_side.max(params.patch));
     let coarsest = p0.len() - 1;
     let finest = params.finest_level.min(coarsest);
     let mut flow = FlowField::zeros(p0[coarsest].width, p0[coarsest].height);

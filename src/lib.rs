@@ -11,6 +11,7 @@ pub mod estimators;
 pub mod eval;
 pub mod geometry;
 pub mod io;
+pub mod model;
 pub mod msgs;
 pub mod node;
 pub mod params;

@@ -1,0 +1,9 @@
+//! The OpenVO network (burn), its inputs, loss and the matrix Fisher rotation distribution.
+
+pub mod fisher;
+pub mod flow3d;
+pub mod input;
+pub mod loss;
+pub mod net;
+
+pub use net::{NetInput, NetOutput, OpenVoConfig, OpenVoNet};

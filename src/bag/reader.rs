@@ -56,34 +56,46 @@ impl BagReader {
         for file in mcap_files(path)? {
             let name = file.display().to_string();
             let bytes = std::fs::read(&file).map_err(|source| BagError::Io { path: name.clone(), source })?;
-            let stream = mcap::MessageStream::new_with_options(
-                &bytes,
-                enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
-            )
-            .map_err(|e| BagError::Mcap { path: name.clone(), why: e.to_string() })?;
-            let before = out.messages.len();
-            for item in stream {
-                match item {
-                    Ok(m) => out.messages.push(BagMessage {
-                        topic: m.channel.topic.clone(),
-                        type_name: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-                        log_time_ns: m.log_time,
-                        data: m.data.into_owned(),
-                    }),
-                    Err(e) if out.messages.len() == before => {
-                        return Err(BagError::Mcap { path: name, why: format!("no message could be read: {e}") });
-                    }
-                    Err(e) => {
-                        out.damage = Some(format!(
-                            "{name}: reading stopped after {} messages: {e}",
-                            out.messages.len() - before
-                        ));
-                        return Ok(out);
-                    }
-                }
+            if !out.read_mcap(&name, &bytes)? {
+                return Ok(out);
             }
         }
         Ok(out)
+    }
+
+    /// Reads one MCAP file's bytes (`name` for messages); a bag of one file.
+    pub fn from_bytes(name: &str, bytes: &[u8]) -> Result<Self, BagError> {
+        let mut out = BagReader::default();
+        out.read_mcap(name, bytes)?;
+        Ok(out)
+    }
+
+    /// Appends the messages of one MCAP file; `Ok(false)` when it was damaged (reading stops
+    /// there and `damage` says where), an error when not one message could be read.
+    fn read_mcap(&mut self, name: &str, bytes: &[u8]) -> Result<bool, BagError> {
+        let stream =
+            mcap::MessageStream::new_with_options(bytes, enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic))
+                .map_err(|e| BagError::Mcap { path: name.into(), why: e.to_string() })?;
+        let before = self.messages.len();
+        for item in stream {
+            match item {
+                Ok(m) => self.messages.push(BagMessage {
+                    topic: m.channel.topic.clone(),
+                    type_name: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+                    log_time_ns: m.log_time,
+                    data: m.data.into_owned(),
+                }),
+                Err(e) if self.messages.len() == before => {
+                    return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {e}") });
+                }
+                Err(e) => {
+                    self.damage =
+                        Some(format!("{name}: reading stopped after {} messages: {e}", self.messages.len() - before));
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
     }
 
     /// Topics with their type, in first-appearance order.

@@ -132,8 +132,10 @@ pub fn decode_image(msg: &Image) -> Result<GrayImage, ImageError> {
         return Err(ImageError::OddYuvWidth(msg.width));
     }
     let big_endian = msg.is_bigendian != 0;
+    // Sizes are checked against the data before anything is allocated from them.
+    let rows = rows(msg, layout.bytes_per_pixel())?;
     let mut pixels = Vec::with_capacity(msg.width as usize * msg.height as usize);
-    for row in rows(msg, layout.bytes_per_pixel())? {
+    for row in rows {
         match layout {
             Layout::Mono8 => pixels.extend_from_slice(row),
             Layout::Mono16 => pixels.extend(row.chunks_exact(2).map(|p| if big_endian { p[0] } else { p[1] })),
@@ -174,10 +176,17 @@ pub fn decode_compressed(msg: &CompressedImage) -> Result<GrayImage, ImageError>
 pub fn decode_depth(msg: &Image) -> Result<DepthImage, ImageError> {
     let encoding = msg.encoding.to_ascii_lowercase();
     let big_endian = msg.is_bigendian != 0;
+    let bytes_per_pixel = match encoding.as_str() {
+        "16uc1" | "mono16" => 2,
+        "32fc1" => 4,
+        _ => return Err(ImageError::UnsupportedEncoding(msg.encoding.clone())),
+    };
+    // Sizes are checked against the data before anything is allocated from them.
+    let rows = rows(msg, bytes_per_pixel)?;
     let mut metres = Vec::with_capacity(msg.width as usize * msg.height as usize);
-    match encoding.as_str() {
-        "16uc1" | "mono16" => {
-            for row in rows(msg, 2)? {
+    match bytes_per_pixel {
+        2 => {
+            for row in rows {
                 metres.extend(row.chunks_exact(2).map(|p| {
                     let mm =
                         if big_endian { u16::from_be_bytes([p[0], p[1]]) } else { u16::from_le_bytes([p[0], p[1]]) };
@@ -189,8 +198,8 @@ pub fn decode_depth(msg: &Image) -> Result<DepthImage, ImageError> {
                 }));
             }
         }
-        "32fc1" => {
-            for row in rows(msg, 4)? {
+        _ => {
+            for row in rows {
                 metres.extend(row.chunks_exact(4).map(|p| {
                     let b = [p[0], p[1], p[2], p[3]];
                     let d = if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) };
@@ -202,7 +211,6 @@ pub fn decode_depth(msg: &Image) -> Result<DepthImage, ImageError> {
                 }));
             }
         }
-        _ => return Err(ImageError::UnsupportedEncoding(msg.encoding.clone())),
     }
     Ok(DepthImage { width: msg.width, height: msg.height, metres })
 }
@@ -210,6 +218,17 @@ pub fn decode_depth(msg: &Image) -> Result<DepthImage, ImageError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn absurd_claimed_sizes_are_refused_before_any_allocation() {
+        // Found by the cdr_image fuzz target: the claimed size used to reserve memory first.
+        for (w, h) in [(100_000, 100_000), (u32::MAX, u32::MAX), (4_000_000, 3)] {
+            let msg = image("mono8", w, h, w, vec![0; 16]);
+            assert!(decode_image(&msg).is_err());
+            let msg = image("32FC1", w, h, w.saturating_mul(4), vec![0; 16]);
+            assert!(decode_depth(&msg).is_err());
+        }
+    }
 
     fn image(encoding: &str, width: u32, height: u32, step: u32, data: Vec<u8>) -> Image {
         Image { encoding: encoding.into(), width, height, step, data, ..Default::default() }

@@ -1,0 +1,28 @@
+# openvo node parameters (ROS 2 parameter-file format).
+# Use: openvo node --ros-args --params-file config/openvo.yaml
+# `openvo params` lists every parameter with its default and meaning.
+/**:
+  ros__parameters:
+    odom_frame: odom
+    base_frame: base_link
+    camera_frame: camera_optical_frame
+    publish_tf: true
+    invert_tf: false
+    publish_camera_tf: true
+    input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
+    estimator: network          # network (OpenVO, shipped weights) | geometric (weight-free baseline)
+    weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
+    use_depth: false
+    max_gap_s: 1.0
+    backward_reset_s: 1.0
+    path_max_length: 10000
+    diagnostics_period_s: 1.0
+    camera:
+      height: 1.65              # metres above the ground: the metric-scale prior
+      x: 0.0
+      y: 0.0
+      roll_deg: 0.0
+      pitch_deg: 0.0
+      yaw_deg: 0.0
+      hfov_deg: 0.0             # 0: use CameraInfo or estimate
+      fx: 0.0

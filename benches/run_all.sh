@@ -16,7 +16,8 @@ OUT=$(mktemp)
   echo
   echo "## Accuracy (\`benches/accuracy.sh\`)"
   echo
-  echo "The shipped geometric estimator; KITTI/XVO protocol (first-frame alignment only, metric)."
+  echo "The OpenVO network (weights in models/) and the geometric estimator side by side, same frames;"
+  echo "KITTI/XVO protocol (first-frame alignment only, metric)."
   echo "The KITTI clip is shorter than 100 m, so t_err/r_err are undefined there. Synthetic drives use"
   echo "seeds no test uses, 30 s each, 640x384, camera at 1.65 m; frames/s includes PNG decoding."
   echo
@@ -25,6 +26,14 @@ OUT=$(mktemp)
   echo "## Per-stage latency (\`cargo bench --bench stages\`)"
   echo
   cargo bench --bench stages 2>/dev/null | grep -E '^\||^throughput|^per-stage'
+  echo
+  echo "## Network estimator latency (\`cargo bench --bench network\`)"
+  echo
+  cargo bench --bench network 2>/dev/null | grep -E '^\||^latency'
+  echo
+  echo "## CPU backend (\`cargo bench --bench backends --features bench-ndarray\`)"
+  echo
+  cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'
   echo
   echo "## Message path over DDS (\`cargo bench --bench message_path\`)"
   echo

@@ -10,6 +10,8 @@
     invert_tf: false
     publish_camera_tf: true
     input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
+    estimator: geometric        # geometric (weight-free) | network (OpenVO, shipped weights)
+    weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
     use_depth: false
     max_gap_s: 1.0
     backward_reset_s: 1.0

@@ -18,3 +18,4 @@ pub mod params;
 pub mod priors;
 pub mod runner;
 pub mod synth;
+pub mod train;

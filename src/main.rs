@@ -36,11 +36,53 @@ enum Command {
     Synth(SynthArgs),
     /// Render a synthetic drive, run the pipeline on it and evaluate against its ground truth.
     Demo(DemoArgs),
+    /// Train the OpenVO network on synthetic pairs (resumes from the run folder's checkpoint).
+    Train(TrainArgs),
     /// rosbag2 MCAP bags: play onto DDS, record from DDS, list contents.
     Bag {
         #[command(subcommand)]
         action: BagCommand,
     },
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Run folder: configuration, checkpoints, loss log and the final weights.
+    #[arg(long)]
+    out: PathBuf,
+    /// Network size: cpu (shipped), tiny (tests) or paper (GPU-sized).
+    #[arg(long, default_value = "cpu")]
+    size: String,
+    /// Optimiser steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Training sequences rendered.
+    #[arg(long)]
+    sequences: Option<usize>,
+    /// Frames per sequence.
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Pairs per batch.
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Steps between checkpoints.
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+    /// Ablations: drop the time layers, the 3D flow or the context encoder.
+    #[arg(long, value_delimiter = ',')]
+    without: Vec<String>,
+    /// Pair strides (multi-time-scale), e.g. 1,2,3,4.
+    #[arg(long, value_delimiter = ',')]
+    strides: Vec<usize>,
+    /// Stop (with a checkpoint) after this step, to resume later.
+    #[arg(long)]
+    pause_at: Option<usize>,
+    /// Where rendered training pairs are cached.
+    #[arg(long, default_value = "target/openvo-train-data")]
+    data: PathBuf,
+    /// Instead of training: average these checkpoints of the run into OUT/model-averaged.bpk.
+    #[arg(long, num_args = 1..)]
+    average: Vec<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -178,6 +220,12 @@ struct DemoArgs {
     out: Option<PathBuf>,
     #[command(flatten)]
     common: SynthCommon,
+    /// Motion estimator: geometric (weight-free) or network (the OpenVO network, shipped weights).
+    #[arg(long, default_value = "geometric")]
+    estimator: String,
+    /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
+    #[arg(long, default_value = "")]
+    weights: String,
 }
 
 #[derive(clap::Args)]
@@ -201,6 +249,12 @@ struct RunArgs {
     /// Camera height above the ground, metres.
     #[arg(long, default_value_t = 1.65)]
     camera_height: f64,
+    /// Motion estimator: geometric (weight-free) or network (the OpenVO network, shipped weights).
+    #[arg(long, default_value = "geometric")]
+    estimator: String,
+    /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
+    #[arg(long, default_value = "")]
+    weights: String,
     /// Camera pitch, degrees, positive looking down.
     #[arg(long, default_value_t = 0.0)]
     camera_pitch_deg: f64,
@@ -296,7 +350,80 @@ fn main() -> Result<()> {
         Command::Synth(args) => run_synth(args),
         Command::Demo(args) => run_demo(args),
         Command::Bag { action } => run_bag_command(action),
+        Command::Train(args) => run_train(args),
     }
+}
+
+fn run_train(args: TrainArgs) -> anyhow::Result<()> {
+    openvo::node::init_logging(None);
+    if !args.average.is_empty() {
+        let (path, v) = openvo::train::average_run(&args.out, &args.data, &args.average)?;
+        println!(
+            "average of {} checkpoints: validation on {} pairs: translation {:.3} m ({:.1} % of the step), rotation {:.3}°, \
+             step length {:.1} %, 2σ coverage {:.1} %; weights {}",
+            args.average.len(),
+            v.pairs,
+            v.translation_error_m,
+            100.0 * v.relative_translation_error,
+            v.rotation_error_deg,
+            100.0 * v.scale_error,
+            100.0 * v.translation_within_2_sigma,
+            path.display()
+        );
+        return Ok(());
+    }
+    use openvo::model::loss::LossWeights;
+    use openvo::model::OpenVoConfig;
+    use openvo::train::TrainConfig;
+    let mut model = match args.size.as_str() {
+        "cpu" => OpenVoConfig::cpu(),
+        "tiny" => OpenVoConfig::tiny(),
+        "paper" => OpenVoConfig::paper(),
+        other => anyhow::bail!("unknown --size {other} (cpu, tiny, paper)"),
+    };
+    for part in &args.without {
+        match part.as_str() {
+            "time" => model.use_time = false,
+            "flow3d" => model.use_flow3d = false,
+            "context" => model.use_context = false,
+            other => anyhow::bail!("unknown --without {other} (time, flow3d, context)"),
+        }
+    }
+    let mut config = TrainConfig::new(model, LossWeights::new());
+    if let Some(v) = args.steps {
+        config.steps = v;
+    }
+    if let Some(v) = args.sequences {
+        config.sequences = v;
+    }
+    if let Some(v) = args.frames {
+        config.frames = v;
+    }
+    if let Some(v) = args.batch {
+        config.batch = v;
+    }
+    if let Some(v) = args.checkpoint_every {
+        config.checkpoint_every = v;
+    }
+    if !args.strides.is_empty() {
+        config.strides = args.strides;
+    }
+    let summary = openvo::train::train(&config, &args.out, &args.data, true, args.pause_at)?;
+    let v = summary.validation;
+    println!(
+        "steps {} ({:.0} s): validation on {} pairs: translation {:.3} m ({:.1} % of the step), rotation {:.3}°, \
+         step length {:.1} %, 2σ coverage {:.1} %; weights {}",
+        summary.steps,
+        summary.seconds,
+        v.pairs,
+        v.translation_error_m,
+        100.0 * v.relative_translation_error,
+        v.rotation_error_deg,
+        100.0 * v.scale_error,
+        100.0 * v.translation_within_2_sigma,
+        summary.weights.display()
+    );
+    Ok(())
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
@@ -404,6 +531,8 @@ fn run_offline(args: RunArgs) -> Result<()> {
         fps: args.fps,
         image_topic: args.image_topic.clone(),
         progress: true,
+        estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
+            .map_err(anyhow::Error::msg)?,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -522,6 +651,8 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         fps: None,
         stride: 1,
         camera_height: args.common.camera_height,
+        estimator: args.estimator,
+        weights: args.weights,
         camera_pitch_deg: args.common.camera_pitch_deg,
         hfov: None,
         fx: None,

@@ -9,12 +9,14 @@ use crate::convert::camera_info::pinhole_from_camera_info;
 use crate::convert::image::{decode_compressed, decode_image};
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
+use crate::core::estimator::BoxedEstimator;
 use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
-use crate::estimators::geometric::{GeometricConfig, GeometricEstimator};
+use crate::estimators::EstimatorChoice;
 use crate::io::calib::read_projection;
 use crate::io::image_folder::{FolderError, ImageFolder};
+use crate::io::video::{Video, VideoError, VideoFrame};
 use crate::msgs::cdr::from_payload;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 
@@ -44,6 +46,8 @@ pub struct RunOptions {
     pub image_topic: Option<String>,
     /// Show a progress bar.
     pub progress: bool,
+    /// The motion estimator.
+    pub estimator: EstimatorChoice,
 }
 
 /// What a run produced.
@@ -74,6 +78,9 @@ pub enum RunError {
     /// The bag is unusable.
     #[error(transparent)]
     Bag(#[from] BagError),
+    /// The video is unusable.
+    #[error(transparent)]
+    Video(#[from] VideoError),
     /// The calibration is unusable.
     #[error(transparent)]
     Calib(#[from] crate::io::calib::CalibError),
@@ -104,7 +111,7 @@ fn camera_for(priors: &CameraPriors, width: u32, height: u32) -> Result<Option<P
 
 /// The pipeline and the bookkeeping of one run, fed one frame at a time.
 struct Session {
-    pipeline: Pipeline<GeometricEstimator>,
+    pipeline: Pipeline<BoxedEstimator>,
     base_from_camera: Pose3,
     priors: CameraPriors,
     camera_cache: Option<((u32, u32), Option<PinholeCamera>)>,
@@ -114,9 +121,9 @@ struct Session {
 }
 
 impl Session {
-    fn new(options: &RunOptions, frames: usize) -> Self {
+    fn new(options: &RunOptions, frames: usize) -> Result<Self, RunError> {
         let base_from_camera = options.mount.base_from_camera();
-        let estimator = GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera));
+        let estimator = options.estimator.build(&base_from_camera).map_err(|e| RunError::Option(e.to_string()))?;
         // Offline every kept frame is a real step: no gap limit below ten strides.
         let stride = options.stride.max(1) as f64;
         let policy = ClockPolicy { max_gap_s: 10.0 * stride, backward_reset_s: 1.0 };
@@ -129,7 +136,7 @@ impl Session {
             indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta}")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        Session {
+        Ok(Session {
             pipeline: Pipeline::new(estimator, base_from_camera, policy),
             base_from_camera,
             priors: options.camera.clone(),
@@ -145,7 +152,7 @@ impl Session {
             },
             bar,
             start: Instant::now(),
-        }
+        })
     }
 
     fn unreadable(&mut self, why: String) {
@@ -207,7 +214,7 @@ impl Session {
 pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
     let folder = ImageFolder::open(dir, options.fps)?;
     let indices: Vec<usize> = (0..folder.files.len()).step_by(options.stride.max(1)).collect();
-    let mut session = Session::new(options, indices.len());
+    let mut session = Session::new(options, indices.len())?;
     for &i in &indices {
         match folder.load(i) {
             Ok(image) => session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?,
@@ -245,7 +252,7 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
         topics.iter().find(|(t, ty)| ty == CAMERA_INFO_TYPE && t.starts_with(&image_ns)).map(|(t, _)| t.clone());
     let use_info = options.camera == CameraPriors::default();
     let count = bag.messages.iter().filter(|m| m.topic == image_topic).count();
-    let mut session = Session::new(options, count.div_ceil(options.stride.max(1)));
+    let mut session = Session::new(options, count.div_ceil(options.stride.max(1)))?;
     let mut info: Option<CameraInfo> = None;
     let mut index = 0usize;
     for (record, m) in bag.messages.iter().enumerate() {
@@ -298,7 +305,83 @@ pub fn run_input(input: &Path, options: &RunOptions) -> Result<RunResult, RunErr
     let is_bag = input.extension().is_some_and(|e| e == "mcap") || input.join("metadata.yaml").is_file();
     if is_bag {
         run_bag(input, options)
+    } else if crate::io::video::is_video(input) {
+        run_video(input, options)
     } else {
         run_folder(input, options)
     }
+}
+
+/// Where a video's frames come from.
+enum VideoSource {
+    /// H.264 in MP4/MOV, decoded in pure Rust.
+    Mp4(Box<Video>),
+    /// Anything else, through the system's FFmpeg.
+    #[cfg(feature = "ffmpeg")]
+    Ffmpeg,
+}
+
+impl VideoSource {
+    fn open(path: &Path) -> Result<Self, VideoError> {
+        match Video::open(path) {
+            Ok(v) => Ok(VideoSource::Mp4(Box::new(v))),
+            #[cfg(feature = "ffmpeg")]
+            Err(VideoError::NoH264 { .. } | VideoError::Container { .. }) => Ok(VideoSource::Ffmpeg),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Frames expected (for the progress bar; 0 when unknown).
+    fn frames_hint(&self) -> usize {
+        match self {
+            VideoSource::Mp4(v) => v.len(),
+            #[cfg(feature = "ffmpeg")]
+            VideoSource::Ffmpeg => 0,
+        }
+    }
+
+    fn decode(&mut self, _path: &Path, sink: &mut dyn FnMut(VideoFrame)) -> Result<(), VideoError> {
+        match self {
+            VideoSource::Mp4(v) => v.decode_all(sink),
+            #[cfg(feature = "ffmpeg")]
+            VideoSource::Ffmpeg => {
+                crate::io::ffmpeg_video::decode_with_ffmpeg(_path, sink)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs the pipeline over every frame of an H.264 MP4/MOV video. Stamps are the container's
+/// presentation times unless `fps` is given; frames that do not decode are reported by index.
+/// Built with the `ffmpeg` feature, any other codec or container FFmpeg reads works too.
+pub fn run_video(path: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
+    let mut source = VideoSource::open(path)?;
+    let stride = options.stride.max(1);
+    let mut session = Session::new(options, source.frames_hint().div_ceil(stride))?;
+    let (mut index, mut error) = (0usize, None);
+    let mut sink = |frame| {
+        if error.is_some() {
+            return;
+        }
+        match frame {
+            VideoFrame::Picture { stamp_s, image } => {
+                let k = index;
+                index += 1;
+                if k % stride != 0 {
+                    return;
+                }
+                let stamp_s = options.fps.map(|f| k as f64 / f).unwrap_or(stamp_s);
+                if let Err(e) = session.frame(&format!("frame {k}"), (stamp_s * 1e9).round() as i64, image, None) {
+                    error = Some(e);
+                }
+            }
+            VideoFrame::Unreadable(why) => session.unreadable(why),
+        }
+    };
+    source.decode(path, &mut sink)?;
+    if let Some(e) = error {
+        return Err(e);
+    }
+    session.finish(path)
 }

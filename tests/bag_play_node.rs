@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use openvo::bag::BagReader;
 use openvo::core::geometry::{CameraMount, Pose3};
+use openvo::estimators::EstimatorChoice;
 use openvo::eval::{evaluate, EvalOptions, Trajectory};
 use openvo::msgs::cdr::from_payload;
 use openvo::msgs::nav_msgs::Odometry;
@@ -120,6 +121,7 @@ fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
         fps: None,
         image_topic: None,
         progress: false,
+        estimator: EstimatorChoice::Geometric,
     };
     let offline = run_bag(&bag, &options).unwrap();
     for (a, b) in live.iter().zip(&offline.camera_poses) {

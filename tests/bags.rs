@@ -13,6 +13,7 @@ use std::process::Command;
 
 use openvo::bag::BagReader;
 use openvo::core::geometry::CameraMount;
+use openvo::estimators::EstimatorChoice;
 use openvo::runner::{run_bag, run_folder, CameraPriors, RunOptions};
 use openvo::synth::{Sequence, SynthConfig};
 use serde_json::Value;
@@ -55,6 +56,7 @@ fn options() -> RunOptions {
         fps: None,
         image_topic: None,
         progress: false,
+        estimator: EstimatorChoice::Geometric,
     }
 }
 

@@ -147,3 +147,40 @@ fn ate_equals_evo_ape_with_align_origin() {
         assert!((from_files - theirs).abs() / theirs < 1e-6, "{format}: from files {from_files}, evo {theirs}");
     }
 }
+
+/// The trajectories `openvo run` writes (`--tum`, `--kitti`) read in evo (`evo_traj`) with every
+/// pose and the path length our evaluator measures.
+#[test]
+fn evo_traj_reads_the_runner_outputs() {
+    let evo_ape = match std::env::var("OPENVO_EVO_APE") {
+        Ok(p) if !p.is_empty() => PathBuf::from(p),
+        _ => return common::skip("OPENVO_EVO_APE is not set (path to evo_ape; .ci/run installs evo)"),
+    };
+    let evo_traj = evo_ape.with_file_name("evo_traj");
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_openvo");
+    let synth = Command::new(bin).args(["synth", "--frames", "30", "--seed", "108", "--out"]).arg(dir.path()).status();
+    assert!(synth.unwrap().success());
+    let (tum, kitti) = (dir.path().join("est.tum"), dir.path().join("est.kitti"));
+    let out = Command::new(bin)
+        .args(["run", "--estimator", "geometric", "--tum"])
+        .arg(&tum)
+        .arg("--kitti")
+        .arg(&kitti)
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let est =
+        read_trajectory(kitti.to_str().unwrap(), Some(openvo::eval::trajectory::TrajectoryFormat::Kitti)).unwrap();
+    let length: f64 = est.poses.windows(2).map(|p| (p[1].translation.vector - p[0].translation.vector).norm()).sum();
+    for (format, file) in [("tum", &tum), ("kitti", &kitti)] {
+        let o = Command::new(&evo_traj).arg(format).arg(file).env("MPLBACKEND", "Agg").output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "evo_traj {format}: {text}{}", String::from_utf8_lossy(&o.stderr));
+        let infos = text.lines().find(|l| l.starts_with("infos:")).unwrap_or_else(|| panic!("no infos line: {text}"));
+        assert!(infos.contains("30 poses"), "{format}: {infos}");
+        let metres: f64 = infos.split(',').nth(1).unwrap().trim().trim_end_matches("m path length").parse().unwrap();
+        assert!((metres - length).abs() < 1e-2 * length.max(1.0), "{format}: evo {metres} m vs ours {length} m");
+    }
+}

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs every test with its real peers: rclpy (ROS 2 Jazzy wheels, Python 3.12) and evo.
+# Runs every test with its real peers: rclpy (ROS 2 Jazzy wheels, Python 3.12), evo, the Python
+# bag readers and ffmpeg.
 # Installs the peers into .venv/ on first use (PyPI only), then runs the Rust tests in release
 # mode inside a private network namespace with only loopback when one can be made, so DDS
 # traffic never leaves the machine.
@@ -15,6 +16,16 @@ find_python312() {
   done
   return 1
 }
+
+# ffmpeg (Debian) writes the test videos the pure-Rust decoder must read; the FFmpeg development
+# packages and libclang build the optional `ffmpeg` feature, whose video test runs last.
+DEBS="ffmpeg libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev clang pkg-config"
+if ! command -v ffmpeg >/dev/null || ! pkg-config --exists libavcodec libswscale 2>/dev/null; then
+  if [ "$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi
+  # shellcheck disable=SC2086
+  $SUDO apt-get install -y -q --no-install-recommends $DEBS >/dev/null \
+    || { $SUDO apt-get update -q >/dev/null && $SUDO apt-get install -y -q --no-install-recommends $DEBS >/dev/null; }
+fi
 
 ROS_VENV=.venv/ros
 TOOLS_VENV=.venv/tools
@@ -52,6 +63,12 @@ run_tests() {
 set +e
 run_tests "$@" 2>&1 | tee "$LOG"
 status=${PIPESTATUS[0]}
+if [ $# -eq 0 ]; then
+  # The video test again with every codec FFmpeg reads (rebuilds only this crate).
+  run_tests --features ffmpeg --test video 2>&1 | tee -a "$LOG"
+  ffmpeg_status=${PIPESTATUS[0]}
+  [ "$status" -ne 0 ] || status=$ffmpeg_status
+fi
 set -e
 # One closing line over all test binaries (cargo prints one per binary).
 totals=$(awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }

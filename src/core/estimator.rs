@@ -47,3 +47,18 @@ pub trait MotionEstimator {
     /// Forgets any state carried between frames (called when the trajectory restarts).
     fn reset(&mut self) {}
 }
+
+/// A boxed estimator, as the node and the runner hold it.
+pub type BoxedEstimator = Box<dyn MotionEstimator + Send>;
+
+impl MotionEstimator for BoxedEstimator {
+    fn name(&self) -> &str {
+        self.as_ref().name()
+    }
+    fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        self.as_mut().estimate(previous, current, dt_s)
+    }
+    fn reset(&mut self) {
+        self.as_mut().reset()
+    }
+}

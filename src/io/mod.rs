@@ -1,4 +1,7 @@
-//! Offline sources of frames (image folders) and calibration files.
+//! Offline sources of frames (image folders, H.264 videos) and calibration files.
 
 pub mod calib;
+#[cfg(feature = "ffmpeg")]
+pub mod ffmpeg_video;
 pub mod image_folder;
+pub mod video;

@@ -199,13 +199,13 @@ mod tests {
         };
         let mut agree = 0;
         let mut total = 0;
-        for i in 0..2 * h * w {
+        for (i, g) in gf.iter().enumerate() {
             total += 1;
-            agree += check(0, i, gf[i]) as usize;
+            agree += check(0, i, *g) as usize;
         }
-        for i in 0..h * w {
+        for (i, (a, b)) in ga.iter().zip(&gb).enumerate() {
             total += 2;
-            agree += check(1, i, ga[i]) as usize + check(2, i, gb[i]) as usize;
+            agree += check(1, i, *a) as usize + check(2, i, *b) as usize;
         }
         // Away from cell edges and the validity boundary the derivative is exact.
         assert!(agree as f64 >= 0.9 * total as f64, "{agree} of {total} derivatives agree");

@@ -179,6 +179,28 @@ pub struct PairInput {
     pub dt_s: f32,
 }
 
+/// Stacks pairs into the network's batched input on `device`.
+pub fn batch(pairs: &[PairInput], device: &burn::tensor::Device) -> crate::model::NetInput {
+    use burn::tensor::Tensor;
+    let b = pairs.len();
+    let (h, w) = (GRID_HEIGHT, GRID_WIDTH);
+    let gather =
+        |f: &dyn Fn(&PairInput) -> &[f32]| -> Vec<f32> { pairs.iter().flat_map(|p| f(p).iter().copied()).collect() };
+    let flow = gather(&|p| &p.flow);
+    let d1 = gather(&|p| &p.depth_previous);
+    let d2 = gather(&|p| &p.depth_current);
+    let intrinsics: Vec<f32> =
+        pairs.iter().flat_map(|p| [p.camera.fx, p.camera.fy, p.camera.cx, p.camera.cy]).collect();
+    let dt: Vec<f32> = pairs.iter().map(|p| p.dt_s).collect();
+    crate::model::NetInput {
+        flow: Tensor::<1>::from_floats(flow.as_slice(), device).reshape([b, 2, h, w]),
+        depth_previous: Tensor::<1>::from_floats(d1.as_slice(), device).reshape([b, 1, h, w]),
+        depth_current: Tensor::<1>::from_floats(d2.as_slice(), device).reshape([b, 1, h, w]),
+        intrinsics: Tensor::<1>::from_floats(intrinsics.as_slice(), device).reshape([b, 4]),
+        dt_s: Tensor::<1>::from_floats(dt.as_slice(), device).reshape([b, 1]),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,25 +24,7 @@ use crate::msgs::tf2_msgs::TFMessage;
 use crate::msgs::{Header, Time};
 use crate::params::NodeParams;
 
-/// A boxed estimator, as the node holds it.
-pub type BoxedEstimator = Box<dyn MotionEstimator + Send>;
-
-impl MotionEstimator for BoxedEstimator {
-    fn name(&self) -> &str {
-        self.as_ref().name()
-    }
-    fn estimate(
-        &mut self,
-        previous: &Frame,
-        current: &Frame,
-        dt_s: f64,
-    ) -> Result<crate::core::estimator::MotionStep, crate::core::estimator::EstimateError> {
-        self.as_mut().estimate(previous, current, dt_s)
-    }
-    fn reset(&mut self) {
-        self.as_mut().reset()
-    }
-}
+pub use crate::core::estimator::BoxedEstimator;
 
 /// Messages to publish after one image.
 #[derive(Debug, Clone)]

@@ -18,7 +18,7 @@ use futures::StreamExt;
 use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, ParameterValue, ServiceTypeName};
 use tracing::{info, warn};
 
-use crate::estimators::geometric::{GeometricConfig, GeometricEstimator};
+use crate::estimators::EstimatorChoice;
 use crate::msgs::rosgraph_msgs::Clock;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use crate::msgs::std_srvs::{TriggerRequest, TriggerResponse};
@@ -41,6 +41,9 @@ pub enum NodeError {
     /// The async runtime could not start.
     #[error("runtime: {0}")]
     Runtime(String),
+    /// The motion estimator could not be built (unknown name, unreadable weights).
+    #[error("estimator: {0}")]
+    Estimator(String),
 }
 
 fn dds<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> NodeError + '_ {
@@ -65,19 +68,22 @@ pub fn run_from_args(args: &[String]) -> Result<(), NodeError> {
         .build()
         .map_err(|e| NodeError::Runtime(e.to_string()))?;
     runtime.block_on(async {
-        let estimator = shipped_estimator(&config);
+        let estimator = configured_estimator(&config)?;
         let summary = run(config, estimator, shutdown_signal()).await?;
         info!("stopped: {:?}", summary.counters);
         Ok(())
     })
 }
 
-/// The estimator the binary ships: the geometric estimator (flow, essential matrix, road-plane
-/// scale from `camera.height`), until trained network weights ship.
-fn shipped_estimator(config: &NodeConfig) -> Option<BoxedEstimator> {
+/// The estimator the `estimator` and `weights` parameters name (by default the geometric one;
+/// `network` runs the OpenVO network with the weights shipped in the binary).
+fn configured_estimator(config: &NodeConfig) -> Result<Option<BoxedEstimator>, NodeError> {
     let mount = core_state::mount_from_params(&config.params);
-    let estimator = GeometricEstimator::new(GeometricConfig::for_mount(&mount.base_from_camera()));
-    Some(Box::new(estimator))
+    let choice = EstimatorChoice::from_names(&config.params.string("estimator"), &config.params.string("weights"))
+        .map_err(NodeError::Estimator)?;
+    let estimator = choice.build(&mount.base_from_camera()).map_err(|e| NodeError::Estimator(e.to_string()))?;
+    info!("estimator: {}", estimator.name());
+    Ok(Some(estimator))
 }
 
 /// Logs to stderr with `tracing`: `openvo` at `level` (default `RUST_LOG` or info), DDS layers

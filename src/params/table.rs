@@ -100,6 +100,12 @@ fn frame_name(v: &ParamValue) -> Result<(), String> {
         _ => Err("must be a non-empty frame name without spaces".into()),
     }
 }
+fn estimator_choice(v: &ParamValue) -> Result<(), String> {
+    match v {
+        ParamValue::String(s) if s == "network" || s == "geometric" => Ok(()),
+        _ => Err("must be 'network' or 'geometric'".into()),
+    }
+}
 fn qos_choice(v: &ParamValue) -> Result<(), String> {
     match v {
         ParamValue::String(s) if s == "sensor_data" || s == "reliable" => Ok(()),
@@ -122,6 +128,8 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("invert_tf", ParamValue::Bool(false), true, any, "Publish base -> odom instead (when base already has a parent)."),
     spec!("publish_camera_tf", ParamValue::Bool(true), false, any, "Publish base -> camera on /tf_static from the camera.* mount."),
     spec!("input_qos", ParamValue::String("sensor_data".into()), false, qos_choice, "QoS of the image subscriptions: 'sensor_data' (best effort, keep last 5) or 'reliable' (keep last 100; for bags)."),
+    spec!("estimator", ParamValue::String("geometric".into()), false, estimator_choice, "Motion estimator: 'geometric' (weight-free essential matrix + road-plane scale; the more accurate on real cameras today) or 'network' (the OpenVO network, shipped weights; better at low frame rates on synthetic drives, see BENCHMARKS.md)."),
+    spec!("weights", ParamValue::String(String::new()), false, any, "Network weights (burnpack, its .json configuration beside it); empty: the weights shipped in the binary."),
     spec!("use_depth", ParamValue::Bool(false), false, any, "Subscribe the 'depth' topic (16UC1 mm or 32FC1 m, registered to the image)."),
     spec!("max_gap_s", ParamValue::Double(1.0), true, positive, "A stamp gap longer than this is not bridged: pose held, covariance inflated, diagnostics WARN."),
     spec!("backward_reset_s", ParamValue::Double(1.0), true, positive, "A stamp jumping back by more than this restarts the trajectory (bag loop, clock reset)."),

@@ -1,0 +1,89 @@
+//! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
+//! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
+//! the network forward pass alone (batch 1, CPU configuration), and the whole estimator step of
+//! each estimator.
+//!
+//! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
+
+use std::time::Instant;
+
+use openvo::core::estimator::MotionEstimator;
+use openvo::core::frame::Frame;
+use openvo::estimators::EstimatorChoice;
+use openvo::model::input::{
+    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
+};
+use openvo::model::OpenVoConfig;
+use openvo::synth::{Sequence, SynthConfig};
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let frames: usize = std::env::var("OPENVO_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(40);
+    let mut config = SynthConfig::default_with_seed(201);
+    config.frames = frames;
+    let seq = Sequence::new(config).expect("synthetic sequence");
+    let frames: Vec<Frame> = (0..seq.len())
+        .map(|k| Frame {
+            stamp_ns: (seq.stamps[k] * 1e9) as i64,
+            image: seq.render(k).image,
+            camera: Some(seq.camera),
+            depth: None,
+        })
+        .collect();
+    let base_from_camera = seq.config.mount.base_from_camera();
+
+    // Flow input and forward pass alone.
+    let crop = Crop::centred(seq.camera.width, seq.camera.height);
+    let grid_camera = crop.camera_on(&seq.camera, GRID_WIDTH, GRID_HEIGHT);
+    let device = burn::tensor::Device::flex();
+    let net = OpenVoConfig::cpu().init(&device);
+    let up = nalgebra::Vector3::new(0.0f32, -1.0, 0.0);
+    let depth = road_plane_depth(&grid_camera, &up, 1.65);
+    let (mut flow_ms, mut forward_ms) = (Vec::new(), Vec::new());
+    let mut previous = flow_input_pyramid(&frames[0].image, &crop);
+    for f in &frames[1..] {
+        let t0 = Instant::now();
+        let current = flow_input_pyramid(&f.image, &crop);
+        let flow = grid_flow(&previous, &current).unwrap();
+        flow_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        previous = current;
+        let input = PairInput {
+            flow,
+            depth_previous: depth.clone(),
+            depth_current: depth.clone(),
+            camera: grid_camera,
+            dt_s: 0.1,
+        };
+        let t1 = Instant::now();
+        std::hint::black_box(net.forward(batch(&[input], &device)).translation.try_to_vec_as::<f32>().unwrap());
+        forward_ms.push(t1.elapsed().as_secs_f64() * 1e3);
+    }
+
+    let step = |choice: EstimatorChoice| {
+        let mut estimator = choice.build(&base_from_camera).expect("estimator");
+        let mut ms = Vec::new();
+        for pair in frames.windows(2) {
+            let t = Instant::now();
+            let _ = std::hint::black_box(estimator.estimate(&pair[0], &pair[1], 0.1));
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        ms
+    };
+    let mut network = step(EstimatorChoice::Network(None));
+    let mut geometric = step(EstimatorChoice::Geometric);
+    println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
+    println!("| stage | p50 | p99 |");
+    println!("|---|---|---|");
+    for (name, v) in [
+        ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
+        ("network forward (CPU config, batch 1)", &mut forward_ms),
+        ("network estimator step (all of the above)", &mut network),
+        ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),
+    ] {
+        println!("| {name} | {:.2} | {:.2} |", percentile(v, 0.5), percentile(v, 0.99));
+    }
+}

@@ -1,0 +1,199 @@
+//! The OpenVO network as a motion estimator: flow on the model window of each frame, the
+//! road-plane metric depth prior from the camera mount, the network, and its uncertainty (the
+//! matrix Fisher concentration for rotation, the variance head for translation) as the step's
+//! covariance.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::prelude::*;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use nalgebra::{Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
+
+use crate::core::camera::PinholeCamera;
+use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
+use crate::core::frame::Frame;
+use crate::core::geometry::Pose3;
+use crate::model::fisher;
+use crate::model::input::{
+    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
+};
+use crate::model::loss::matrices;
+use crate::model::{OpenVoConfig, OpenVoNet};
+use crate::priors::pyramid::ImageF32;
+
+use super::geometric::DEFAULT_HFOV_DEG;
+
+/// The shipped weights, aligned for zero-copy loading.
+#[repr(C, align(256))]
+struct Aligned<T: ?Sized>(T);
+static SHIPPED_WEIGHTS: &Aligned<[u8]> = &Aligned(*include_bytes!("../../models/openvo-cpu.bpk"));
+static SHIPPED_CONFIG: &str = include_str!("../../models/openvo-cpu.json");
+
+/// Why weights could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    /// The configuration file.
+    #[error("network configuration {path}: {why}")]
+    Config {
+        /// The file.
+        path: String,
+        /// The cause.
+        why: String,
+    },
+    /// The weights file.
+    #[error("network weights {path}: {why}")]
+    Weights {
+        /// The file.
+        path: String,
+        /// The cause.
+        why: String,
+    },
+}
+
+/// The mount prior the network's depth prior is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetworkPriors {
+    /// Camera height above the ground, metres.
+    pub camera_height: f64,
+    /// Up direction of the ground in the optical frame.
+    pub ground_up_in_camera: Vector3<f64>,
+}
+
+impl NetworkPriors {
+    /// The priors of a camera mounted at `base_from_camera` (height = its z).
+    pub fn for_mount(base_from_camera: &Pose3) -> Self {
+        NetworkPriors {
+            camera_height: base_from_camera.translation.vector.z,
+            ground_up_in_camera: base_from_camera.rotation.inverse() * Vector3::z(),
+        }
+    }
+}
+
+/// The network estimator.
+pub struct NetworkEstimator {
+    net: OpenVoNet,
+    device: Device,
+    priors: NetworkPriors,
+    /// The flow pyramid of the last current frame: (stamp, size, pyramid).
+    cache: Option<(i64, (u32, u32), Vec<ImageF32>)>,
+}
+
+impl NetworkEstimator {
+    /// The estimator with the weights shipped in the binary (`models/openvo-cpu.*`).
+    pub fn shipped(priors: NetworkPriors) -> Result<Self, WeightsError> {
+        let config: OpenVoConfig = serde_json::from_str(SHIPPED_CONFIG)
+            .map_err(|e| WeightsError::Config { path: "models/openvo-cpu.json".into(), why: e.to_string() })?;
+        let device = Device::flex();
+        let mut net = config.init(&device);
+        let mut store = BurnpackStore::from_static(&SHIPPED_WEIGHTS.0);
+        net.load_from(&mut store)
+            .map_err(|e| WeightsError::Weights { path: "models/openvo-cpu.bpk".into(), why: e.to_string() })?;
+        Ok(Self::with_net(net, device, priors))
+    }
+
+    /// The estimator with weights from `weights` (burnpack) and the configuration beside them
+    /// (`model.json` in the same folder, or the file with the same stem and `.json`).
+    pub fn from_file(weights: &Path, priors: NetworkPriors) -> Result<Self, WeightsError> {
+        let config_path = [weights.with_extension("json"), weights.with_file_name("model.json")]
+            .into_iter()
+            .find(|p| p.exists())
+            .ok_or_else(|| WeightsError::Config {
+                path: weights.with_extension("json").display().to_string(),
+                why: "no configuration beside the weights".into(),
+            })?;
+        let text = std::fs::read_to_string(&config_path)
+            .map_err(|e| WeightsError::Config { path: config_path.display().to_string(), why: e.to_string() })?;
+        let config: OpenVoConfig = serde_json::from_str(&text)
+            .map_err(|e| WeightsError::Config { path: config_path.display().to_string(), why: e.to_string() })?;
+        let device = Device::flex();
+        let mut net = config.init(&device);
+        let mut store = BurnpackStore::from_file(weights).auto_extension(false);
+        net.load_from(&mut store)
+            .map_err(|e| WeightsError::Weights { path: weights.display().to_string(), why: e.to_string() })?;
+        Ok(Self::with_net(net, device, priors))
+    }
+
+    fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
+        NetworkEstimator { net: net.valid(), device, priors, cache: None }
+    }
+
+    fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
+        let size = (frame.image.width, frame.image.height);
+        match self.cache.take() {
+            Some((stamp, s, p)) if stamp == frame.stamp_ns && s == size => p,
+            _ => flow_input_pyramid(&frame.image, crop),
+        }
+    }
+}
+
+/// Intrinsics of the frame, or the default field of view.
+fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
+    match frame.camera {
+        Some(c) => Ok(c),
+        None => PinholeCamera::from_hfov(DEFAULT_HFOV_DEG, frame.image.width, frame.image.height)
+            .map_err(|e| EstimateError::MissingInput(e.to_string())),
+    }
+}
+
+impl MotionEstimator for NetworkEstimator {
+    fn name(&self) -> &str {
+        "openvo-network"
+    }
+
+    fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        let (w, h) = (current.image.width, current.image.height);
+        if (previous.image.width, previous.image.height) != (w, h) {
+            self.cache = None;
+            return Err(EstimateError::SizeChanged {
+                previous: (previous.image.width, previous.image.height),
+                current: (w, h),
+            });
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(EstimateError::MissingInput(format!("time step {dt_s} s")));
+        }
+        let camera = intrinsics(current)?;
+        let crop = Crop::centred(w, h);
+        let grid_camera = crop.camera_on(&camera, GRID_WIDTH, GRID_HEIGHT);
+        let p0 = self.pyramid(previous, &crop);
+        let p1 = flow_input_pyramid(&current.image, &crop);
+        let flow = grid_flow(&p0, &p1).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
+        self.cache = Some((current.stamp_ns, (w, h), p1));
+        let flow = flow?;
+        let up = self.priors.ground_up_in_camera.cast::<f32>();
+        let depth = road_plane_depth(&grid_camera, &up, self.priors.camera_height as f32);
+        let input = PairInput {
+            flow,
+            depth_previous: depth.clone(),
+            depth_current: depth,
+            camera: grid_camera,
+            dt_s: dt_s as f32,
+        };
+        let out = self.net.forward(batch(&[input], &self.device));
+        let a: Matrix3<f64> = matrices(&out.fisher)[0];
+        let t = out.translation.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
+        let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
+        let t = Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
+        if !(a.iter().all(|x| x.is_finite()) && t.iter().all(|x| x.is_finite())) {
+            return Err(EstimateError::TrackingFailed("non-finite network output".into()));
+        }
+        let rotation = UnitQuaternion::from_rotation_matrix(&fisher::mode(&a));
+        let mut covariance = Matrix6::zeros();
+        for (i, v) in lv.iter().enumerate() {
+            covariance[(i, i)] = (*v as f64).exp().max(1e-6);
+        }
+        covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
+        let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).sqrt();
+        let scale_confidence = (1.0 / (1.0 + sigma_t / t.norm().max(0.1))).clamp(0.0, 1.0);
+        Ok(MotionStep {
+            previous_from_current: Pose3::from_parts(Translation3::from(t), rotation),
+            covariance,
+            scale_confidence,
+        })
+    }
+
+    fn reset(&mut self) {
+        self.cache = None;
+    }
+}

@@ -1,0 +1,88 @@
+//! The shipped network weights give real metric odometry on held-out synthetic drives (seeds,
+//! cameras and routes the trainer never used: training seeds start at 10 000), and the network
+//! estimator reports its uncertainty.
+
+use openvo::core::clock::ClockPolicy;
+use openvo::core::estimator::MotionEstimator;
+use openvo::core::frame::Frame;
+use openvo::core::pipeline::Pipeline;
+use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
+use openvo::eval::metrics::{evaluate, EvalOptions};
+use openvo::eval::trajectory::Trajectory;
+use openvo::synth::{Sequence, SynthConfig};
+
+fn frames(seq: &Sequence) -> Vec<Frame> {
+    (0..seq.len())
+        .map(|k| Frame {
+            stamp_ns: (seq.stamps[k] * 1e9).round() as i64,
+            image: seq.render(k).image,
+            camera: Some(seq.camera),
+            depth: None,
+        })
+        .collect()
+}
+
+#[test]
+fn shipped_weights_track_a_held_out_drive() {
+    let mut config = SynthConfig::default_with_seed(103);
+    config.frames = 60;
+    config.hfov_deg = 70.0;
+    let seq = Sequence::new(config).unwrap();
+    let base_from_camera = seq.config.mount.base_from_camera();
+    let estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
+    let mut pipeline = Pipeline::new(estimator, base_from_camera, ClockPolicy::default());
+    let mut poses = Vec::new();
+    for frame in frames(&seq) {
+        let out = pipeline.process(frame).unwrap();
+        assert!(out.odom_from_base.translation.vector.iter().all(|v| v.is_finite()));
+        poses.push(base_from_camera.inverse() * out.odom_from_base * base_from_camera);
+    }
+    let gt = Trajectory { poses: seq.relative_poses(), stamps: None };
+    let est = Trajectory { poses, stamps: None };
+    let report = evaluate(&gt, &est, EvalOptions::default()).unwrap();
+    eprintln!(
+        "held-out seed 103: path {:.1} m, ATE {:.2} m, s_err {:.3}",
+        report.path_length_m, report.ate_m, report.s_err
+    );
+    assert!(report.path_length_m > 20.0, "the drive must move");
+    assert!(report.s_err < 0.15, "scale error {:.3}", report.s_err);
+    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+}
+
+#[test]
+fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
+    let mut config = SynthConfig::default_with_seed(104);
+    config.frames = 8;
+    let seq = Sequence::new(config).unwrap();
+    let base_from_camera = seq.config.mount.base_from_camera();
+    let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
+    let f = frames(&seq);
+    let near = estimator.estimate(&f[0], &f[1], seq.stamps[1] - seq.stamps[0]).unwrap();
+    estimator.reset();
+    let far = estimator.estimate(&f[0], &f[3], seq.stamps[3] - seq.stamps[0]).unwrap();
+    for step in [&near, &far] {
+        assert!(step.covariance.iter().all(|v| v.is_finite()));
+        assert!((0..6).all(|i| step.covariance[(i, i)] > 0.0));
+        assert!((0.0..=1.0).contains(&step.scale_confidence));
+    }
+    // Metric steps of the right length at both time scales (Δt from the stamps).
+    let truth = |j: usize| (seq.world_from_camera[0].inverse() * seq.world_from_camera[j]).translation.vector.norm();
+    let (tn, tf) =
+        (near.previous_from_current.translation.vector.norm(), far.previous_from_current.translation.vector.norm());
+    eprintln!("steps {tn:.2} m (true {:.2}) and {tf:.2} m (true {:.2})", truth(1), truth(3));
+    assert!((tn - truth(1)).abs() < 0.35 * truth(1), "near step {tn:.2} m, true {:.2} m", truth(1));
+    assert!((tf - truth(3)).abs() < 0.35 * truth(3), "far step {tf:.2} m, true {:.2} m", truth(3));
+    let trace = |c: &nalgebra::Matrix6<f64>| c[(0, 0)] + c[(1, 1)] + c[(2, 2)];
+    assert!(trace(&far.covariance) > trace(&near.covariance));
+}
+
+#[test]
+fn weights_from_a_missing_file_are_a_clear_error() {
+    let err = NetworkEstimator::from_file(
+        std::path::Path::new("/nonexistent/model.bpk"),
+        NetworkPriors { camera_height: 1.65, ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0) },
+    )
+    .err()
+    .expect("an error");
+    assert!(err.to_string().contains("/nonexistent/model"), "{err}");
+}

@@ -1,0 +1,186 @@
+//! H.264 MP4 input: videos written by ffmpeg (libx264, High profile with B-frames) decode in pure
+//! Rust frame for frame, in display order, and run through the same pipeline as image folders;
+//! truncated and corrupted videos keep what can be read and say which frames were lost.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use openvo::core::geometry::CameraMount;
+use openvo::estimators::EstimatorChoice;
+use openvo::io::video::{Video, VideoFrame};
+use openvo::runner::{run_folder, run_video, CameraPriors, RunOptions};
+use openvo::synth::{Sequence, SynthConfig};
+
+fn ffmpeg_available() -> bool {
+    Command::new("ffmpeg").arg("-version").output().map(|o| o.status.success()).unwrap_or(false)
+}
+
+/// A synthetic drive as PNGs and as an MP4 made by ffmpeg (`faststart`: index first).
+fn drive(dir: &Path, faststart: bool) -> (Sequence, PathBuf) {
+    let mut config = SynthConfig::default_with_seed(106);
+    config.frames = 40;
+    let seq = Sequence::new(config).unwrap();
+    seq.write_kitti(dir, false, false).unwrap();
+    let mp4 = dir.join("drive.mp4");
+    let mut cmd = Command::new("ffmpeg");
+    cmd.args(["-loglevel", "error", "-y", "-framerate", "10", "-i"]).arg(dir.join("image_0/%06d.png")).args([
+        "-c:v",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-profile:v",
+        "high",
+        "-bf",
+        "2",
+        "-crf",
+        "16",
+    ]);
+    if faststart {
+        cmd.args(["-movflags", "+faststart"]);
+    }
+    assert!(cmd.arg(&mp4).status().unwrap().success(), "ffmpeg failed");
+    (seq, mp4)
+}
+
+fn options() -> RunOptions {
+    RunOptions {
+        mount: CameraMount::forward_at_height(1.65),
+        camera: CameraPriors { hfov_deg: Some(80.0), ..CameraPriors::default() },
+        stride: 1,
+        fps: None,
+        image_topic: None,
+        progress: false,
+        estimator: EstimatorChoice::Geometric,
+    }
+}
+
+#[test]
+fn ffmpeg_videos_decode_in_display_order_and_track_like_the_images() {
+    if !ffmpeg_available() {
+        return common::skip("ffmpeg is not installed");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (seq, mp4) = drive(dir.path(), false);
+    let mut video = Video::open(&mp4).unwrap();
+    assert_eq!(video.size, (640, 384));
+    let mut pictures = Vec::new();
+    video.decode_all(&mut |f| match f {
+        VideoFrame::Picture { stamp_s, image } => pictures.push((stamp_s, image)),
+        VideoFrame::Unreadable(why) => panic!("unreadable: {why}"),
+    });
+    assert_eq!(pictures.len(), seq.len());
+    for (k, (stamp, image)) in pictures.iter().enumerate() {
+        assert!((stamp - k as f64 * 0.1).abs() < 1e-6, "frame {k} at {stamp} s");
+        // The luma of frame k is frame k (a wrong B-frame order would compare neighbours).
+        let source = image::open(dir.path().join(format!("image_0/{k:06}.png"))).unwrap().to_luma8();
+        let diff: f64 =
+            image.pixels.iter().zip(source.as_raw()).map(|(a, b)| (*a as f64 - *b as f64).abs()).sum::<f64>()
+                / image.pixels.len() as f64;
+        assert!(diff < 3.0, "frame {k}: mean |difference| {diff:.2} grey levels");
+    }
+    let from_video = run_video(&mp4, &options()).unwrap();
+    let from_images = run_folder(dir.path(), &options()).unwrap();
+    assert_eq!(from_video.outputs.len(), from_images.outputs.len());
+    let end = |r: &openvo::runner::RunResult| r.camera_poses.last().unwrap().translation.vector;
+    let gt_end = seq.relative_poses().last().unwrap().translation.vector;
+    let (ev, ei) = ((end(&from_video) - gt_end).norm(), (end(&from_images) - gt_end).norm());
+    // Compression costs little: the video's end-point error is within 3 % of the distance of
+    // the lossless images' one.
+    assert!(ev < ei + 0.03 * gt_end.norm(), "video end error {ev:.2} m, images {ei:.2} m, over {:.1} m", gt_end.norm());
+}
+
+#[test]
+fn truncated_and_corrupted_videos_keep_what_can_be_read() {
+    if !ffmpeg_available() {
+        return common::skip("ffmpeg is not installed");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (_, mp4) = drive(dir.path(), true);
+    let bytes = std::fs::read(&mp4).unwrap();
+
+    // Index first, data cut at 60 %: the first frames run, the loss is reported by sample.
+    let cut = dir.path().join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let result = run_video(&cut, &options()).unwrap();
+    assert!(result.outputs.len() >= 10 && result.outputs.len() < 40, "{} frames kept", result.outputs.len());
+    assert!(
+        result.unreadable.iter().any(|w| w.contains("sample") && w.contains("ends early")),
+        "{:?}",
+        result.unreadable
+    );
+
+    // Garbage over a stretch of the data: the run goes on and says which samples failed.
+    let mut damaged = bytes.clone();
+    let start = bytes.len() / 2;
+    for (i, b) in damaged[start..start + 4000].iter_mut().enumerate() {
+        *b = (i as u8).wrapping_mul(37) ^ 0xa5;
+    }
+    let bad = dir.path().join("damaged.mp4");
+    std::fs::write(&bad, &damaged).unwrap();
+    let result = run_video(&bad, &options()).unwrap();
+    assert!(result.outputs.len() >= 20, "{} frames kept", result.outputs.len());
+    for out in &result.outputs {
+        assert!(out.odom_from_base.translation.vector.iter().all(|v| v.is_finite()));
+    }
+
+    // No index at all (moov lost): nothing usable, a clear error naming the file.
+    let headless = dir.path().join("headless.mp4");
+    std::fs::write(&headless, &bytes[bytes.len() / 2..]).unwrap();
+    let err = run_video(&headless, &options()).expect_err("an error");
+    assert!(err.to_string().contains("headless.mp4"), "{err}");
+}
+
+/// An HEVC video in Matroska, written by ffmpeg (libx265).
+fn hevc_drive(dir: &Path) -> PathBuf {
+    let mut config = SynthConfig::default_with_seed(107);
+    config.frames = 20;
+    Sequence::new(config).unwrap().write_kitti(dir, false, false).unwrap();
+    let mkv = dir.join("drive.mkv");
+    let status = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "10", "-i"])
+        .arg(dir.join("image_0/%06d.png"))
+        .args(["-c:v", "libx265", "-x265-params", "log-level=error", "-pix_fmt", "yuv420p"])
+        .arg(&mkv)
+        .status()
+        .unwrap();
+    assert!(status.success(), "ffmpeg (libx265) failed");
+    mkv
+}
+
+#[cfg(feature = "ffmpeg")]
+#[test]
+fn other_codecs_run_through_ffmpeg() {
+    if !ffmpeg_available() {
+        return common::skip("ffmpeg is not installed");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mkv = hevc_drive(dir.path());
+    let result = run_video(&mkv, &options()).unwrap();
+    assert_eq!(result.outputs.len(), 20);
+    assert!(result.unreadable.is_empty(), "{:?}", result.unreadable);
+    let dt = (result.outputs[1].stamp_ns - result.outputs[0].stamp_ns) as f64 * 1e-9;
+    assert!((dt - 0.1).abs() < 1e-3, "stamps from the stream: {dt} s");
+}
+
+#[cfg(not(feature = "ffmpeg"))]
+#[test]
+fn other_codecs_are_a_clear_error_without_ffmpeg() {
+    if !ffmpeg_available() {
+        return common::skip("ffmpeg is not installed");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mkv = hevc_drive(dir.path());
+    let hevc_mp4 = dir.path().join("hevc.mp4");
+    let status = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-i"])
+        .arg(&mkv)
+        .args(["-c", "copy", "-tag:v", "hvc1"])
+        .arg(&hevc_mp4)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let err = run_video(&hevc_mp4, &options()).expect_err("an error");
+    assert!(err.to_string().contains("no H.264 video track"), "{err}");
+}

@@ -1,5 +1,6 @@
-//! Calibration files: KITTI `calib.txt` (`P0: 12 numbers`, first line used) or bare rows of 12
-//! numbers (a 3×4 projection matrix per line).
+//! Calibration files: KITTI `calib.txt` (`P0: 12 numbers`, first line used), bare rows of 12
+//! numbers (a 3×4 projection matrix per line), or a ROS camera-calibration YAML (what
+//! `camera_calibration` writes and camera drivers load as their CameraInfo).
 
 use crate::core::camera::PinholeCamera;
 
@@ -45,9 +46,37 @@ pub fn parse_projection(path: &str, text: &str, width: u32, height: u32) -> Resu
     PinholeCamera::new(p[0], p[5], p[2], p[6], width, height).map_err(|e| bad(e.to_string()))
 }
 
-/// Reads a calibration file.
+/// The intrinsics of a ROS camera-calibration YAML (`image_width`, `image_height`,
+/// `camera_matrix.data`), scaled to an image of `width × height` when the sizes differ.
+/// Distortion coefficients are not applied.
+pub fn parse_camera_info_yaml(path: &str, text: &str, width: u32, height: u32) -> Result<PinholeCamera, CalibError> {
+    let bad = |why: String| CalibError::Parse { path: path.into(), why };
+    let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| bad(e.to_string()))?;
+    let k: Vec<f64> = doc["camera_matrix"]["data"]
+        .as_sequence()
+        .ok_or_else(|| bad("no camera_matrix.data".into()))?
+        .iter()
+        .map(|v| v.as_f64().ok_or_else(|| bad(format!("camera_matrix.data: {v:?} is not a number"))))
+        .collect::<Result<_, _>>()?;
+    if k.len() != 9 {
+        return Err(bad(format!("camera_matrix.data has {} numbers, a 3x3 matrix needs 9", k.len())));
+    }
+    let size = |key: &str| doc[key].as_u64().filter(|v| *v > 0 && *v <= u32::MAX as u64).map(|v| v as f64);
+    let (sx, sy) = match (size("image_width"), size("image_height")) {
+        (Some(w), Some(h)) => (width as f64 / w, height as f64 / h),
+        _ => (1.0, 1.0),
+    };
+    let (fx, cx, fy, cy) = (k[0] * sx, (k[2] + 0.5) * sx - 0.5, k[4] * sy, (k[5] + 0.5) * sy - 0.5);
+    PinholeCamera::new(fx, fy, cx, cy, width, height).map_err(|e| bad(e.to_string()))
+}
+
+/// Reads a calibration file (a KITTI calibration, or a camera-calibration YAML by its
+/// `camera_matrix` key).
 pub fn read_projection(path: &str, width: u32, height: u32) -> Result<PinholeCamera, CalibError> {
     let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io { path: path.into(), source })?;
+    if text.contains("camera_matrix") {
+        return parse_camera_info_yaml(path, &text, width, height);
+    }
     parse_projection(path, &text, width, height)
 }
 
@@ -65,5 +94,17 @@ mod tests {
         assert_eq!(parse_projection("rows", bare, 10, 10).unwrap().cx, 601.0);
         assert!(parse_projection("x", "P0: 1 2 3\n", 10, 10).is_err());
         assert!(parse_projection("x", "0 0 0 0 0 0 0 0 0 0 1 0\n", 10, 10).is_err());
+    }
+
+    #[test]
+    fn camera_calibration_yaml_scales_to_the_image() {
+        let yaml = "image_width: 1280\nimage_height: 720\ncamera_name: front\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
+                    data: [900.0, 0.0, 639.5, 0.0, 900.0, 359.5, 0.0, 0.0, 1.0]\ndistortion_model: plumb_bob\n\
+                    distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n";
+        let same = parse_camera_info_yaml("c.yaml", yaml, 1280, 720).unwrap();
+        assert_eq!((same.fx, same.cx, same.cy), (900.0, 639.5, 359.5));
+        let half = parse_camera_info_yaml("c.yaml", yaml, 640, 360).unwrap();
+        assert!((half.fx - 450.0).abs() < 1e-9 && (half.cx - 319.5).abs() < 1e-9 && (half.cy - 179.5).abs() < 1e-9);
+        assert!(parse_camera_info_yaml("c.yaml", "camera_matrix: {data: [1, 2]}", 10, 10).is_err());
     }
 }

@@ -205,13 +205,8 @@ pub fn validate(net: &OpenVoNet, pairs: &[PairRecord], device: &Device) -> Valid
                 n_rel += 1;
             }
             let mode = fisher::mode(a);
-            r_err += (mode.matrix().transpose() * r.cast::<f64>())
-                .trace()
-                .sub(1.0)
-                .mul(0.5)
-                .clamp(-1.0, 1.0)
-                .acos()
-                .to_degrees();
+            let cos = ((mode.matrix().transpose() * r.cast::<f64>()).trace() - 1.0) * 0.5;
+            r_err += cos.clamp(-1.0, 1.0).acos().to_degrees();
         }
     }
     let n = pairs.len().max(1) as f64;
@@ -224,8 +219,6 @@ pub fn validate(net: &OpenVoNet, pairs: &[PairRecord], device: &Device) -> Valid
         translation_within_2_sigma: within as f64 / (3.0 * n),
     }
 }
-
-use std::ops::{Mul, Sub};
 
 /// Saves `net` as burnpack at `path`.
 pub fn save_weights(net: &OpenVoNet, path: &Path) -> Result<(), TrainError> {

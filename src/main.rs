@@ -358,18 +358,7 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     openvo::node::init_logging(None);
     if !args.average.is_empty() {
         let (path, v) = openvo::train::average_run(&args.out, &args.data, &args.average)?;
-        println!(
-            "average of {} checkpoints: validation on {} pairs: translation {:.3} m ({:.1} % of the step), rotation {:.3}°, \
-             step length {:.1} %, 2σ coverage {:.1} %; weights {}",
-            args.average.len(),
-            v.pairs,
-            v.translation_error_m,
-            100.0 * v.relative_translation_error,
-            v.rotation_error_deg,
-            100.0 * v.scale_error,
-            100.0 * v.translation_within_2_sigma,
-            path.display()
-        );
+        println!("average of {} checkpoints: {v}; weights {}", args.average.len(), path.display());
         return Ok(());
     }
     use openvo::model::loss::LossWeights;
@@ -409,18 +398,11 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         config.strides = args.strides;
     }
     let summary = openvo::train::train(&config, &args.out, &args.data, true, args.pause_at)?;
-    let v = summary.validation;
     println!(
-        "steps {} ({:.0} s): validation on {} pairs: translation {:.3} m ({:.1} % of the step), rotation {:.3}°, \
-         step length {:.1} %, 2σ coverage {:.1} %; weights {}",
+        "steps {} ({:.0} s): {}; weights {}",
         summary.steps,
         summary.seconds,
-        v.pairs,
-        v.translation_error_m,
-        100.0 * v.relative_translation_error,
-        v.rotation_error_deg,
-        100.0 * v.scale_error,
-        100.0 * v.translation_within_2_sigma,
+        summary.validation,
         summary.weights.display()
     );
     Ok(())

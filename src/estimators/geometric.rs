@@ -243,7 +243,7 @@ fn resize_to_width(img: &GrayImage, max_width: u32) -> ImageF32 {
 }
 
 /// Intrinsics of the frame, or the default field of view.
-fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
+pub(crate) fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
     match frame.camera {
         Some(c) => Ok(c),
         None => PinholeCamera::from_hfov(DEFAULT_HFOV_DEG, frame.image.width, frame.image.height)

@@ -10,7 +10,6 @@ use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use nalgebra::{Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
 
-use crate::core::camera::PinholeCamera;
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
@@ -22,7 +21,7 @@ use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
 use crate::priors::pyramid::ImageF32;
 
-use super::geometric::DEFAULT_HFOV_DEG;
+use super::geometric::intrinsics;
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -124,15 +123,6 @@ impl NetworkEstimator {
             Some((stamp, s, p)) if stamp == frame.stamp_ns && s == size => p,
             _ => flow_input_pyramid(&frame.image, crop),
         }
-    }
-}
-
-/// Intrinsics of the frame, or the default field of view.
-fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
-    match frame.camera {
-        Some(c) => Ok(c),
-        None => PinholeCamera::from_hfov(DEFAULT_HFOV_DEG, frame.image.width, frame.image.height)
-            .map_err(|e| EstimateError::MissingInput(e.to_string())),
     }
 }
 

@@ -111,6 +111,22 @@ pub struct Validation {
     pub translation_within_2_sigma: f64,
 }
 
+impl std::fmt::Display for Validation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "validation on {} pairs: translation {:.3} m ({:.1} % of the step), rotation {:.3}°, step length {:.1} %, \
+             2σ coverage {:.1} %",
+            self.pairs,
+            self.translation_error_m,
+            100.0 * self.relative_translation_error,
+            self.rotation_error_deg,
+            100.0 * self.scale_error,
+            100.0 * self.translation_within_2_sigma
+        )
+    }
+}
+
 /// Training progress saved with each checkpoint.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Progress {

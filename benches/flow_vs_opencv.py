@@ -49,9 +49,9 @@ def main():
                 a = os.path.join(seq, "image_0", f"{k:06}.png")
                 b = os.path.join(seq, "image_0", f"{k + 1:06}.png")
                 gt = read_flo(os.path.join(seq, "flow", f"{k:06}.flo"))
-                for preset in ["fast", "balanced", "medium"]:
+                for preset in ["fast", "medium", "accurate"]:
                     out = os.path.join(tmp, "f.flo")
-                    r = subprocess.run([binary, "flow", a, b, "--out", out, "--preset", preset], check=True, capture_output=True, text=True)
+                    r = subprocess.run([binary, "flow", a, b, "--out", out, "--preset", preset, "--repeat", "5"], check=True, capture_output=True, text=True)
                     ms = float(re.search(r"in ([0-9.]+) ms", r.stderr).group(1))
                     rows.setdefault(f"openvo {preset}", []).append((epe(read_flo(out), gt), ms))
                 ia, ib = cv2.imread(a, cv2.IMREAD_GRAYSCALE), cv2.imread(b, cv2.IMREAD_GRAYSCALE)

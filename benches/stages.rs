@@ -1,5 +1,5 @@
 //! Per-stage latency of the pipeline on 640×384 synthetic frames, p50/p99, and throughput:
-//! decode (PNG CompressedImage → grey), flow (forward + backward, balanced preset), the whole
+//! decode (PNG CompressedImage → grey), flow (forward + backward, medium preset), the whole
 //! estimator step (flow + essential matrix + road scale), the pipeline's integration, and
 //! serialising the outputs (Odometry + a 1000-pose Path) to CDR. Single process, no DDS.
 //!
@@ -65,8 +65,8 @@ fn main() {
         let f = ImageF32::from_gray(&image);
         if let Some(p) = &previous {
             let ts = Instant::now();
-            dense_flow(p, &f, &FlowParams::BALANCED).unwrap();
-            dense_flow(&f, p, &FlowParams::BALANCED).unwrap();
+            dense_flow(p, &f, &FlowParams::MEDIUM).unwrap();
+            dense_flow(&f, p, &FlowParams::MEDIUM).unwrap();
             flow.push(ts.elapsed().as_secs_f64());
         }
         previous = Some(f);

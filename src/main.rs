@@ -80,6 +80,16 @@ struct TrainArgs {
     /// Where rendered training pairs are cached.
     #[arg(long, default_value = "target/openvo-train-data")]
     data: PathBuf,
+    /// Start from these weights (a burnpack of the same network configuration) instead of a seeded
+    /// initialisation: fine-tuning.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Peak learning rate.
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// The final weights are the mean of the last this many checkpoints.
+    #[arg(long)]
+    average_last: Option<usize>,
     /// Instead of training: average these checkpoints of the run into OUT/model-averaged.bpk.
     #[arg(long, num_args = 1..)]
     average: Vec<PathBuf>,
@@ -284,8 +294,8 @@ struct RunArgs {
 #[derive(Clone, Copy, ValueEnum)]
 enum FlowPreset {
     Fast,
-    Balanced,
     Medium,
+    Accurate,
 }
 
 #[derive(clap::Args)]
@@ -303,6 +313,10 @@ struct FlowArgs {
     /// Speed/accuracy preset.
     #[arg(long, value_enum, default_value = "medium")]
     preset: FlowPreset,
+    /// Compute the flow this many times after one warm-up run and report the median time (for
+    /// benchmarks).
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -397,6 +411,13 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     if !args.strides.is_empty() {
         config.strides = args.strides;
     }
+    if let Some(v) = args.learning_rate {
+        config.learning_rate = v;
+    }
+    if let Some(v) = args.average_last {
+        config.average_last = v;
+    }
+    config.init_from = args.init.map(|p| p.display().to_string());
     let summary = openvo::train::train(&config, &args.out, &args.data, true, args.pause_at)?;
     println!(
         "steps {} ({:.0} s): {}; weights {}",
@@ -487,12 +508,18 @@ fn run_flow(args: FlowArgs) -> Result<()> {
     let (a, b) = (load_gray(&args.first)?, load_gray(&args.second)?);
     let params = match args.preset {
         FlowPreset::Fast => FlowParams::FAST,
-        FlowPreset::Balanced => FlowParams::BALANCED,
         FlowPreset::Medium => FlowParams::MEDIUM,
+        FlowPreset::Accurate => FlowParams::ACCURATE,
     };
-    let start = std::time::Instant::now();
-    let flow = dense_flow(&a, &b, &params)?;
-    let elapsed = start.elapsed();
+    let mut flow = dense_flow(&a, &b, &params)?;
+    let mut times = Vec::new();
+    for _ in 0..args.repeat.max(1) {
+        let start = std::time::Instant::now();
+        flow = dense_flow(&a, &b, &params)?;
+        times.push(start.elapsed());
+    }
+    times.sort();
+    let elapsed = times[times.len() / 2];
     let file = std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     flow.write_flo(std::io::BufWriter::new(file))?;
     if let Some(png) = &args.png {

@@ -59,7 +59,7 @@ impl GeometricConfig {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: up_in_camera,
             max_width: 640,
-            flow: FlowParams::BALANCED,
+            flow: FlowParams::MEDIUM,
             grid_step: 8,
             fb_threshold: 1.0,
             epipolar_threshold_px: 1.0,

@@ -23,8 +23,9 @@ pub const FLOW_WIDTH: usize = 320;
 pub const FLOW_HEIGHT: usize = 192;
 /// Depth prior values beyond this are treated as unknown, metres.
 pub const MAX_PRIOR_DEPTH: f32 = 80.0;
-/// The flow preset used for the network input (training and inference alike).
-pub const NETWORK_FLOW: FlowParams = FlowParams::BALANCED;
+/// The flow used for the network input (training and inference alike): the medium preset down to
+/// half of the 320×192 flow image, i.e. the resolution of the network grid.
+pub const NETWORK_FLOW: FlowParams = FlowParams { finest_level: 1, ..FlowParams::MEDIUM };
 
 /// Intrinsics on the network grid, pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]

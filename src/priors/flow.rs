@@ -1,13 +1,14 @@
-//! Dense optical flow in the manner of DIS (Dense Inverse Search, Kroeger et al., ECCV 2016):
-//! coarse-to-fine, inverse-compositional Lucas–Kanade on a grid of overlapping patches at each
-//! pyramid level, then densification by photometric-error–weighted averaging of the patches that
-//! cover a pixel. (DIS's optional variational refinement is not done.) Parallel over patch rows.
+//! Dense optical flow by DIS (Dense Inverse Search, Kroeger et al., ECCV 2016), coarse to fine:
+//! at each pyramid level, inverse-compositional patch search with spatial propagation and
+//! densification ([`super::dis`]), then variational refinement ([`super::variational`]).
+//! Multi-threaded with rayon.
 
 use std::io::Write;
 
-use rayon::prelude::*;
-
-use super::pyramid::{pyramid, ImageF32};
+use super::dis::search_level;
+use super::pyramid::{for_rows2, ImageF32};
+use super::variational::refine;
+pub use super::variational::VariationalParams;
 
 /// A dense flow field: `(u, v)` per pixel, in pixels, from image 0 to image 1.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,16 +53,28 @@ impl FlowField {
     /// Twice the size, flow doubled (for the next finer level), cropped to `width × height`.
     fn upsample(&self, width: usize, height: usize) -> Self {
         let mut out = FlowField::zeros(width, height);
-        let (su, sv) = (
-            ImageF32 { width: self.width, height: self.height, data: self.u.clone() },
-            ImageF32 { width: self.width, height: self.height, data: self.v.clone() },
-        );
-        out.u.par_chunks_mut(width).zip(out.v.par_chunks_mut(width)).enumerate().for_each(|(y, (ru, rv))| {
-            let fy = (y as f32 + 0.5) / 2.0 - 0.5;
-            for x in 0..width {
-                let fx = (x as f32 + 0.5) / 2.0 - 0.5;
-                ru[x] = 2.0 * su.sample(fx, fy);
-                rv[x] = 2.0 * sv.sample(fx, fy);
+        // Output pixel x sits at x / 2 − 1/4 in the source: the two source columns and the weight
+        // of the second, per column.
+        let taps = |n: usize, len: usize| -> Vec<(usize, usize, f32)> {
+            (0..n)
+                .map(|x| {
+                    let f = ((x as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (len - 1) as f32);
+                    let i = f as usize;
+                    (i, (i + 1).min(len - 1), f - i as f32)
+                })
+                .collect()
+        };
+        let (cols, rows) = (taps(width, self.width), taps(height, self.height));
+        let sw = self.width;
+        for_rows2(&mut out.u, &mut out.v, width, width, |y, ru, rv| {
+            let (y0, y1, fy) = rows[y];
+            for (src, dst) in [(&self.u, ru), (&self.v, rv)] {
+                let (r0, r1) = (&src[y0 * sw..(y0 + 1) * sw], &src[y1 * sw..(y1 + 1) * sw]);
+                for (d, &(x0, x1, fx)) in dst.iter_mut().zip(&cols) {
+                    let top = r0[x0] + (r0[x1] - r0[x0]) * fx;
+                    let bottom = r1[x0] + (r1[x1] - r1[x0]) * fx;
+                    *d = 2.0 * (top + (bottom - top) * fy);
+                }
             }
         });
         out
@@ -104,6 +117,10 @@ impl FlowField {
     }
 }
 
+/// Revision of the flow algorithm; bumped whenever its output changes for the same settings (so
+/// that flow caches, such as the trainer's, are rebuilt).
+pub const ALGORITHM_REVISION: u32 = 2;
+
 /// Settings of the flow.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FlowParams {
@@ -111,227 +128,46 @@ pub struct FlowParams {
     pub patch: usize,
     /// Distance between patch origins, pixels.
     pub stride: usize,
-    /// Most Gauss–Newton iterations per patch.
+    /// Gauss–Newton iterations per patch and level (half in each propagation sweep).
     pub iterations: usize,
-    /// Coarsest level side, pixels.
-    pub min_side: usize,
     /// Finest level computed (0 = full resolution; 1 = half, then upsampled).
     pub finest_level: usize,
     /// Radius of the exhaustive integer search at the coarsest level, pixels of that level
-    /// (so that motions beyond the reach of Lucas–Kanade are found).
+    /// (so that motions beyond the reach of Gauss–Newton are found; 0 = off).
     pub coarse_search: usize,
+    /// Variational refinement after each level's densification.
+    pub variational: VariationalParams,
 }
 
 impl FlowParams {
-    /// Fast: half-resolution finest level, sparse patches.
-    pub const FAST: FlowParams =
-        FlowParams { patch: 8, stride: 6, iterations: 8, min_side: 8, finest_level: 1, coarse_search: 6 };
-    /// Balanced: full resolution, patches every 6 pixels, fewer iterations (about half the time
-    /// of medium).
-    pub const BALANCED: FlowParams =
-        FlowParams { patch: 8, stride: 6, iterations: 8, min_side: 8, finest_level: 0, coarse_search: 6 };
-    /// Medium: full resolution, patches every 4 pixels.
-    pub const MEDIUM: FlowParams =
-        FlowParams { patch: 8, stride: 4, iterations: 12, min_side: 8, finest_level: 0, coarse_search: 6 };
+    /// Fast: patches of 8 every 4 pixels down to the quarter-resolution level, no refinement.
+    pub const FAST: FlowParams = FlowParams {
+        patch: 8,
+        stride: 4,
+        iterations: 12,
+        finest_level: 2,
+        coarse_search: 4,
+        variational: VariationalParams::OFF,
+    };
+    /// Medium: as fast with more iterations and variational refinement at every level (in the
+    /// time of OpenCV's DIS MEDIUM, more accurate; see BENCHMARKS.md).
+    pub const MEDIUM: FlowParams = FlowParams { iterations: 16, variational: VariationalParams::DEFAULT, ..Self::FAST };
+    /// Accurate: patches of 12 down to the half-resolution level, with refinement (OpenCV's DIS
+    /// MEDIUM settings; about four times the time of medium).
+    pub const ACCURATE: FlowParams = FlowParams { patch: 12, finest_level: 1, ..Self::MEDIUM };
+
+    /// The coarsest pyramid level for an image of `width × height` (OpenCV's rule: about four
+    /// patches across the longer side, and at least one patch across the shorter).
+    pub fn coarsest_level(&self, width: usize, height: usize) -> usize {
+        let p = self.patch as f64;
+        let by_long = ((width.max(height) as f64 / (4.0 * p)).log2() + 0.5).floor();
+        let by_short = (height.min(width) as f64 / p).log2().floor();
+        by_long.min(by_short).max(0.0) as usize
+    }
 }
 
-/// Gradients of a level by central differences.
-fn gradients(img: &ImageF32) -> (ImageF32, ImageF32) {
-    let (w, h) = (img.width, img.height);
-    let mut gx = vec![0.0f32; w * h];
-    let mut gy = vec![0.0f32; w * h];
-    gx.par_chunks_mut(w).zip(gy.par_chunks_mut(w)).enumerate().for_each(|(y, (rx, ry))| {
-        for x in 0..w {
-            let (xi, yi) = (x as isize, y as isize);
-            rx[x] = 0.5 * (img.at(xi + 1, yi) - img.at(xi - 1, yi));
-            ry[x] = 0.5 * (img.at(xi, yi + 1) - img.at(xi, yi - 1));
-        }
-    });
-    (ImageF32 { width: w, height: h, data: gx }, ImageF32 { width: w, height: h, data: gy })
-}
-
-/// Patch origins along one axis: every `stride`, with the last patch flush with the border.
-fn origins(len: usize, patch: usize, stride: usize) -> Vec<usize> {
-    if len <= patch {
-        return vec![0];
-    }
-    let mut v: Vec<usize> = (0..=len - patch).step_by(stride).collect();
-    if *v.last().unwrap_or(&0) != len - patch {
-        v.push(len - patch);
-    }
-    v
-}
-
-/// Inverse-compositional search of one patch; returns its flow.
-#[allow(clippy::too_many_arguments)]
-fn search_patch(
-    i0: &ImageF32,
-    i1: &ImageF32,
-    gx: &ImageF32,
-    gy: &ImageF32,
-    x0: usize,
-    y0: usize,
-    init: (f32, f32),
-    p: &FlowParams,
-) -> (f32, f32) {
-    let n = p.patch;
-    // The residual is mean-normalised (robust to exposure changes), so the Jacobian is too:
-    // gradients minus their patch mean.
-    let (mut mgx, mut mgy, mut t_mean) = (0.0f32, 0.0f32, 0.0f32);
-    for y in y0..y0 + n {
-        for x in x0..x0 + n {
-            let i = y * i0.width + x;
-            mgx += gx.data[i];
-            mgy += gy.data[i];
-            t_mean += i0.data[i];
-        }
-    }
-    let count = (n * n) as f32;
-    let (mgx, mgy) = (mgx / count, mgy / count);
-    let (mut h11, mut h12, mut h22) = (0.0f32, 0.0f32, 0.0f32);
-    for y in y0..y0 + n {
-        for x in x0..x0 + n {
-            let i = y * i0.width + x;
-            let (a, b) = (gx.data[i] - mgx, gy.data[i] - mgy);
-            h11 += a * a;
-            h12 += a * b;
-            h22 += b * b;
-        }
-    }
-    t_mean /= count;
-    // Regularised so that textureless patches stay at their initial flow.
-    let reg = 1e-2 * count;
-    let det = (h11 + reg) * (h22 + reg) - h12 * h12;
-    if det <= 1e-6 {
-        return init;
-    }
-    let (inv11, inv12, inv22) = ((h22 + reg) / det, -h12 / det, (h11 + reg) / det);
-    let (mut u, mut v) = init;
-    let max_move = 2.0 * n as f32;
-    // The warped patch is sampled once per iteration into this buffer.
-    let mut warped = vec![0.0f32; n * n];
-    for _ in 0..p.iterations {
-        let mut w_mean = 0.0f32;
-        for (j, y) in (y0..y0 + n).enumerate() {
-            for (i, x) in (x0..x0 + n).enumerate() {
-                let value = i1.sample(x as f32 + u, y as f32 + v);
-                warped[j * n + i] = value;
-                w_mean += value;
-            }
-        }
-        w_mean /= count;
-        let (mut b1, mut b2) = (0.0f32, 0.0f32);
-        for (j, y) in (y0..y0 + n).enumerate() {
-            for (i, x) in (x0..x0 + n).enumerate() {
-                let k = y * i0.width + x;
-                let e = (warped[j * n + i] - w_mean) - (i0.data[k] - t_mean);
-                b1 += (gx.data[k] - mgx) * e;
-                b2 += (gy.data[k] - mgy) * e;
-            }
-        }
-        let (du, dv) = (inv11 * b1 + inv12 * b2, inv12 * b1 + inv22 * b2);
-        u -= du;
-        v -= dv;
-        if (u - init.0).abs() > max_move || (v - init.1).abs() > max_move || !u.is_finite() || !v.is_finite() {
-            return init;
-        }
-        if du * du + dv * dv < 1e-4 {
-            break;
-        }
-    }
-    (u, v)
-}
-
-/// Best integer displacement of a patch within `radius`, by mean-normalised SSD.
-fn exhaustive_search(i0: &ImageF32, i1: &ImageF32, x0: usize, y0: usize, n: usize, radius: usize) -> (f32, f32) {
-    let count = (n * n) as f32;
-    let t_mean: f32 = (y0..y0 + n)
-        .flat_map(|y| (x0..x0 + n).map(move |x| (x, y)))
-        .map(|(x, y)| i0.data[y * i0.width + x])
-        .sum::<f32>()
-        / count;
-    let r = radius as isize;
-    let mut best = (f32::INFINITY, 0isize, 0isize);
-    for dy in -r..=r {
-        for dx in -r..=r {
-            let mut w_mean = 0.0;
-            for y in y0..y0 + n {
-                for x in x0..x0 + n {
-                    w_mean += i1.at(x as isize + dx, y as isize + dy);
-                }
-            }
-            w_mean /= count;
-            let mut ssd = 0.0;
-            for y in y0..y0 + n {
-                for x in x0..x0 + n {
-                    let e = (i1.at(x as isize + dx, y as isize + dy) - w_mean) - (i0.data[y * i0.width + x] - t_mean);
-                    ssd += e * e;
-                }
-            }
-            // Prefer small motions on ties.
-            let ssd = ssd * (1.0 + 1e-3 * ((dx * dx + dy * dy) as f32).sqrt());
-            if ssd < best.0 {
-                best = (ssd, dx, dy);
-            }
-        }
-    }
-    (best.1 as f32, best.2 as f32)
-}
-
-/// One pyramid level: patch search then densification, starting from `init` (or, at the
-/// coarsest level, from an exhaustive search when `coarse` is set).
-fn refine_level(i0: &ImageF32, i1: &ImageF32, init: &FlowField, p: &FlowParams, coarse: bool) -> FlowField {
-    let (w, h) = (i0.width, i0.height);
-    let (gx, gy) = gradients(i0);
-    let xs = origins(w, p.patch, p.stride);
-    let ys = origins(h, p.patch, p.stride);
-    let n = p.patch.min(w).min(h);
-    let p = FlowParams { patch: n, ..*p };
-    let patches: Vec<Vec<(f32, f32)>> = ys
-        .par_iter()
-        .map(|&y0| {
-            xs.iter()
-                .map(|&x0| {
-                    let c = if coarse && p.coarse_search > 0 {
-                        exhaustive_search(i0, i1, x0, y0, n, p.coarse_search)
-                    } else {
-                        init.at(x0 + n / 2, y0 + n / 2)
-                    };
-                    search_patch(i0, i1, &gx, &gy, x0, y0, c, &p)
-                })
-                .collect()
-        })
-        .collect();
-    // Densify: each pixel averages the patches covering it, weighted by 1 / max(1, |residual|).
-    let mut acc_u = vec![0.0f32; w * h];
-    let mut acc_v = vec![0.0f32; w * h];
-    let mut acc_w = vec![0.0f32; w * h];
-    for (row, &y0) in patches.iter().zip(&ys) {
-        for (&(u, v), &x0) in row.iter().zip(&xs) {
-            for y in y0..y0 + n {
-                for x in x0..x0 + n {
-                    let i = y * w + x;
-                    let r = (i1.sample(x as f32 + u, y as f32 + v) - i0.data[i]).abs();
-                    let wt = 1.0 / r.max(1.0);
-                    acc_u[i] += wt * u;
-                    acc_v[i] += wt * v;
-                    acc_w[i] += wt;
-                }
-            }
-        }
-    }
-    let mut out = FlowField::zeros(w, h);
-    for i in 0..w * h {
-        if acc_w[i] > 0.0 {
-            out.u[i] = acc_u[i] / acc_w[i];
-            out.v[i] = acc_v[i] / acc_w[i];
-        } else {
-            out.u[i] = init.u[i];
-            out.v[i] = init.v[i];
-        }
-    }
-    out
-}
+/// The smallest image side flow is computed for (patches shrink to fit smaller images).
+pub const MIN_SIDE: usize = 8;
 
 /// Why flow cannot be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -347,7 +183,16 @@ pub enum FlowError {
 /// The pyramid [`dense_flow_between`] works on, so that a caller computing flow both ways (or
 /// over a sequence) builds each image's pyramid once.
 pub fn flow_pyramid(image: ImageF32, params: &FlowParams) -> Vec<ImageF32> {
-    pyramid(image, params.min_side.max(params.patch))
+    let levels = params.coarsest_level(image.width, image.height).max(params.finest_level);
+    let mut out = vec![image];
+    for _ in 0..levels {
+        let next = out[out.len() - 1].downsample();
+        if next.width < params.patch || next.height < params.patch {
+            break;
+        }
+        out.push(next);
+    }
+    out
 }
 
 /// Dense flow from `i0` to `i1`.
@@ -362,7 +207,7 @@ pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
     if (i0.width, i0.height) != (i1.width, i1.height) || p0.len() != p1.len() {
         return Err(FlowError::SizeMismatch((i0.width, i0.height), (i1.width, i1.height)));
     }
-    if i0.width < params.patch || i0.height < params.patch {
+    if i0.width < MIN_SIDE || i0.height < MIN_SIDE {
         return Err(FlowError::TooSmall(i0.width, i0.height));
     }
     let coarsest = p0.len() - 1;
@@ -372,7 +217,8 @@ pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
         if level != coarsest {
             flow = flow.upsample(p0[level].width, p0[level].height);
         }
-        flow = refine_level(&p0[level], &p1[level], &flow, params, level == coarsest);
+        flow = search_level(&p0[level], &p1[level], &flow, params, level == coarsest);
+        refine(&p0[level], &p1[level], &mut flow, &params.variational);
     }
     for level in (0..finest).rev() {
         flow = flow.upsample(p0[level].width, p0[level].height);
@@ -484,6 +330,62 @@ mod tests {
         err.sort_by(f32::total_cmp);
         let median = err[err.len() / 2];
         assert!(median < 0.1, "median end-point error {median}");
+    }
+
+    /// Mean end-point error of `params` on frame pairs of a rendered drive, against the exact
+    /// flow (pixels whose true target stays inside the image).
+    fn rendered_epe(params: &FlowParams, seed: u64, fps: f64) -> f64 {
+        let mut config = crate::synth::SynthConfig::default_with_seed(seed);
+        config.frames = 4;
+        config.fps = fps;
+        config.width = 640;
+        config.height = 384;
+        let seq = crate::synth::Sequence::new(config).unwrap();
+        let mut total = 0.0;
+        for k in [0, 2] {
+            let (a, b) = (seq.render(k), seq.render(k + 1));
+            let truth = seq.ground_truth_flow(k, &a.depth);
+            let flow = dense_flow(&ImageF32::from_gray(&a.image), &ImageF32::from_gray(&b.image), params).unwrap();
+            let (w, h) = (truth.width, truth.height);
+            let mask: Vec<bool> = (0..w * h)
+                .map(|i| {
+                    let (x, y) = ((i % w) as f32 + truth.u[i], (i / w) as f32 + truth.v[i]);
+                    x.is_finite() && y.is_finite() && x >= 0.0 && y >= 0.0 && x <= (w - 1) as f32 && y <= (h - 1) as f32
+                })
+                .collect();
+            total += end_point_error(&flow, &truth, Some(&mask));
+        }
+        total / 2.0
+    }
+
+    #[test]
+    fn rendered_drives_get_accurate_flow_and_the_refinement_helps() {
+        // Scenes like those of benches/flow_vs_opencv.py (where OpenCV's DIS MEDIUM scores
+        // 3.2 px and the old patch-only flow 12 px); this pair measures 3.95 px.
+        let fast = rendered_epe(&FlowParams::FAST, 301, 10.0);
+        let medium = rendered_epe(&FlowParams::MEDIUM, 301, 10.0);
+        assert!(medium < 4.5, "medium preset: mean end-point error {medium:.2} px");
+        assert!(medium < 0.9 * fast, "refinement should help: medium {medium:.2} px, fast {fast:.2} px");
+        // Low frame rate: twice the motion.
+        let slow = rendered_epe(&FlowParams::MEDIUM, 302, 5.0);
+        assert!(slow < 6.5, "medium preset at 5 Hz (measures 5.3 px): mean end-point error {slow:.2} px");
+    }
+
+    #[test]
+    fn tiny_and_odd_sized_images_work() {
+        for (w, h) in [(8, 8), (13, 9), (37, 21), (101, 17)] {
+            let i0 = texture(w, h, 0.0, 0.0);
+            let i1 = texture(w, h, 1.5, -0.5);
+            for params in [FlowParams::FAST, FlowParams::MEDIUM, FlowParams::ACCURATE] {
+                let flow = dense_flow(&i0, &i1, &params).unwrap();
+                assert_eq!((flow.width, flow.height), (w, h));
+                assert!(flow.u.iter().chain(&flow.v).all(|x| x.is_finite()), "{w}x{h}: non-finite flow");
+            }
+        }
+        assert!(matches!(
+            dense_flow(&texture(6, 6, 0.0, 0.0), &texture(6, 6, 0.0, 0.0), &FlowParams::FAST),
+            Err(FlowError::TooSmall(6, 6))
+        ));
     }
 
     #[test]

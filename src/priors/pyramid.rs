@@ -54,23 +54,60 @@ impl ImageF32 {
         let (w, h) = (self.width, self.height);
         let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
         const K: [f32; 5] = [1.0 / 16.0, 4.0 / 16.0, 6.0 / 16.0, 4.0 / 16.0, 1.0 / 16.0];
-        // Horizontal pass at every row, keeping even columns.
+        // Horizontal pass at every row, keeping even columns (the row padded by two replicated
+        // pixels on each side).
         let mut tmp = vec![0.0f32; nw * h];
-        tmp.par_chunks_mut(nw).enumerate().for_each(|(y, row)| {
-            for (nx, out) in row.iter_mut().enumerate() {
-                let x = (2 * nx) as isize;
-                *out = (0..5).map(|k| K[k] * self.at(x + k as isize - 2, y as isize)).sum();
+        for_rows(&mut tmp, nw, |y, out| {
+            let src = &self.data[y * w..(y + 1) * w];
+            let mut padded = Vec::with_capacity(w + 5);
+            padded.extend_from_slice(&[src[0], src[0]]);
+            padded.extend_from_slice(src);
+            padded.extend_from_slice(&[src[w - 1], src[w - 1], src[w - 1]]);
+            for (nx, o) in out.iter_mut().enumerate() {
+                let p = &padded[2 * nx..2 * nx + 5];
+                *o = K[0] * p[0] + K[1] * p[1] + K[2] * p[2] + K[3] * p[3] + K[4] * p[4];
             }
         });
-        let tmp = ImageF32 { width: nw, height: h, data: tmp };
         let mut data = vec![0.0f32; nw * nh];
-        data.par_chunks_mut(nw).enumerate().for_each(|(ny, row)| {
-            let y = (2 * ny) as isize;
-            for (x, out) in row.iter_mut().enumerate() {
-                *out = (0..5).map(|k| K[k] * tmp.at(x as isize, y + k as isize - 2)).sum();
+        for_rows(&mut data, nw, |ny, out| {
+            let row = |k: isize| {
+                let y = (2 * ny as isize + k - 2).clamp(0, h as isize - 1) as usize;
+                &tmp[y * nw..(y + 1) * nw]
+            };
+            let (r0, r1, r2, r3, r4) = (row(0), row(1), row(2), row(3), row(4));
+            for x in 0..nw {
+                out[x] = K[0] * r0[x] + K[1] * r1[x] + K[2] * r2[x] + K[3] * r3[x] + K[4] * r4[x];
             }
         });
         ImageF32 { width: nw, height: nh, data }
+    }
+}
+
+/// Below this many values a per-row loop runs on the calling thread: waking the pool costs more
+/// than the work.
+const PARALLEL_MIN: usize = 16_384;
+
+/// Calls `f(y, row)` for every row of `width` values of `data`, in parallel when it is large.
+pub(crate) fn for_rows<T: Send>(data: &mut [T], width: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
+    if data.len() >= PARALLEL_MIN {
+        data.par_chunks_mut(width).enumerate().for_each(|(y, row)| f(y, row));
+    } else {
+        data.chunks_mut(width).enumerate().for_each(|(y, row)| f(y, row));
+    }
+}
+
+/// [`for_rows`] over two fields of the same shape at once.
+pub(crate) fn for_rows2<T: Send, U: Send>(
+    a: &mut [T],
+    b: &mut [U],
+    width_a: usize,
+    width_b: usize,
+    f: impl Fn(usize, &mut [T], &mut [U]) + Sync + Send,
+) {
+    if a.len() >= PARALLEL_MIN {
+        a.par_chunks_mut(width_a).zip(b.par_chunks_mut(width_b)).enumerate().for_each(|(y, (ra, rb))| f(y, ra, rb));
+    } else {
+        a.chunks_mut(width_a).zip(b.chunks_mut(width_b)).enumerate().for_each(|(y, (ra, rb))| f(y, ra, rb));
     }
 }
 

@@ -1,0 +1,394 @@
+//! One pyramid level of Dense Inverse Search (Kroeger et al., ECCV 2016), in the manner of
+//! OpenCV's implementation: a grid of overlapping patches, each aligned by inverse-compositional
+//! Gauss–Newton on the mean-normalised SSD, with spatial propagation (each patch also tries the
+//! flow of its already-aligned neighbours: left and up in a forward sweep, right and down in a
+//! backward sweep), then densification (each pixel averages the patches covering it, weighted by
+//! their photometric error there).
+//!
+//! Inside a patch the sub-pixel offset is the same for every pixel, so the bilinear weights are
+//! computed once per patch and the inner loops run over contiguous rows.
+
+use rayon::prelude::*;
+
+use super::flow::{FlowField, FlowParams};
+use super::pyramid::{for_rows, for_rows2, ImageF32};
+
+/// An image with a replicated border of `pad` pixels on every side, so that patch rows can be
+/// read as slices wherever the flow puts them.
+pub(super) struct Padded {
+    /// Padded row length.
+    stride: usize,
+    pad: usize,
+    /// Image size without the border.
+    width: usize,
+    height: usize,
+    data: Vec<f32>,
+}
+
+impl Padded {
+    pub(super) fn new(img: &ImageF32, pad: usize) -> Self {
+        let stride = img.width + 2 * pad;
+        let rows = img.height + 2 * pad;
+        let mut data = vec![0.0f32; stride * rows];
+        for_rows(&mut data, stride, |py, row| {
+            let y = (py as isize - pad as isize).clamp(0, img.height as isize - 1) as usize;
+            let src = &img.data[y * img.width..(y + 1) * img.width];
+            row[..pad].fill(src[0]);
+            row[pad..pad + img.width].copy_from_slice(src);
+            row[pad + img.width..].fill(src[img.width - 1]);
+        });
+        Padded { stride, pad, width: img.width, height: img.height, data }
+    }
+
+    /// Where a patch of side `n` whose top-left corner is at `(x, y)` (image coordinates) is
+    /// read from: the integer corner in padded coordinates and the bilinear weights, with the
+    /// corner clamped so that the patch (and its extra column and row) stays inside the padding.
+    #[inline]
+    pub(super) fn locate(&self, x: f32, y: f32, n: usize) -> Bilinear {
+        let lo = -(self.pad as f32);
+        let x = x.clamp(lo, (self.width + self.pad - n - 1) as f32);
+        let y = y.clamp(lo, (self.height + self.pad - n - 1) as f32);
+        let (fx, fy) = (x.floor(), y.floor());
+        let (ax, ay) = (x - fx, y - fy);
+        let corner =
+            (fy as isize + self.pad as isize) as usize * self.stride + (fx as isize + self.pad as isize) as usize;
+        Bilinear { corner, w00: (1.0 - ax) * (1.0 - ay), w01: ax * (1.0 - ay), w10: (1.0 - ax) * ay, w11: ax * ay }
+    }
+
+    /// The `n` bilinear samples of row `j` of the patch at `at`, written to `out`.
+    #[inline(always)]
+    pub(super) fn row(&self, at: &Bilinear, j: usize, out: &mut [f32]) {
+        let n = out.len();
+        let start = at.corner + j * self.stride;
+        let r0 = &self.data[start..start + n + 1];
+        let r1 = &self.data[start + self.stride..start + self.stride + n + 1];
+        for i in 0..n {
+            out[i] = at.w00 * r0[i] + at.w01 * r0[i + 1] + at.w10 * r1[i] + at.w11 * r1[i + 1];
+        }
+    }
+}
+
+/// The integer corner and bilinear weights of one patch placement.
+pub(super) struct Bilinear {
+    corner: usize,
+    w00: f32,
+    w01: f32,
+    w10: f32,
+    w11: f32,
+}
+
+/// Gradients by the 3×3 Sobel operator, scaled to intensity per pixel.
+pub(super) fn sobel(img: &ImageF32) -> (ImageF32, ImageF32) {
+    let (w, h) = (img.width, img.height);
+    let mut gx = vec![0.0f32; w * h];
+    let mut gy = vec![0.0f32; w * h];
+    for_rows2(&mut gx, &mut gy, w, w, |y, rx, ry| {
+        let yi = y as isize;
+        for x in 0..w {
+            let xi = x as isize;
+            let a = |dx: isize, dy: isize| img.at(xi + dx, yi + dy);
+            rx[x] = ((a(1, -1) + 2.0 * a(1, 0) + a(1, 1)) - (a(-1, -1) + 2.0 * a(-1, 0) + a(-1, 1))) / 8.0;
+            ry[x] = ((a(-1, 1) + 2.0 * a(0, 1) + a(1, 1)) - (a(-1, -1) + 2.0 * a(0, -1) + a(1, -1))) / 8.0;
+        }
+    });
+    (ImageF32 { width: w, height: h, data: gx }, ImageF32 { width: w, height: h, data: gy })
+}
+
+/// Patch origins along one axis: every `stride`, with the last patch flush with the border.
+fn origins(len: usize, patch: usize, stride: usize) -> Vec<usize> {
+    if len <= patch {
+        return vec![0];
+    }
+    let mut v: Vec<usize> = (0..=len - patch).step_by(stride).collect();
+    if *v.last().unwrap_or(&0) != len - patch {
+        v.push(len - patch);
+    }
+    v
+}
+
+/// Patch rows per stripe of the parallel sweeps.
+const STRIPE_ROWS: usize = 12;
+
+/// The largest patch side.
+pub(super) const MAX_PATCH: usize = 32;
+
+/// Below this many patches a level runs on the calling thread.
+const PARALLEL_PATCHES: usize = 256;
+
+/// What inverse search needs of one patch of image 0, computed once.
+struct Template {
+    /// Intensities minus their mean, row-major `n × n`.
+    t: Vec<f32>,
+    /// Gradients minus their means.
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    /// Σ gx·t and Σ gy·t (the part of the Gauss–Newton right-hand side that does not move).
+    gxt: f32,
+    gyt: f32,
+    /// Inverse of the (regularised) Gauss–Newton Hessian.
+    inv: [f32; 3],
+}
+
+impl Template {
+    fn new(i0: &ImageF32, gx: &ImageF32, gy: &ImageF32, x0: usize, y0: usize, n: usize) -> Self {
+        let count = (n * n) as f32;
+        let gather = |img: &ImageF32| -> Vec<f32> {
+            let mut v = Vec::with_capacity(n * n);
+            for y in y0..y0 + n {
+                v.extend_from_slice(&img.data[y * img.width + x0..y * img.width + x0 + n]);
+            }
+            let mean = v.iter().sum::<f32>() / count;
+            v.iter_mut().for_each(|x| *x -= mean);
+            v
+        };
+        let (t, gx, gy) = (gather(i0), gather(gx), gather(gy));
+        let (mut h11, mut h12, mut h22, mut gxt, mut gyt) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for k in 0..n * n {
+            h11 += gx[k] * gx[k];
+            h12 += gx[k] * gy[k];
+            h22 += gy[k] * gy[k];
+            gxt += gx[k] * t[k];
+            gyt += gy[k] * t[k];
+        }
+        // A small ridge keeps textureless patches where they start instead of sending them far.
+        let reg = 1e-2 * count;
+        let (h11, h22) = (h11 + reg, h22 + reg);
+        let det = (h11 * h22 - h12 * h12).max(1e-6);
+        Template { t, gx, gy, gxt, gyt, inv: [h22 / det, -h12 / det, h11 / det] }
+    }
+}
+
+/// Patch search on one level.
+struct Search<'a> {
+    i1: &'a Padded,
+    n: usize,
+    xs: Vec<usize>,
+    ys: Vec<usize>,
+    templates: Vec<Template>,
+}
+
+impl Search<'_> {
+    /// Mean-normalised SSD of patch `k` displaced by `(u, v)`, and when `grad` the Gauss–Newton
+    /// step `H⁻¹ Σ ∇I0 · e`.
+    #[inline]
+    fn evaluate(&self, k: usize, u: f32, v: f32, grad: bool) -> (f32, f32, f32) {
+        // The common patch sides get loops of constant length (unrolled and vectorised).
+        match self.n {
+            8 => self.evaluate_sized::<8>(k, u, v, grad),
+            12 => self.evaluate_sized::<12>(k, u, v, grad),
+            16 => self.evaluate_sized::<16>(k, u, v, grad),
+            _ => self.evaluate_sized::<0>(k, u, v, grad),
+        }
+    }
+
+    /// [`Self::evaluate`] for patches of side `N` (0: any side, `self.n`).
+    #[inline(always)]
+    fn evaluate_sized<const N: usize>(&self, k: usize, u: f32, v: f32, grad: bool) -> (f32, f32, f32) {
+        let n = if N > 0 { N } else { self.n };
+        let (x0, y0) = (self.xs[k % self.xs.len()], self.ys[k / self.xs.len()]);
+        let tpl = &self.templates[k];
+        let at = self.i1.locate(x0 as f32 + u, y0 as f32 + v, n);
+        let mut row = [0.0f32; MAX_PATCH];
+        let row = &mut row[..n];
+        // Sums kept per column and added up at the end, so that the loops are element-wise (and
+        // vectorise) rather than one long chain of dependent additions.
+        let mut sums = [[0.0f32; MAX_PATCH]; 4];
+        let [sw, sq, sgx, sgy] = &mut sums;
+        let (sw, sq, sgx, sgy) = (&mut sw[..n], &mut sq[..n], &mut sgx[..n], &mut sgy[..n]);
+        for j in 0..n {
+            self.i1.row(&at, j, row);
+            let t = &tpl.t[j * n..(j + 1) * n];
+            for i in 0..n {
+                sw[i] += row[i];
+                let d = row[i] - t[i];
+                sq[i] += d * d;
+            }
+            if grad {
+                let (gx, gy) = (&tpl.gx[j * n..(j + 1) * n], &tpl.gy[j * n..(j + 1) * n]);
+                for i in 0..n {
+                    sgx[i] += gx[i] * row[i];
+                    sgy[i] += gy[i] * row[i];
+                }
+            }
+        }
+        let total = |v: &[f32]| v.iter().sum::<f32>();
+        let (sw, sq, sgx, sgy) = (total(sw), total(sq), total(sgx), total(sgy));
+        let count = (n * n) as f32;
+        let mean = sw / count;
+        let ssd = sq - count * mean * mean;
+        if !grad {
+            return (ssd, 0.0, 0.0);
+        }
+        let (b1, b2) = (sgx - tpl.gxt, sgy - tpl.gyt);
+        (ssd, tpl.inv[0] * b1 + tpl.inv[1] * b2, tpl.inv[1] * b1 + tpl.inv[2] * b2)
+    }
+
+    /// Gauss–Newton from `start`, stopping when the SSD stops falling; a result further than one
+    /// patch side from `start` is not trusted.
+    fn descend(&self, k: usize, start: (f32, f32), iterations: usize) -> (f32, f32) {
+        let (mut u, mut v) = start;
+        let mut prev = f32::INFINITY;
+        let mut best = start;
+        for _ in 0..iterations {
+            let (ssd, du, dv) = self.evaluate(k, u, v, true);
+            // Also stops on a NaN cost.
+            if ssd.partial_cmp(&prev) != Some(std::cmp::Ordering::Less) {
+                break;
+            }
+            prev = ssd;
+            best = (u, v);
+            u -= du;
+            v -= dv;
+            if du * du + dv * dv < 1e-4 {
+                best = (u, v);
+                break;
+            }
+        }
+        let (du, dv) = (best.0 - start.0, best.1 - start.1);
+        if du * du + dv * dv <= (self.n * self.n) as f32 && best.0.is_finite() && best.1.is_finite() {
+            best
+        } else {
+            start
+        }
+    }
+
+    /// Best integer displacement of patch `k` within `radius`, small motions preferred on ties.
+    fn exhaustive(&self, k: usize, radius: usize) -> (f32, f32) {
+        let r = radius as isize;
+        let mut best = (f32::INFINITY, 0.0, 0.0);
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (ssd, _, _) = self.evaluate(k, dx as f32, dy as f32, false);
+                let ssd = ssd * (1.0 + 1e-3 * ((dx * dx + dy * dy) as f32).sqrt());
+                if ssd < best.0 {
+                    best = (ssd, dx as f32, dy as f32);
+                }
+            }
+        }
+        (best.1, best.2)
+    }
+
+    /// One sweep over the patch rows `rows` (a stripe) of `flow` (that stripe's patches, row-major):
+    /// forward (propagating from left and up) or backward (from right and down), each patch then
+    /// refined by `iterations` Gauss–Newton steps.
+    fn sweep(&self, rows: std::ops::Range<usize>, flow: &mut [(f32, f32)], forward: bool, iterations: usize) {
+        let nx = self.xs.len();
+        let count = rows.len() * nx;
+        for step in 0..count {
+            let local = if forward { step } else { count - 1 - step };
+            let (r, c) = (local / nx, local % nx);
+            let k = (rows.start + r) * nx + c;
+            let mut best = flow[local];
+            let mut best_ssd = self.evaluate(k, best.0, best.1, false).0;
+            let neighbours = if forward {
+                [(c > 0).then(|| local - 1), (r > 0).then(|| local - nx)]
+            } else {
+                [(c + 1 < nx).then(|| local + 1), (r + 1 < rows.len()).then(|| local + nx)]
+            };
+            for candidate in neighbours.into_iter().flatten().map(|i| flow[i]) {
+                if candidate == best {
+                    continue;
+                }
+                let ssd = self.evaluate(k, candidate.0, candidate.1, false).0;
+                if ssd < best_ssd {
+                    best = candidate;
+                    best_ssd = ssd;
+                }
+            }
+            flow[local] = self.descend(k, best, iterations);
+        }
+    }
+}
+
+/// One level: patch search from `init` (and, at the coarsest level, an exhaustive integer search
+/// of `params.coarse_search` pixels), then densification.
+pub(super) fn search_level(
+    i0: &ImageF32,
+    i1: &ImageF32,
+    init: &FlowField,
+    params: &FlowParams,
+    coarsest: bool,
+) -> FlowField {
+    let (w, h) = (i0.width, i0.height);
+    let n = params.patch.min(w).min(h).min(MAX_PATCH);
+    let padded = Padded::new(i1, n + 2);
+    let (gx, gy) = sobel(i0);
+    let xs = origins(w, n, params.stride);
+    let ys = origins(h, n, params.stride);
+    let parallel = xs.len() * ys.len() >= PARALLEL_PATCHES;
+    let template = |k: usize| Template::new(i0, &gx, &gy, xs[k % xs.len()], ys[k / xs.len()], n);
+    let templates: Vec<Template> = if parallel {
+        (0..xs.len() * ys.len()).into_par_iter().map(template).collect()
+    } else {
+        (0..xs.len() * ys.len()).map(template).collect()
+    };
+    let search = Search { i1: &padded, n, xs, ys, templates };
+    let nx = search.xs.len();
+    let start = |k: usize| {
+        let (x0, y0) = (search.xs[k % nx], search.ys[k / nx]);
+        let from_init = init.at(x0 + n / 2, y0 + n / 2);
+        if coarsest && params.coarse_search > 0 {
+            let found = search.exhaustive(k, params.coarse_search);
+            let ssd_found = search.evaluate(k, found.0, found.1, false).0;
+            let ssd_init = search.evaluate(k, from_init.0, from_init.1, false).0;
+            if ssd_found < ssd_init {
+                return found;
+            }
+        }
+        from_init
+    };
+    let mut patches: Vec<(f32, f32)> = if parallel {
+        (0..search.templates.len()).into_par_iter().map(start).collect()
+    } else {
+        (0..search.templates.len()).map(start).collect()
+    };
+    // Stripes of patch rows run in parallel; propagation stays inside a stripe. Their size does
+    // not depend on the number of threads, so the flow is the same on every machine.
+    let rows_per_stripe = if parallel { STRIPE_ROWS } else { search.ys.len() };
+    let first = params.iterations.div_ceil(2);
+    for (forward, iterations) in [(true, first), (false, params.iterations - first)] {
+        patches.par_chunks_mut(rows_per_stripe * nx).enumerate().for_each(|(s, chunk)| {
+            let start = s * rows_per_stripe;
+            search.sweep(start..start + chunk.len() / nx, chunk, forward, iterations);
+        });
+    }
+    densify(i0, &search, &patches, w, h)
+}
+
+/// Each pixel: the average of the flows of the patches covering it, weighted by
+/// 1 / max(1, |I1(x + flow) − I0(x)|).
+fn densify(i0: &ImageF32, search: &Search<'_>, patches: &[(f32, f32)], w: usize, h: usize) -> FlowField {
+    let n = search.n;
+    let nx = search.xs.len();
+    let mut u = vec![0.0f32; w * h];
+    let mut v = vec![0.0f32; w * h];
+    for_rows2(&mut u, &mut v, w, w, |y, ru, rv| {
+        let mut acc = vec![(0.0f32, 0.0f32, 0.0f32); w];
+        let mut row = [0.0f32; MAX_PATCH];
+        let row = &mut row[..n];
+        let i0_row = &i0.data[y * w..(y + 1) * w];
+        for (r, &y0) in search.ys.iter().enumerate() {
+            if y < y0 || y >= y0 + n {
+                continue;
+            }
+            for (c, &x0) in search.xs.iter().enumerate() {
+                let (pu, pv) = patches[r * nx + c];
+                let at = search.i1.locate(x0 as f32 + pu, y0 as f32 + pv, n);
+                search.i1.row(&at, y - y0, row);
+                for (i, a) in acc[x0..x0 + n].iter_mut().enumerate() {
+                    let wt = 1.0 / (row[i] - i0_row[x0 + i]).abs().max(1.0);
+                    a.0 += wt * pu;
+                    a.1 += wt * pv;
+                    a.2 += wt;
+                }
+            }
+        }
+        for (x, a) in acc.iter().enumerate() {
+            if a.2 > 0.0 {
+                ru[x] = a.0 / a.2;
+                rv[x] = a.1 / a.2;
+            }
+        }
+    });
+    FlowField { width: w, height: h, u, v }
+}

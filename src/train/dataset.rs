@@ -125,6 +125,14 @@ pub fn generate(
     Ok(per_sequence?.into_iter().flatten().collect())
 }
 
+/// A fingerprint of how the cached flow was computed (the network's flow settings and the flow
+/// algorithm's revision): caches made with other flow are not reused.
+pub fn flow_fingerprint() -> u64 {
+    let text = format!("{:?} rev {}", crate::model::input::NETWORK_FLOW, crate::priors::flow::ALGORITHM_REVISION);
+    // FNV-1a.
+    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
 /// Writes pairs to a cache file.
 pub fn save(pairs: &[PairRecord], path: &Path) -> std::io::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);

@@ -80,6 +80,9 @@ pub struct TrainConfig {
     /// The shipped weights are the mean of the last this many checkpoints (1: the last one).
     #[config(default = 8)]
     pub average_last: usize,
+    /// Weights to start from (fine-tuning) instead of the seeded initialisation.
+    #[config(default = "None")]
+    pub init_from: Option<String>,
 }
 
 impl TrainConfig {
@@ -169,8 +172,14 @@ fn pairs_cached(
     sequences: usize,
     config: &TrainConfig,
 ) -> Result<Vec<PairRecord>, TrainError> {
-    let key = format!("{name}-{first_seed}-{sequences}-{}-{:?}.bin", config.frames, config.strides)
-        .replace([' ', '[', ']', ','], "");
+    // The pairs hold flow, so the flow settings are part of the key.
+    let key = format!(
+        "{name}-{first_seed}-{sequences}-{}-{:?}-flow{:016x}.bin",
+        config.frames,
+        config.strides,
+        dataset::flow_fingerprint()
+    )
+    .replace([' ', '[', ']', ','], "");
     let path = dir.join(key);
     if path.exists() {
         return Ok(dataset::load(&path)?);
@@ -372,6 +381,11 @@ pub fn train(
     // Seeded initialisation: the same configuration gives the same network.
     device.seed(config.seed);
     let mut net = config.model.init(&device);
+    if let Some(init) = &config.init_from {
+        let mut store = BurnpackStore::from_file(init).auto_extension(false);
+        net.load_from(&mut store).map_err(|e| checkpoint_error(Path::new(init), e))?;
+        tracing::info!(init, "starting from these weights");
+    }
     let mut optimizer = AdamWConfig::new()
         .with_weight_decay(config.weight_decay)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(config.clip_norm)))

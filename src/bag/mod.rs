@@ -4,6 +4,7 @@
 //! dependency text, message encoding `cdr`, and the offered QoS in each channel's metadata.
 
 pub mod dds;
+mod prewalk;
 pub mod reader;
 pub mod schema;
 pub mod writer;

@@ -73,9 +73,14 @@ impl BagReader {
     /// Appends the messages of one MCAP file; `Ok(false)` when it was damaged (reading stops
     /// there and `damage` says where), an error when not one message could be read.
     fn read_mcap(&mut self, name: &str, bytes: &[u8]) -> Result<bool, BagError> {
-        let stream =
-            mcap::MessageStream::new_with_options(bytes, enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic))
-                .map_err(|e| BagError::Mcap { path: name.into(), why: e.to_string() })?;
+        // Only the well-formed records reach the `mcap` reader (which trusts the lengths inside
+        // compressed chunks).
+        let intact = super::prewalk::intact_prefix(bytes);
+        let stream = mcap::MessageStream::new_with_options(
+            &bytes[..intact.len],
+            enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
+        )
+        .map_err(|e| BagError::Mcap { path: name.into(), why: e.to_string() })?;
         let before = self.messages.len();
         for item in stream {
             match item {
@@ -89,11 +94,20 @@ impl BagReader {
                     return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {e}") });
                 }
                 Err(e) => {
+                    let why = intact.damage.unwrap_or_else(|| e.to_string());
                     self.damage =
-                        Some(format!("{name}: reading stopped after {} messages: {e}", self.messages.len() - before));
+                        Some(format!("{name}: reading stopped after {} messages: {why}", self.messages.len() - before));
                     return Ok(false);
                 }
             }
+        }
+        if let Some(why) = intact.damage {
+            if self.messages.len() == before {
+                return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {why}") });
+            }
+            self.damage =
+                Some(format!("{name}: reading stopped after {} messages: {why}", self.messages.len() - before));
+            return Ok(false);
         }
         Ok(true)
     }

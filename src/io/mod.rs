@@ -4,4 +4,5 @@ pub mod calib;
 #[cfg(feature = "ffmpeg")]
 pub mod ffmpeg_video;
 pub mod image_folder;
+mod mp4_check;
 pub mod video;

@@ -82,6 +82,8 @@ impl Video {
         let io = |e: std::io::Error| VideoError::Io { path: path.to_path_buf(), why: e.to_string() };
         let mut file = std::fs::File::open(path).map_err(io)?;
         let size = complete_boxes_end(&mut file).map_err(io)?;
+        super::mp4_check::check_index(&mut file, size)
+            .map_err(|why| VideoError::Container { path: path.to_path_buf(), why: format!("damaged index: {why}") })?;
         let reader = mp4::Mp4Reader::read_header(BufReader::new(file), size)
             .map_err(|e| VideoError::Container { path: path.to_path_buf(), why: e.to_string() })?;
         let mut tracks = Vec::new();

@@ -214,3 +214,90 @@ fn malformed_images_are_dropped_with_a_reason_and_odometry_continues() {
     let undecodable: u64 = last["values"]["frames_undecodable"].as_str().unwrap().parse().unwrap();
     assert!(undecodable * 10 >= sent * 9, "{undecodable} of {sent} malformed images counted");
 }
+
+/// The last diagnostics' value `key` as a number.
+fn diag_count(report: &Value, key: &str) -> u64 {
+    let last = report["diagnostics"].as_array().unwrap().last().cloned().expect("diagnostics");
+    last["values"][key].as_str().unwrap_or_else(|| panic!("no {key} in {last}")).parse().unwrap()
+}
+
+/// Every image that reached the node is accounted for: processed, or dropped with a reason.
+fn check_accounting(report: &Value) {
+    let frames_in = diag_count(report, "frames_in");
+    let accounted = diag_count(report, "frames_processed")
+        + diag_count(report, "frames_dropped_non_monotonic")
+        + diag_count(report, "frames_undecodable")
+        + diag_count(report, "frames_without_estimator");
+    assert_eq!(frames_in, accounted, "frames in {frames_in} != processed + dropped {accounted}");
+}
+
+#[test]
+fn bad_calibration_depth_and_stamps_are_refused_with_a_reason_and_odometry_continues() {
+    let Some(python) = ros_python() else { return };
+    let frames = 30;
+    let report = run_with_peer(
+        &python,
+        46,
+        &["--ros-args", "-p", "diagnostics_period_s:=0.2", "-p", "use_depth:=true", "-r", "depth:=/camera/depth"],
+        &["--frames", &frames.to_string(), "--faults"],
+    );
+    assert!(report["errors"].as_array().unwrap().is_empty(), "{}", report["errors"]);
+    let faults = &report["faults_sent"];
+    for kind in
+        ["camera_info_bad", "duplicate_stamp", "stale_stamp", "absurd_size", "corrupt_jpeg", "depth_short", "hour_jump"]
+    {
+        assert!(faults[kind].as_u64().unwrap_or(0) >= 1, "the peer sent no {kind}: {faults}");
+    }
+    // Odometry on (almost) every valid frame, before and after the hour jump, all finite, x never
+    // going back.
+    let odom = report["odom"].as_array().unwrap();
+    assert!(odom.len() * 10 >= frames * 9, "only {} odometry messages for {frames} valid images", odom.len());
+    let sent: Vec<i64> = report["sent_stamps"].as_array().unwrap().iter().map(|s| s.as_i64().unwrap()).collect();
+    let jump = sent[frames / 2];
+    assert!(odom.iter().any(|o| o["stamp_ns"].as_i64().unwrap() > jump), "no odometry after the hour jump");
+    let mut last_x = f64::NEG_INFINITY;
+    for o in odom {
+        let stamp = o["stamp_ns"].as_i64().unwrap();
+        assert!(sent.contains(&stamp), "odometry for a refused frame (stamp {stamp})");
+        let numbers: Vec<f64> = [&o["position"], &o["orientation"], &o["pose_cov"], &o["twist_cov"], &o["linear"]]
+            .iter()
+            .flat_map(|v| f64s(v))
+            .collect();
+        assert!(numbers.iter().all(|v| v.is_finite()), "non-finite odometry {o}");
+        let x = f64s(&o["position"])[0];
+        assert!(x >= last_x, "x went back from {last_x} to {x}");
+        last_x = x;
+    }
+    // Each fault shows in the diagnostics.
+    assert!(diag_count(&report, "camera_info_rejected") >= 2, "fx = 0 and fx = NaN not both refused");
+    assert!(diag_count(&report, "frames_dropped_non_monotonic") >= 2, "duplicate and stale stamps not dropped");
+    assert!(diag_count(&report, "frames_undecodable") >= 2, "the 100000x100000 claim and the corrupt JPEG");
+    assert!(diag_count(&report, "depth_rejected") >= 1, "the short depth image was not refused");
+    assert!(diag_count(&report, "gaps") >= 1, "the hour jump was not reported as a gap");
+    check_accounting(&report);
+}
+
+#[test]
+fn a_burst_of_a_thousand_frames_leaves_the_node_up_and_every_frame_accounted_for() {
+    let Some(python) = ros_python() else { return };
+    let report = run_with_peer(
+        &python,
+        47,
+        &["--ros-args", "-p", "diagnostics_period_s:=0.2"],
+        &["--frames", "10", "--burst", "1000"],
+    );
+    assert!(report["errors"].as_array().unwrap().is_empty(), "{}", report["errors"]);
+    // Live input keeps the latest frames (best effort, keep last 5): some of the burst may be
+    // overwritten before the node reads it, but what arrives is processed or dropped with a
+    // reason, and the regular frames after the burst all get odometry.
+    let odom = report["odom"].as_array().unwrap();
+    let sent: Vec<i64> = report["sent_stamps"].as_array().unwrap().iter().map(|s| s.as_i64().unwrap()).collect();
+    let regular = &sent[sent.len() - 10..];
+    let stamps: Vec<i64> = odom.iter().map(|o| o["stamp_ns"].as_i64().unwrap()).collect();
+    let got = regular.iter().filter(|s| stamps.contains(s)).count();
+    assert!(got >= 9, "only {got} of the 10 frames after the burst got odometry");
+    let frames_in = diag_count(&report, "frames_in");
+    assert!(frames_in >= 20, "only {frames_in} frames reached the node");
+    eprintln!("burst: {} sent, {frames_in} reached the node, {} odometry", sent.len(), odom.len());
+    check_accounting(&report);
+}

@@ -54,6 +54,12 @@ def main():
     ap.add_argument("--timeout", type=float, default=30.0)
     ap.add_argument("--compressed", action="store_true", help="send PNG CompressedImage instead of raw")
     ap.add_argument("--clock", action="store_true", help="publish rosgraph_msgs/Clock at each frame's stamp")
+    ap.add_argument("--faults", action="store_true",
+                    help="bad CameraInfo (fx 0, NaN), duplicate and stale stamps, a 100000x100000 claim, a corrupt "
+                         "JPEG, bad depth images, and stamps jumping forward by an hour")
+    ap.add_argument("--depth-topic", default="/camera/depth")
+    ap.add_argument("--burst", type=int, default=0,
+                    help="first send this many images back to back (stamps 10 ms apart), then the regular frames")
     ap.add_argument("--malformed", action="store_true",
                     help="interleave malformed images (bad encoding, short data, zero size, small step)")
     args = ap.parse_args()
@@ -71,6 +77,12 @@ def main():
         img_pub = node.create_publisher(Image, args.image_topic, qos_profile_sensor_data)
     clock_pub = node.create_publisher(Clock, "/clock", 10)
     info_pub = node.create_publisher(CameraInfo, args.info_topic, 10)
+    depth_pub = node.create_publisher(Image, args.depth_topic, qos_profile_sensor_data)
+    jpeg_pub = node.create_publisher(CompressedImage, args.image_topic + "/compressed", qos_profile_sensor_data)
+    faults = {}
+
+    def fault(kind):
+        faults[kind] = faults.get(kind, 0) + 1
 
     def on_odom(msg):
         report["odom"].append({
@@ -113,9 +125,39 @@ def main():
         rclpy.spin_once(node, timeout_sec=0.05)
 
     w, h = args.width, args.height
+
+    def rgb_image(header, i):
+        img = Image()
+        img.header = header
+        img.width, img.height, img.encoding, img.step = w, h, "rgb8", w * 3
+        # Frames differ (a counter in the pattern).
+        img.data = bytes(bytearray((x * 7 + i) % 256 for x in range(w * h * 3)))
+        return img
+
+    def header_at(stamp_total):
+        header = Image().header
+        header.stamp.sec, header.stamp.nanosec = divmod(stamp_total, 1_000_000_000)
+        header.frame_id = "camera_optical_frame"
+        return header
+
+    if args.burst:
+        # The burst ends 10 ms before the regular frames start (a 100 Hz camera, then 10 Hz).
+        base = args.start_sec * 1_000_000_000 - args.burst * 10_000_000
+        for i in range(args.burst):
+            img_pub.publish(rgb_image(header_at(base + i * 10_000_000), i))
+            report["sent_stamps"].append(base + i * 10_000_000)
+        report["burst_sent"] = args.burst
+        t_end = time.time() + 2.0
+        while time.time() < t_end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+
     period = 1.0 / args.rate
+    hour_ns = 0
     for i in range(args.frames):
-        stamp_total = args.start_sec * 1_000_000_000 + int(round(i * period * 1e9))
+        if args.faults and i == args.frames // 2:
+            hour_ns = 3600 * 1_000_000_000
+            fault("hour_jump")
+        stamp_total = args.start_sec * 1_000_000_000 + int(round(i * period * 1e9)) + hour_ns
         info = CameraInfo()
         info.header.stamp.sec, info.header.stamp.nanosec = divmod(stamp_total, 1_000_000_000)
         info.header.frame_id = "camera_optical_frame"
@@ -124,6 +166,9 @@ def main():
         info.p = [50.0, 0.0, (w - 1) / 2, 0.0, 0.0, 50.0, (h - 1) / 2, 0.0, 0.0, 0.0, 1.0, 0.0]
         info.distortion_model = "plumb_bob"
         info.d = [0.0] * 5
+        if args.faults and i in (3, 4):
+            info.k[0] = 0.0 if i == 3 else float("nan")
+            fault("camera_info_bad")
         info_pub.publish(info)
         if args.clock:
             clock_pub.publish(Clock(clock=info.header.stamp))
@@ -140,6 +185,40 @@ def main():
             img.data = bytes(bytearray((x * 7 + i) % 256 for x in range(w * h * 3)))
         img_pub.publish(img)
         report["sent_stamps"].append(stamp_total)
+        if args.faults:
+            if i == 5:
+                img_pub.publish(img)  # the same stamp again
+                fault("duplicate_stamp")
+            elif i == 6:
+                img_pub.publish(rgb_image(header_at(stamp_total - 300_000_000), i))  # 0.3 s back
+                fault("stale_stamp")
+            elif i == 7:
+                huge = Image()
+                huge.header = info.header
+                huge.width, huge.height, huge.encoding, huge.step = 100000, 100000, "mono8", 100000
+                huge.data = bytes(64)
+                img_pub.publish(huge)
+                fault("absurd_size")
+            elif i == 8:
+                bad = CompressedImage()
+                bad.header = info.header
+                bad.format = "jpeg"
+                bad.data = b"\xff\xd8\xff\xe0\x00\x10JFIF\x00" + bytes(range(256)) * 4
+                jpeg_pub.publish(bad)
+                fault("corrupt_jpeg")
+            elif i in (9, 10, 11):
+                depth = Image()
+                depth.header = info.header
+                depth.width, depth.height, depth.encoding, depth.step = w, h, "32FC1", w * 4
+                if i == 11:
+                    depth.data = bytes(17)  # shorter than step x height
+                    fault("depth_short")
+                else:
+                    # NaN, inf, 0 and negative values (masked) around valid depths.
+                    values = [float("nan"), float("inf"), 0.0, -1.0, 5.0]
+                    depth.data = struct.pack("<%df" % (w * h), *[values[x % 5] for x in range(w * h)])
+                    fault("depth_invalid_values")
+                depth_pub.publish(depth)
         if args.malformed and not args.compressed and i % 3 == 1:
             kind = (i // 3) % 4
             bad = Image()
@@ -170,6 +249,7 @@ def main():
     while time.time() < t_end:
         rclpy.spin_once(node, timeout_sec=0.05)
 
+    report["faults_sent"] = faults
     if args.services:
         report["services"] = exercise_services(node, args.node, args.timeout)
 

@@ -155,7 +155,7 @@ mod tests {
     fn a_chunk_whose_inner_record_claims_too_much_is_cut_off() {
         // The fuzzer's input: a record inside a zstd chunk claims ~8 EB (the `mcap` reader
         // aborted on it).
-        let bytes = include_bytes!("../../fuzz/known-crashes/mcap_bag-inner-record-allocation");
+        let bytes = include_bytes!("../../fuzz/corpus/mcap_bag/regression-inner-record-allocation");
         let intact = intact_prefix(bytes);
         assert!(intact.len < bytes.len(), "{intact:?}");
         assert!(intact.damage.as_deref().is_some_and(|d| d.contains("chunk")), "{intact:?}");

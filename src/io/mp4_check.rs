@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn the_index_that_hung_the_demuxer_is_refused() {
-        let bytes = include_bytes!("../../fuzz/known-crashes/video_mp4-moov-hang");
+        let bytes = include_bytes!("../../fuzz/corpus/video_mp4/regression-moov-hang");
         let err = check(bytes).unwrap_err();
         assert!(err.contains("byte"), "{err}");
     }

@@ -42,6 +42,13 @@ OUT=$(mktemp)
   echo
   OPENVO_ROS_PYTHON=$PWD/.venv/ros/bin/python unshare -n bash -c 'ip link set lo up && cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'
   echo
+  echo "## Soak (\`benches/soak.sh\`)"
+  echo
+  echo "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node"
+  echo "(default estimator) over DDS on loopback; the node's RSS sampled every second."
+  echo
+  unshare -n bash -c 'ip link set lo up && benches/soak.sh 20000' | grep '^soak'
+  echo
   echo "## Optical flow against OpenCV DIS (\`benches/flow_vs_opencv.py\`)"
   echo
   echo "End-point error against the exact flow of synthetic frame pairs (640x384, 10 Hz), time per pair;"

@@ -7,6 +7,7 @@ sets a parameter through the standard parameter services, and prints one JSON re
 """
 import argparse
 import json
+import math
 import struct
 import sys
 import time
@@ -60,6 +61,8 @@ def main():
     ap.add_argument("--depth-topic", default="/camera/depth")
     ap.add_argument("--burst", type=int, default=0,
                     help="first send this many images back to back (stamps 10 ms apart), then the regular frames")
+    ap.add_argument("--count-only", action="store_true",
+                    help="keep only counts of the odometry (long runs), and whether every number was finite")
     ap.add_argument("--malformed", action="store_true",
                     help="interleave malformed images (bad encoding, short data, zero size, small step)")
     args = ap.parse_args()
@@ -85,6 +88,12 @@ def main():
         faults[kind] = faults.get(kind, 0) + 1
 
     def on_odom(msg):
+        if args.count_only:
+            p, c = msg.pose.pose, list(msg.pose.covariance) + list(msg.twist.covariance)
+            numbers = [p.position.x, p.position.y, p.position.z, p.orientation.w] + c
+            report["odom_count"] = report.get("odom_count", 0) + 1
+            report["odom_non_finite"] = report.get("odom_non_finite", 0) + (not all(math.isfinite(v) for v in numbers))
+            return
         report["odom"].append({
             "stamp_ns": stamp_ns(msg.header.stamp), "frame_id": msg.header.frame_id,
             "child_frame_id": msg.child_frame_id,
@@ -184,7 +193,10 @@ def main():
             # Frames differ (a counter in the pattern).
             img.data = bytes(bytearray((x * 7 + i) % 256 for x in range(w * h * 3)))
         img_pub.publish(img)
-        report["sent_stamps"].append(stamp_total)
+        if args.count_only:
+            report["sent"] = report.get("sent", 0) + 1
+        else:
+            report["sent_stamps"].append(stamp_total)
         if args.faults:
             if i == 5:
                 img_pub.publish(img)  # the same stamp again

@@ -1,10 +1,12 @@
 //! A bounded walk over an MCAP file's records before the `mcap` reader sees it.
 //!
-//! The `mcap` 0.26 message stream trusts the record lengths inside compressed chunks and
-//! reserves whatever a damaged chunk claims (an allocation failure aborts the process). This
-//! walk checks every top-level record length against the file, decompresses each chunk with its
-//! claimed size capped, and checks the records inside against the decompressed bytes; it returns
-//! where the first damaged record starts, so that the reader is given only the intact prefix.
+//! The `mcap` 0.26 message stream trusts lengths it reads: those of the records inside
+//! compressed chunks, and those of the strings, byte arrays and maps inside records (it reserves
+//! what they claim before reading: an allocation failure aborts the process, a 4 GB claim costs
+//! 4 GB). This walk checks every record length against the file and every length-prefixed field
+//! against its record, decompresses each chunk with its claimed size capped and checks the
+//! records inside the same way; it returns where the first damaged record starts, and the end of
+//! the data section, so that the reader is given only the intact data.
 
 /// Opcode of a Chunk record.
 const OP_CHUNK: u8 = 0x06;
@@ -56,19 +58,86 @@ pub fn intact_prefix(bytes: &[u8]) -> Intact {
                 damage: Some(format!("record at byte {pos} claims {len} bytes, the file ends first")),
             };
         }
-        if op == OP_CHUNK {
-            if let Err(why) = check_chunk(&bytes[body_start..body_end]) {
-                return Intact { len: pos, damage: Some(format!("chunk at byte {pos}: {why}")) };
-            }
+        let body = &bytes[body_start..body_end];
+        let checked = if op == OP_CHUNK { check_chunk(body) } else { check_fields(op, body) };
+        if let Err(why) = checked {
+            return Intact { len: pos, damage: Some(format!("record 0x{op:02x} at byte {pos}: {why}")) };
         }
         pos = body_end;
         if op == OP_FOOTER || op == OP_DATA_END {
-            // The summary and footer that follow are the reader's business (and bounded by
-            // the file length it checks itself).
-            return Intact { len: bytes.len(), damage: None };
+            // The messages are all read; the summary that follows is not needed.
+            return Intact { len: pos, damage: None };
         }
     }
     Intact { len: bytes.len(), damage: None }
+}
+
+/// A field of a record: fixed size, or a length prefix (of 4 or 8 bytes) and that many bytes; a
+/// map is a 4-byte byte length and pairs of 4-byte-prefixed strings.
+#[derive(Clone, Copy)]
+enum Field {
+    Fixed(usize),
+    Prefixed32,
+    Prefixed64,
+    StringMap,
+}
+
+/// The leading fields of the data-section records whose lengths the reader trusts (the rest of
+/// a record, such as a message's payload, is read to its end).
+fn layout(op: u8) -> &'static [Field] {
+    use Field::*;
+    match op {
+        0x01 => &[Prefixed32, Prefixed32],                                           // Header
+        0x03 => &[Fixed(2), Prefixed32, Prefixed32, Prefixed32],                     // Schema
+        0x04 => &[Fixed(2), Fixed(2), Prefixed32, Prefixed32, StringMap],            // Channel
+        0x05 => &[Fixed(2), Fixed(4), Fixed(8), Fixed(8)],                           // Message
+        0x07 => &[Fixed(2), Prefixed32],                                             // MessageIndex
+        0x09 => &[Fixed(8), Fixed(8), Prefixed32, Prefixed32, Prefixed64, Fixed(4)], // Attachment
+        0x0C => &[Prefixed32, StringMap],                                            // Metadata
+        OP_DATA_END => &[Fixed(4)],
+        _ => &[],
+    }
+}
+
+/// Checks that the fields of record `op` fit in `body`.
+fn check_fields(op: u8, body: &[u8]) -> Result<(), String> {
+    let mut at = 0usize;
+    let take = |at: usize, n: u64| -> Result<usize, String> {
+        usize::try_from(n)
+            .ok()
+            .and_then(|n| at.checked_add(n))
+            .filter(|end| *end <= body.len())
+            .ok_or_else(|| format!("a field at offset {at} claims {n} bytes, the record has {}", body.len()))
+    };
+    for field in layout(op) {
+        at = match field {
+            Field::Fixed(n) => take(at, *n as u64)?,
+            Field::Prefixed32 => {
+                let n = u32_at(body, at).ok_or("truncated field")? as u64;
+                take(at + 4, n)?
+            }
+            Field::Prefixed64 => {
+                let n = u64_at(body, at).ok_or("truncated field")?;
+                take(at + 8, n)?
+            }
+            Field::StringMap => {
+                let n = u32_at(body, at).ok_or("truncated map")? as u64;
+                let end = take(at + 4, n)?;
+                let mut entry = at + 4;
+                while entry < end {
+                    for _ in 0..2 {
+                        let len = u32_at(body, entry).filter(|_| entry + 4 <= end).ok_or("truncated map entry")?;
+                        entry = take(entry + 4, len as u64)?;
+                        if entry > end {
+                            return Err("a map entry runs past its map".into());
+                        }
+                    }
+                }
+                end
+            }
+        };
+    }
+    Ok(())
 }
 
 /// Checks one chunk body: its compression, its size claims and the records inside.
@@ -115,11 +184,14 @@ fn check_chunk(body: &[u8]) -> Result<(), String> {
     let mut at = 0usize;
     while at < content.len() {
         let len = u64_at(content, at + 1).ok_or_else(|| format!("truncated record header at {at} inside"))?;
-        at = usize::try_from(len)
+        let end = usize::try_from(len)
             .ok()
             .and_then(|l| (at + 9).checked_add(l))
             .filter(|end| *end <= content.len())
             .ok_or_else(|| format!("a record inside claims {len} bytes"))?;
+        check_fields(content[at], &content[at + 9..end])
+            .map_err(|why| format!("record 0x{:02x} inside: {why}", content[at]))?;
+        at = end;
     }
     Ok(())
 }
@@ -127,7 +199,7 @@ fn check_chunk(body: &[u8]) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bag::BagWriter;
+    use crate::bag::{BagReader, BagWriter};
     use crate::msgs::rosgraph_msgs::Clock;
     use crate::msgs::Time;
 
@@ -145,7 +217,10 @@ mod tests {
     #[test]
     fn an_intact_bag_is_intact_and_a_truncated_one_ends_at_a_record_boundary() {
         let bytes = small_bag();
-        assert_eq!(intact_prefix(&bytes), Intact { len: bytes.len(), damage: None });
+        let intact = intact_prefix(&bytes);
+        // Everything up to the end of the data section (the summary is not needed).
+        assert!(intact.damage.is_none() && intact.len > bytes.len() / 2, "{intact:?}");
+        assert_eq!(BagReader::from_bytes("b", &bytes[..intact.len]).unwrap().messages.len(), 2000);
         let cut = &bytes[..bytes.len() * 2 / 3];
         let intact = intact_prefix(cut);
         assert!(intact.len < cut.len() && intact.damage.is_some(), "{intact:?}");
@@ -158,6 +233,23 @@ mod tests {
         let bytes = include_bytes!("../../fuzz/corpus/mcap_bag/regression-inner-record-allocation");
         let intact = intact_prefix(bytes);
         assert!(intact.len < bytes.len(), "{intact:?}");
-        assert!(intact.damage.as_deref().is_some_and(|d| d.contains("chunk")), "{intact:?}");
+        assert!(intact.damage.as_deref().is_some_and(|d| d.contains("record 0x06")), "{intact:?}");
+    }
+
+    #[test]
+    fn a_string_claiming_gigabytes_is_cut_off() {
+        // The fuzzer's next input: the Header record's profile string claims 2.2 GB (the reader
+        // reserved it).
+        let bytes = include_bytes!("../../fuzz/corpus/mcap_bag/regression-header-string-length");
+        let intact = intact_prefix(bytes);
+        assert!(intact.damage.as_deref().is_some_and(|d| d.contains("claims")), "{intact:?}");
+        // And a hand-made one: a Metadata record whose map entry runs past the map.
+        let mut body = Vec::new();
+        body.extend_from_slice(&1u32.to_le_bytes());
+        body.push(b'm');
+        body.extend_from_slice(&8u32.to_le_bytes());
+        body.extend_from_slice(&100u32.to_le_bytes());
+        body.extend_from_slice(b"abcd");
+        assert!(check_fields(0x0C, &body).is_err());
     }
 }

@@ -324,7 +324,7 @@ pub(super) fn search_level(
     };
     let search = Search { i1: &padded, n, xs, ys, templates };
     let nx = search.xs.len();
-    let start = |k: usize| {
+    let initial = |k: usize| {
         let (x0, y0) = (search.xs[k % nx], search.ys[k / nx]);
         let from_init = init.at(x0 + n / 2, y0 + n / 2);
         if coarsest && params.coarse_search > 0 {
@@ -338,9 +338,9 @@ pub(super) fn search_level(
         from_init
     };
     let mut patches: Vec<(f32, f32)> = if parallel {
-        (0..search.templates.len()).into_par_iter().map(start).collect()
+        (0..search.templates.len()).into_par_iter().map(initial).collect()
     } else {
-        (0..search.templates.len()).map(start).collect()
+        (0..search.templates.len()).map(initial).collect()
     };
     // Stripes of patch rows run in parallel; propagation stays inside a stripe. Their size does
     // not depend on the number of threads, so the flow is the same on every machine.
@@ -348,8 +348,8 @@ pub(super) fn search_level(
     let first = params.iterations.div_ceil(2);
     for (forward, iterations) in [(true, first), (false, params.iterations - first)] {
         patches.par_chunks_mut(rows_per_stripe * nx).enumerate().for_each(|(s, chunk)| {
-            let start = s * rows_per_stripe;
-            search.sweep(start..start + chunk.len() / nx, chunk, forward, iterations);
+            let first_row = s * rows_per_stripe;
+            search.sweep(first_row..first_row + chunk.len() / nx, chunk, forward, iterations);
         });
     }
     densify(i0, &search, &patches, w, h)

@@ -6,6 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::{Duration, Instant};
 
 use openvo::core::geometry::CameraMount;
 use openvo::estimators::EstimatorChoice;
@@ -185,4 +186,27 @@ fn other_codecs_are_a_clear_error_without_ffmpeg() {
     assert!(status.success());
     let err = run_video(&hevc_mp4, &options()).expect_err("an error");
     assert!(err.to_string().contains("no H.264 video track"), "{err}");
+}
+
+#[test]
+fn the_fuzzers_regression_inputs_are_clear_errors_quickly() {
+    // Damaged indexes the fuzzer found: one hung the demuxer, one had a timescale of 0 (a
+    // division by zero in the demuxer's frame rate).
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/video_mp4");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if !path.file_name().unwrap().to_string_lossy().starts_with("regression-") {
+            continue;
+        }
+        let copy = tempfile::tempdir().unwrap();
+        let mp4 = copy.path().join("v.mp4");
+        std::fs::copy(&path, &mp4).unwrap();
+        let started = Instant::now();
+        let err = Video::open(&mp4).err().unwrap_or_else(|| panic!("{} opened", path.display()));
+        assert!(err.to_string().contains("v.mp4"), "{err}");
+        assert!(started.elapsed() < Duration::from_secs(2), "{} took {:?}", path.display(), started.elapsed());
+        seen += 1;
+    }
+    assert!(seen >= 2, "regression inputs missing from {}", dir.display());
 }

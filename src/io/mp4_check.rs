@@ -46,6 +46,19 @@ fn is_four_cc(kind: &[u8; 4]) -> bool {
 /// Checks the boxes in `bytes[start..end]` (and, for containers, their children); `offset` is
 /// the position of `bytes[0]` in the file, for the messages.
 fn check_children(bytes: &[u8], start: usize, end: usize, offset: u64, depth: usize) -> Result<(), String> {
+    check_boxes(bytes, start, end, offset, depth, false)
+}
+
+/// [`check_children`]; with `all_containers`, every box found is checked as a container (the
+/// items of an `ilst`).
+fn check_boxes(
+    bytes: &[u8],
+    start: usize,
+    end: usize,
+    offset: u64,
+    depth: usize,
+    all_containers: bool,
+) -> Result<(), String> {
     if depth > 16 {
         return Err(format!("boxes nested deeper than 16 at byte {}", offset + start as u64));
     }
@@ -56,13 +69,25 @@ fn check_children(bytes: &[u8], start: usize, end: usize, offset: u64, depth: us
             break;
         }
         let file_at = offset + at as u64;
+        // Inside the index a size of 0 ("to the end of the file") is not allowed (the demuxer
+        // would read the same header again for ever).
+        if bytes.get(at..at + 4) == Some(&[0, 0, 0, 0]) {
+            return Err(format!("box at byte {file_at} has size 0 inside the index"));
+        }
         let (kind, content, box_end) =
             header(bytes, at, end).map_err(|_| format!("box at byte {file_at} does not fit its parent box"))?;
         if !is_four_cc(&kind) {
             return Err(format!("box at byte {file_at} has no valid type ({kind:02x?})"));
         }
-        if CONTAINERS.contains(&&kind) {
+        if all_containers || CONTAINERS.contains(&&kind) {
             check_children(bytes, content, box_end, offset, depth + 1)?;
+        } else if &kind == b"meta" {
+            // ISO: version and flags, then boxes; QuickTime: boxes at once (the demuxer accepts
+            // both when the first box is `hdlr`).
+            let first = if bytes.get(content..content + 4) == Some(&[0, 0, 0, 0]) { content + 4 } else { content };
+            check_children(bytes, first.min(box_end), box_end, offset, depth + 1)?;
+        } else if &kind == b"ilst" {
+            check_boxes(bytes, content, box_end, offset, depth + 1, true)?;
         } else if let Some((_, skip, entry)) = TABLES.iter().find(|(k, _, _)| *k == &kind) {
             let count_at = content + skip;
             let count = bytes
@@ -162,6 +187,18 @@ mod tests {
         // A child with no type.
         let bad = boxed(b"moov", &boxed(b"trak", &boxed(&[1, 0, 0, 0], &[0; 8])));
         assert!(check(&bad).unwrap_err().contains("no valid type"), "{:?}", check(&bad));
+    }
+
+    #[test]
+    fn a_meta_box_child_of_size_zero_is_refused() {
+        // The demuxer skipped such a child by seeking back to its own header (for ever).
+        let mut meta = vec![0u8; 4];
+        meta.extend_from_slice(&boxed(b"hdlr", &[0; 24]));
+        meta.extend_from_slice(&[0, 0, 0, 0, b'f', b'r', b'e', b'e']);
+        let bad = boxed(b"moov", &boxed(b"udta", &boxed(b"meta", &meta)));
+        assert!(check(&bad).unwrap_err().contains("size 0"), "{:?}", check(&bad));
+        let good = boxed(b"moov", &boxed(b"udta", &boxed(b"meta", &meta[..meta.len() - 8])));
+        assert_eq!(check(&good), Ok(()));
     }
 
     #[test]

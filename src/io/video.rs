@@ -103,7 +103,13 @@ impl Video {
             annex_b(sps, &mut parameter_sets);
             annex_b(pps, &mut parameter_sets);
         }
-        let (timescale, samples, frame_rate) = (track.timescale() as f64, track.sample_count(), track.frame_rate());
+        let (timescale, samples) = (track.timescale() as f64, track.sample_count());
+        if timescale <= 0.0 {
+            return Err(VideoError::Container { path: path.to_path_buf(), why: "the track's timescale is 0".into() });
+        }
+        // Not `track.frame_rate()`: it multiplies the duration in integers (overflow) first.
+        let seconds = track.trak.mdia.mdhd.duration as f64 / timescale;
+        let frame_rate = if seconds > 0.0 { samples as f64 / seconds } else { 0.0 };
         let size = (track.width() as u32, track.height() as u32);
         Ok(Video { path: path.to_path_buf(), reader, track_id, timescale, samples, parameter_sets, frame_rate, size })
     }

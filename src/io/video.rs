@@ -82,6 +82,7 @@ impl Video {
         let io = |e: std::io::Error| VideoError::Io { path: path.to_path_buf(), why: e.to_string() };
         let mut file = std::fs::File::open(path).map_err(io)?;
         let size = complete_boxes_end(&mut file).map_err(io)?;
+        let file_len = file.metadata().map_err(io)?.len();
         super::mp4_check::check_index(&mut file, size)
             .map_err(|why| VideoError::Container { path: path.to_path_buf(), why: format!("damaged index: {why}") })?;
         let reader = mp4::Mp4Reader::read_header(BufReader::new(file), size)
@@ -107,6 +108,10 @@ impl Video {
         if timescale <= 0.0 {
             return Err(VideoError::Container { path: path.to_path_buf(), why: "the track's timescale is 0".into() });
         }
+        check_sample_tables(track, file_len).map_err(|why| VideoError::Container {
+            path: path.to_path_buf(),
+            why: format!("damaged sample tables: {why}"),
+        })?;
         // Not `track.frame_rate()`: it multiplies the duration in integers (overflow) first.
         let seconds = track.trak.mdia.mdhd.duration as f64 / timescale;
         let frame_rate = if seconds > 0.0 { samples as f64 / seconds } else { 0.0 };
@@ -140,7 +145,20 @@ impl Video {
             sink(VideoFrame::Picture { stamp_s: (pts - first) as f64 / timescale, image });
         };
         for sample_id in 1..=self.samples {
-            let sample = match self.reader.read_sample(self.track_id, sample_id) {
+            // The demuxer unwraps inside (a table that misses a sample panics); what it does not
+            // check up front becomes an unreadable sample here, not a crash.
+            let (reader, track_id) = (&mut self.reader, self.track_id);
+            let read =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| reader.read_sample(track_id, sample_id)));
+            let Ok(read) = read else {
+                sink(VideoFrame::Unreadable(format!(
+                    "sample {} of {}: the demuxer failed on the container's tables; later samples are skipped",
+                    sample_id - 1,
+                    self.samples
+                )));
+                break;
+            };
+            let sample = match read {
                 Ok(Some(s)) => s,
                 Ok(None) => {
                     sink(VideoFrame::Unreadable(format!("sample {}: missing from the container", sample_id - 1)));
@@ -220,6 +238,26 @@ fn full_range(mut y: Vec<u8>) -> Vec<u8> {
         *v = lut[*v as usize];
     }
     y
+}
+
+/// What the demuxer assumes of a track's sample tables and does not check: every sample has a
+/// time (`stts`), no sample is larger than the file (its buffer is allocated first), and a
+/// fragmented track has at least one sample per fragment.
+fn check_sample_tables(track: &mp4::Mp4Track, file_len: u64) -> Result<(), String> {
+    let stbl = &track.trak.mdia.minf.stbl;
+    let samples = track.sample_count() as u64;
+    let timed: u64 = stbl.stts.entries.iter().map(|e| e.sample_count as u64).sum();
+    if track.trafs.is_empty() && timed < samples {
+        return Err(format!("stts times {timed} of the {samples} samples"));
+    }
+    if !track.trafs.is_empty() && samples < track.trafs.len() as u64 {
+        return Err(format!("{samples} samples in {} fragments", track.trafs.len()));
+    }
+    let largest = stbl.stsz.sample_sizes.iter().copied().max().unwrap_or(0).max(stbl.stsz.sample_size);
+    if largest as u64 > file_len {
+        return Err(format!("a sample of {largest} bytes in a file of {file_len}"));
+    }
+    Ok(())
 }
 
 /// End of the last top-level box that lies wholly inside the file: a truncated file (cut in its

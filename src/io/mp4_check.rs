@@ -11,6 +11,11 @@ use std::io::{Read, Seek, SeekFrom};
 /// Boxes whose content is a sequence of boxes.
 const CONTAINERS: [&[u8; 4]; 9] = [b"moov", b"trak", b"mdia", b"minf", b"stbl", b"edts", b"dinf", b"mvex", b"udta"];
 
+/// Boxes whose content is a fixed header then boxes: type, header bytes (version and flags plus
+/// an entry count for the lists; the sample-entry fields for the sample descriptions).
+const ENTRY_LISTS: [(&[u8; 4], usize); 7] =
+    [(b"dref", 8), (b"stsd", 8), (b"avc1", 78), (b"avc3", 78), (b"hev1", 78), (b"hvc1", 78), (b"mp4a", 28)];
+
 /// Sample tables: box type, bytes before the entry count (after the box header), bytes per entry.
 const TABLES: [(&[u8; 4], usize, u64); 6] =
     [(b"stts", 4, 8), (b"ctts", 4, 8), (b"stsc", 4, 12), (b"stco", 4, 4), (b"co64", 4, 8), (b"stss", 4, 4)];
@@ -86,6 +91,8 @@ fn check_boxes(
             // both when the first box is `hdlr`).
             let first = if bytes.get(content..content + 4) == Some(&[0, 0, 0, 0]) { content + 4 } else { content };
             check_children(bytes, first.min(box_end), box_end, offset, depth + 1)?;
+        } else if let Some((_, skip)) = ENTRY_LISTS.iter().find(|(k, _)| *k == &kind) {
+            check_children(bytes, (content + skip).min(box_end), box_end, offset, depth + 1)?;
         } else if &kind == b"ilst" {
             check_boxes(bytes, content, box_end, offset, depth + 1, true)?;
         } else if let Some((_, skip, entry)) = TABLES.iter().find(|(k, _, _)| *k == &kind) {
@@ -199,6 +206,16 @@ mod tests {
         assert!(check(&bad).unwrap_err().contains("size 0"), "{:?}", check(&bad));
         let good = boxed(b"moov", &boxed(b"udta", &boxed(b"meta", &meta[..meta.len() - 8])));
         assert_eq!(check(&good), Ok(()));
+    }
+
+    #[test]
+    fn a_data_reference_of_size_zero_is_refused() {
+        // The demuxer's dref reader looped on it (found by the fuzzer).
+        let mut dref = vec![0, 0, 0, 0, 0, 0, 0, 1];
+        dref.extend_from_slice(&[0, 0, 0, 0, b'u', b'r', b'l', b' ', 0, 0, 0, 1]);
+        let bad =
+            boxed(b"moov", &boxed(b"trak", &boxed(b"mdia", &boxed(b"minf", &boxed(b"dinf", &boxed(b"dref", &dref))))));
+        assert!(check(&bad).unwrap_err().contains("size 0"), "{:?}", check(&bad));
     }
 
     #[test]

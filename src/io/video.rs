@@ -241,8 +241,8 @@ fn full_range(mut y: Vec<u8>) -> Vec<u8> {
 }
 
 /// What the demuxer assumes of a track's sample tables and does not check: every sample has a
-/// time (`stts`), no sample is larger than the file (its buffer is allocated first), and a
-/// fragmented track has at least one sample per fragment.
+/// time (`stts`), chunk runs are not empty (`stsc`, a divisor), no sample is larger than the file
+/// (its buffer is allocated first), and a fragmented track has at least one sample per fragment.
 fn check_sample_tables(track: &mp4::Mp4Track, file_len: u64) -> Result<(), String> {
     let stbl = &track.trak.mdia.minf.stbl;
     let samples = track.sample_count() as u64;
@@ -252,6 +252,9 @@ fn check_sample_tables(track: &mp4::Mp4Track, file_len: u64) -> Result<(), Strin
     }
     if !track.trafs.is_empty() && samples < track.trafs.len() as u64 {
         return Err(format!("{samples} samples in {} fragments", track.trafs.len()));
+    }
+    if stbl.stsc.entries.iter().any(|e| e.samples_per_chunk == 0 || e.first_chunk == 0) {
+        return Err("stsc has a chunk run of 0 samples (or chunk 0)".into());
     }
     let largest = stbl.stsz.sample_sizes.iter().copied().max().unwrap_or(0).max(stbl.stsz.sample_size);
     if largest as u64 > file_len {

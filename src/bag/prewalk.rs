@@ -82,8 +82,9 @@ enum Field {
     StringMap,
 }
 
-/// The leading fields of the data-section records whose lengths the reader trusts (the rest of
-/// a record, such as a message's payload, is read to its end).
+/// The leading fields of every record type whose lengths the reader trusts (the rest of a
+/// record, such as a message's payload, is read to its end). Index and summary records count
+/// too: the message stream parses whatever record it meets.
 fn layout(op: u8) -> &'static [Field] {
     use Field::*;
     match op {
@@ -93,7 +94,13 @@ fn layout(op: u8) -> &'static [Field] {
         0x05 => &[Fixed(2), Fixed(4), Fixed(8), Fixed(8)],                           // Message
         0x07 => &[Fixed(2), Prefixed32],                                             // MessageIndex
         0x09 => &[Fixed(8), Fixed(8), Prefixed32, Prefixed32, Prefixed64, Fixed(4)], // Attachment
+        0x08 => &[Fixed(32), Prefixed32, Fixed(8), Prefixed32, Fixed(16)],           // ChunkIndex
+        0x0A => &[Fixed(40), Prefixed32, Prefixed32],                                // AttachmentIndex
+        0x0B => &[Fixed(42), Prefixed32],                                            // Statistics
         0x0C => &[Prefixed32, StringMap],                                            // Metadata
+        0x0D => &[Fixed(16), Prefixed32],                                            // MetadataIndex
+        0x0E => &[Fixed(17)],                                                        // SummaryOffset
+        OP_FOOTER => &[Fixed(20)],
         OP_DATA_END => &[Fixed(4)],
         _ => &[],
     }
@@ -234,6 +241,21 @@ mod tests {
         let intact = intact_prefix(bytes);
         assert!(intact.len < bytes.len(), "{intact:?}");
         assert!(intact.damage.as_deref().is_some_and(|d| d.contains("record 0x06")), "{intact:?}");
+    }
+
+    #[test]
+    fn every_fuzzer_regression_is_cut_off_before_the_reader() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/mcap_bag");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.file_name().unwrap().to_string_lossy().starts_with("regression-") {
+                let bytes = std::fs::read(&path).unwrap();
+                assert!(intact_prefix(&bytes).damage.is_some(), "{} passed the pre-walk", path.display());
+                seen += 1;
+            }
+        }
+        assert!(seen >= 3);
     }
 
     #[test]

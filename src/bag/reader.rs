@@ -73,8 +73,8 @@ impl BagReader {
     /// Appends the messages of one MCAP file; `Ok(false)` when it was damaged (reading stops
     /// there and `damage` says where), an error when not one message could be read.
     fn read_mcap(&mut self, name: &str, bytes: &[u8]) -> Result<bool, BagError> {
-        // Only the well-formed records reach the `mcap` reader (which trusts the lengths inside
-        // compressed chunks).
+        // Only well-formed records reach the `mcap` reader (which trusts the lengths it reads:
+        // see `prewalk`).
         let intact = super::prewalk::intact_prefix(bytes);
         let stream = mcap::MessageStream::new_with_options(
             &bytes[..intact.len],

@@ -210,3 +210,22 @@ fn the_fuzzers_regression_inputs_are_clear_errors_quickly() {
     }
     assert!(seen >= 2, "regression inputs missing from {}", dir.display());
 }
+
+#[test]
+fn damaged_parameter_sets_claiming_a_huge_picture_stop_the_video_quickly() {
+    // Found by the fuzzer: a corrupt SPS makes every picture far larger than the track declares
+    // (about a second of decoding each); the first such picture ends the video with a reason.
+    let copy = tempfile::tempdir().unwrap();
+    let mp4 = copy.path().join("v.mp4");
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/video_mp4/slow-damaged-sps"), &mp4).unwrap();
+    let mut video = Video::open(&mp4).unwrap();
+    let started = Instant::now();
+    let mut reasons = Vec::new();
+    video.decode_all(&mut |f| {
+        if let VideoFrame::Unreadable(why) = f {
+            reasons.push(why)
+        }
+    });
+    assert!(started.elapsed() < Duration::from_secs(5), "took {:?}", started.elapsed());
+    assert!(reasons.iter().any(|r| r.contains("damaged parameter sets")), "{reasons:?}");
+}

@@ -175,6 +175,18 @@ impl Video {
             };
             let pts = sample.start_time as i64 + sample.rendering_offset as i64;
             match self.decode_sample(&mut decoder, &sample.bytes, sample.is_sync) {
+                Ok(Some(frame)) if self.implausible_size(frame.width, frame.height) => {
+                    // Damaged parameter sets: every further picture would cost as much.
+                    sink(VideoFrame::Unreadable(format!(
+                        "sample {}: a {}x{} picture in a {}x{} track (damaged parameter sets); later samples are skipped",
+                        sample_id - 1,
+                        frame.width,
+                        frame.height,
+                        self.size.0,
+                        self.size.1
+                    )));
+                    break;
+                }
                 Ok(Some(frame)) => match GrayImage::new(frame.width as u32, frame.height as u32, full_range(frame.y)) {
                     Some(image) => {
                         pending.insert(pts, image);
@@ -197,6 +209,13 @@ impl Video {
     }
 
     /// One MP4 sample (length-prefixed NAL units) through the decoder.
+    /// A decoded picture far larger than the track declares (tkhd): the stream's parameter sets
+    /// are damaged.
+    fn implausible_size(&self, width: usize, height: usize) -> bool {
+        let (w, h) = (self.size.0.max(16) as usize, self.size.1.max(16) as usize);
+        width > 2 * w || height > 2 * h
+    }
+
     fn decode_sample(
         &self,
         decoder: &mut rusty_h264_decoder::Decoder,

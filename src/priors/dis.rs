@@ -225,12 +225,19 @@ impl Search<'_> {
 
     /// Gauss–Newton from `start`, stopping when the SSD stops falling; a result further than one
     /// patch side from `start` is not trusted.
-    fn descend(&self, k: usize, start: (f32, f32), iterations: usize) -> (f32, f32) {
+    /// `at_start` is [`Self::evaluate`] (with the step) at `start` when the caller has it.
+    fn descend(
+        &self,
+        k: usize,
+        start: (f32, f32),
+        iterations: usize,
+        mut at_start: Option<(f32, f32, f32)>,
+    ) -> (f32, f32) {
         let (mut u, mut v) = start;
         let mut prev = f32::INFINITY;
         let mut best = start;
         for _ in 0..iterations {
-            let (ssd, du, dv) = self.evaluate(k, u, v, true);
+            let (ssd, du, dv) = at_start.take().unwrap_or_else(|| self.evaluate(k, u, v, true));
             // Also stops on a NaN cost.
             if ssd.partial_cmp(&prev) != Some(std::cmp::Ordering::Less) {
                 break;
@@ -252,20 +259,21 @@ impl Search<'_> {
         }
     }
 
-    /// Best integer displacement of patch `k` within `radius`, small motions preferred on ties.
-    fn exhaustive(&self, k: usize, radius: usize) -> (f32, f32) {
+    /// Best integer displacement of patch `k` within `radius` (small motions preferred on ties),
+    /// with its SSD.
+    fn exhaustive(&self, k: usize, radius: usize) -> ((f32, f32), f32) {
         let r = radius as isize;
-        let mut best = (f32::INFINITY, 0.0, 0.0);
+        let mut best = (f32::INFINITY, f32::INFINITY, 0.0, 0.0);
         for dy in -r..=r {
             for dx in -r..=r {
                 let (ssd, _, _) = self.evaluate(k, dx as f32, dy as f32, false);
-                let ssd = ssd * (1.0 + 1e-3 * ((dx * dx + dy * dy) as f32).sqrt());
-                if ssd < best.0 {
-                    best = (ssd, dx as f32, dy as f32);
+                let ranked = ssd * (1.0 + 1e-3 * ((dx * dx + dy * dy) as f32).sqrt());
+                if ranked < best.0 {
+                    best = (ranked, ssd, dx as f32, dy as f32);
                 }
             }
         }
-        (best.1, best.2)
+        ((best.2, best.3), best.1)
     }
 
     /// One sweep over the patch rows `rows` (a stripe) of `flow` (that stripe's patches, row-major):
@@ -279,7 +287,9 @@ impl Search<'_> {
             let (r, c) = (local / nx, local % nx);
             let k = (rows.start + r) * nx + c;
             let mut best = flow[local];
-            let mut best_ssd = self.evaluate(k, best.0, best.1, false).0;
+            // With the step: Gauss–Newton starts from here unless a neighbour wins.
+            let current = self.evaluate(k, best.0, best.1, true);
+            let mut best_ssd = current.0;
             let neighbours = if forward {
                 [(c > 0).then(|| local - 1), (r > 0).then(|| local - nx)]
             } else {
@@ -295,7 +305,8 @@ impl Search<'_> {
                     best_ssd = ssd;
                 }
             }
-            flow[local] = self.descend(k, best, iterations);
+            let at_start = (best == flow[local]).then_some(current);
+            flow[local] = self.descend(k, best, iterations, at_start);
         }
     }
 }
@@ -328,8 +339,7 @@ pub(super) fn search_level(
         let (x0, y0) = (search.xs[k % nx], search.ys[k / nx]);
         let from_init = init.at(x0 + n / 2, y0 + n / 2);
         if coarsest && params.coarse_search > 0 {
-            let found = search.exhaustive(k, params.coarse_search);
-            let ssd_found = search.evaluate(k, found.0, found.1, false).0;
+            let (found, ssd_found) = search.exhaustive(k, params.coarse_search);
             let ssd_init = search.evaluate(k, from_init.0, from_init.1, false).0;
             if ssd_found < ssd_init {
                 return found;

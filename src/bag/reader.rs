@@ -82,6 +82,7 @@ impl BagReader {
         )
         .map_err(|e| BagError::Mcap { path: name.into(), why: e.to_string() })?;
         let before = self.messages.len();
+        let mut stream_error = None;
         for item in stream {
             match item {
                 Ok(m) => self.messages.push(BagMessage {
@@ -90,26 +91,25 @@ impl BagReader {
                     log_time_ns: m.log_time,
                     data: m.data.into_owned(),
                 }),
-                Err(e) if self.messages.len() == before => {
-                    return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {e}") });
-                }
                 Err(e) => {
-                    let why = intact.damage.unwrap_or_else(|| e.to_string());
-                    self.damage =
-                        Some(format!("{name}: reading stopped after {} messages: {why}", self.messages.len() - before));
-                    return Ok(false);
+                    stream_error = Some(e.to_string());
+                    break;
                 }
             }
         }
-        if let Some(why) = intact.damage {
-            if self.messages.len() == before {
-                return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {why}") });
-            }
-            self.damage =
-                Some(format!("{name}: reading stopped after {} messages: {why}", self.messages.len() - before));
-            return Ok(false);
+        let read = self.messages.len() - before;
+        // The pre-walk's account of the damage is the more precise one once messages were read.
+        let why = match (stream_error, intact.damage) {
+            (None, None) => return Ok(true),
+            (Some(e), _) if read == 0 => e,
+            (Some(e), damage) => damage.unwrap_or(e),
+            (None, Some(damage)) => damage,
+        };
+        if read == 0 {
+            return Err(BagError::Mcap { path: name.into(), why: format!("no message could be read: {why}") });
         }
-        Ok(true)
+        self.damage = Some(format!("{name}: reading stopped after {read} messages: {why}"));
+        Ok(false)
     }
 
     /// Topics with their type, in first-appearance order.

@@ -83,6 +83,10 @@ pub struct TrainConfig {
     /// Weights to start from (fine-tuning) instead of the seeded initialisation.
     #[config(default = "None")]
     pub init_from: Option<String>,
+    /// Train only on pairs at most this many seconds apart (validation keeps every pair): the
+    /// single-time-scale ablation. `None`: every stride.
+    #[config(default = "None")]
+    pub max_dt_s: Option<f32>,
 }
 
 impl TrainConfig {
@@ -365,7 +369,10 @@ pub fn train(
     let files = RunFiles { dir: dir.to_path_buf() };
     std::fs::create_dir_all(dir.join("checkpoint"))?;
     let device = Device::flex().autodiff();
-    let pairs = pairs_cached(data_dir, "train", config.first_seed, config.sequences, config)?;
+    let mut pairs = pairs_cached(data_dir, "train", config.first_seed, config.sequences, config)?;
+    if let Some(max_dt) = config.max_dt_s {
+        pairs.retain(|p| p.dt_s <= max_dt + 1e-4);
+    }
     let validation_pairs = pairs_cached(
         data_dir,
         "validation",

@@ -55,6 +55,13 @@ OUT=$(mktemp)
   echo "OpenCV with 2 threads, openvo with 2 threads (time measured inside \`openvo flow\`)."
   echo
   .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
+  echo
+  echo "## Focal-length self-calibration (\`benches/intrinsics.sh 11\`)"
+  echo
+  echo "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s"
+  echo "of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
+  echo
+  benches/intrinsics.sh 11 "$BIN"
 } > "$OUT"
 mv "$OUT" BENCHMARKS.md
 echo "BENCHMARKS.md written"

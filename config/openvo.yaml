@@ -26,3 +26,4 @@
       yaw_deg: 0.0
       hfov_deg: 0.0             # 0: use CameraInfo or estimate
       fx: 0.0
+      self_calibration_frames: 150  # frames to estimate the focal length over (0: default 80 deg FoV)

@@ -32,6 +32,9 @@ enum Command {
     Flow(FlowArgs),
     /// Run the pipeline offline over every frame of an image folder (KITTI layout).
     Run(RunArgs),
+    /// Estimate the focal length of an uncalibrated camera from an image folder (the road while
+    /// the car turns), with its uncertainty.
+    Intrinsics(IntrinsicsArgs),
     /// Render a synthetic driving sequence with exact ground truth (KITTI layout).
     Synth(SynthArgs),
     /// Render a synthetic drive, run the pipeline on it and evaluate against its ground truth.
@@ -74,6 +77,9 @@ struct TrainArgs {
     /// Pair strides (multi-time-scale), e.g. 1,2,3,4.
     #[arg(long, value_delimiter = ',')]
     strides: Vec<usize>,
+    /// Train only on pairs at most this many seconds apart (single-time-scale ablation).
+    #[arg(long)]
+    max_dt: Option<f32>,
     /// Stop (with a checkpoint) after this step, to resume later.
     #[arg(long)]
     pause_at: Option<usize>,
@@ -277,6 +283,11 @@ struct RunArgs {
     /// KITTI calibration file (first 3x4 projection matrix).
     #[arg(long)]
     calib: Option<String>,
+    /// With no intrinsics (no --calib, --fx, --hfov or CameraInfo): estimate the focal length
+    /// from up to this many first frames (the road while the car turns); 0: assume the default
+    /// 80 deg FoV.
+    #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
+    self_calibration_frames: usize,
     /// Write the camera trajectory in TUM format.
     #[arg(long)]
     tum: Option<PathBuf>,
@@ -317,6 +328,21 @@ struct FlowArgs {
     /// benchmarks).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
+}
+
+#[derive(clap::Args)]
+struct IntrinsicsArgs {
+    /// A folder with image_0/ (or image_2/, or images directly).
+    input: PathBuf,
+    /// Use every k-th frame.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Frames to use at most.
+    #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
+    max_frames: usize,
+    /// Camera pitch, degrees, positive looking down (where the search starts).
+    #[arg(long, default_value_t = 0.0)]
+    camera_pitch_deg: f64,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -361,6 +387,7 @@ fn main() -> Result<()> {
         Command::Eval(args) => run_eval(args),
         Command::Flow(args) => run_flow(args),
         Command::Run(args) => run_offline(args),
+        Command::Intrinsics(args) => run_intrinsics(args),
         Command::Synth(args) => run_synth(args),
         Command::Demo(args) => run_demo(args),
         Command::Bag { action } => run_bag_command(action),
@@ -418,6 +445,7 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         config.average_last = v;
     }
     config.init_from = args.init.map(|p| p.display().to_string());
+    config.max_dt_s = args.max_dt;
     let summary = openvo::train::train(&config, &args.out, &args.data, true, args.pause_at)?;
     println!(
         "steps {} ({:.0} s): {}; weights {}",
@@ -529,6 +557,39 @@ fn run_flow(args: FlowArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
+    use openvo::priors::intrinsics::FocalCalibration;
+    let folder = openvo::io::image_folder::ImageFolder::open(&args.input, Some(10.0))?;
+    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(1.65);
+    mount.pitch = args.camera_pitch_deg.to_radians();
+    let down = mount.base_from_camera().rotation.inverse() * -nalgebra::Vector3::z();
+    let start = std::time::Instant::now();
+    let mut calibration = None;
+    for i in (0..folder.files.len()).step_by(args.stride.max(1)) {
+        let image = folder.load(i).with_context(|| format!("frame {i}"))?;
+        let c =
+            calibration.get_or_insert_with(|| FocalCalibration::new(image.width, image.height, down, args.max_frames));
+        if c.push(&image) {
+            break;
+        }
+    }
+    let Some(c) = calibration else { bail!("no frame in {}", args.input.display()) };
+    let e = c.estimate();
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::json!({
+            "frames": c.frames(),
+            "pairs": e.map(|e| e.pairs),
+            "fx": e.map(|e| e.fx),
+            "hfov_deg": e.map(|e| e.hfov_deg),
+            "relative_sigma": e.map(|e| e.relative_sigma).filter(|s| s.is_finite()),
+            "reliable": e.is_some_and(|e| e.is_reliable()),
+            "seconds": start.elapsed().as_secs_f64(),
+        }))?
+    );
+    Ok(())
+}
+
 fn run_offline(args: RunArgs) -> Result<()> {
     use openvo::runner::{run_input, CameraPriors, RunOptions};
     let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height);
@@ -542,6 +603,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
         progress: true,
         estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
             .map_err(anyhow::Error::msg)?,
+        self_calibration_frames: args.self_calibration_frames,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -565,6 +627,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
         result.dropped,
         result.degraded.len()
     );
+    if let Some(calibration) = &result.self_calibration {
+        eprintln!("{calibration}");
+    }
     for why in result.unreadable.iter().chain(&result.degraded).take(20) {
         eprintln!("  {why}");
     }
@@ -666,12 +731,16 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         hfov: None,
         fx: None,
         calib: None,
+        self_calibration_frames: openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),
         gt: Some(out.join("poses.txt")),
         plot: Some(out.join("trajectory")),
     };
-    eprintln!("running the pipeline (no intrinsics given; camera height {} m) ...", args.common.camera_height);
+    eprintln!(
+        "running the pipeline (no intrinsics given: estimated from the first frames; camera height {} m) ...",
+        args.common.camera_height
+    );
     run_offline(run)
 }
 

@@ -19,6 +19,7 @@ use crate::io::image_folder::{FolderError, ImageFolder};
 use crate::io::video::{Video, VideoError, VideoFrame};
 use crate::msgs::cdr::from_payload;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
+use crate::priors::intrinsics::{FocalCalibration, FocalEstimate};
 
 /// Camera and mount priors, named as the node's parameters.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -48,6 +49,21 @@ pub struct RunOptions {
     pub progress: bool,
     /// The motion estimator.
     pub estimator: EstimatorChoice,
+    /// With no intrinsics known (no calibration, focal length, FoV or CameraInfo): estimate the
+    /// focal length from up to this many first frames before running ([`FocalCalibration`]);
+    /// 0 keeps the default field of view.
+    pub self_calibration_frames: usize,
+}
+
+/// How the focal length of a run without intrinsics was found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelfCalibration {
+    /// The search's estimate, reliable or not (`None`: no pair had enough road).
+    pub estimate: Option<FocalEstimate>,
+    /// Whether the run used it (else the default field of view).
+    pub used: bool,
+    /// Frames it looked at.
+    pub frames: usize,
 }
 
 /// What a run produced.
@@ -67,6 +83,8 @@ pub struct RunResult {
     pub damage: Option<String>,
     /// Wall time of the run, seconds.
     pub seconds: f64,
+    /// The focal length estimated for a camera without intrinsics, when it was.
+    pub self_calibration: Option<SelfCalibration>,
 }
 
 /// Why a run could not happen.
@@ -109,12 +127,46 @@ fn camera_for(priors: &CameraPriors, width: u32, height: u32) -> Result<Option<P
     Ok(None)
 }
 
+impl std::fmt::Display for SelfCalibration {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.used, self.estimate) {
+            (true, Some(e)) => write!(
+                f,
+                "intrinsics: estimated horizontal FoV {:.1} deg (fx {:.1} px, ±{:.1} %) from {} turning frame pairs",
+                e.hfov_deg,
+                e.fx,
+                100.0 * e.relative_sigma,
+                e.pairs
+            ),
+            (_, e) => write!(
+                f,
+                "intrinsics: the first {} frames did not turn enough to estimate the focal length ({} turning \
+                 pairs); assumed the default {:.0} deg FoV — give --hfov, --fx or --calib if known",
+                self.frames,
+                e.map_or(0, |e| e.pairs),
+                crate::estimators::geometric::DEFAULT_HFOV_DEG
+            ),
+        }
+    }
+}
+
+/// A self-calibration in progress.
+struct Calibrating {
+    calibration: FocalCalibration,
+    size: (u32, u32),
+    /// `(label, stamp, image)` of the frames held back.
+    held: Vec<(String, i64, GrayImage)>,
+}
+
 /// The pipeline and the bookkeeping of one run, fed one frame at a time.
 struct Session {
     pipeline: Pipeline<BoxedEstimator>,
     base_from_camera: Pose3,
     priors: CameraPriors,
+    self_calibration_frames: usize,
     camera_cache: Option<((u32, u32), Option<PinholeCamera>)>,
+    /// Self-calibration in progress: the search and the frames held back until it ends.
+    calibrating: Option<Calibrating>,
     result: RunResult,
     bar: indicatif::ProgressBar,
     start: Instant,
@@ -140,7 +192,9 @@ impl Session {
             pipeline: Pipeline::new(estimator, base_from_camera, policy),
             base_from_camera,
             priors: options.camera.clone(),
+            self_calibration_frames: options.self_calibration_frames,
             camera_cache: None,
+            calibrating: None,
             result: RunResult {
                 outputs: Vec::new(),
                 camera_poses: Vec::new(),
@@ -149,6 +203,7 @@ impl Session {
                 dropped: 0,
                 damage: None,
                 seconds: 0.0,
+                self_calibration: None,
             },
             bar,
             start: Instant::now(),
@@ -171,6 +226,10 @@ impl Session {
     ) -> Result<(), RunError> {
         self.bar.inc(1);
         let size = (image.width, image.height);
+        if camera.is_some() {
+            // Intrinsics arrived (a late CameraInfo): the held frames go first, in order.
+            self.end_calibration();
+        }
         let camera = match camera {
             Some(c) => Some(c),
             None => match &self.camera_cache {
@@ -178,10 +237,47 @@ impl Session {
                 _ => {
                     let c = camera_for(&self.priors, size.0, size.1)?;
                     self.camera_cache = Some((size, c));
+                    if c.is_none() && self.self_calibration_frames > 0 && self.result.self_calibration.is_none() {
+                        let down = self.base_from_camera.rotation.inverse() * -nalgebra::Vector3::z();
+                        let calibration = FocalCalibration::new(size.0, size.1, down, self.self_calibration_frames);
+                        self.calibrating = Some(Calibrating { calibration, size, held: Vec::new() });
+                    }
                     c
                 }
             },
         };
+        if camera.is_none() {
+            if let Some(c) = self.calibrating.as_mut().filter(|c| c.size == size) {
+                let done = c.calibration.push(&image);
+                c.held.push((label.to_string(), stamp_ns, image));
+                if done {
+                    self.end_calibration();
+                }
+                return Ok(());
+            }
+        }
+        self.process(label, stamp_ns, image, camera);
+        Ok(())
+    }
+
+    /// Ends the self-calibration: picks the camera and runs the frames held back.
+    fn end_calibration(&mut self) {
+        let Some(c) = self.calibrating.take() else { return };
+        let estimate = c.calibration.estimate();
+        let reliable = estimate.filter(|e| e.is_reliable());
+        let (w, h) = c.size;
+        let camera = reliable
+            .and_then(|e| PinholeCamera::new(e.fx, e.fx, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0, w, h).ok());
+        self.result.self_calibration =
+            Some(SelfCalibration { estimate, used: camera.is_some(), frames: c.calibration.frames() });
+        self.camera_cache = Some((c.size, camera));
+        for (label, stamp_ns, image) in c.held {
+            self.process(&label, stamp_ns, image, camera);
+        }
+    }
+
+    /// Runs the pipeline on one frame and records the result.
+    fn process(&mut self, label: &str, stamp_ns: i64, image: GrayImage, camera: Option<PinholeCamera>) {
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
             Ok(out) => {
                 if let Tracking::Degraded(why) = &out.tracking {
@@ -197,10 +293,11 @@ impl Session {
                 self.result.dropped += 1;
             }
         }
-        Ok(())
     }
 
     fn finish(mut self, input: &Path) -> Result<RunResult, RunError> {
+        // An input shorter than the calibration window: decide with what it had.
+        self.end_calibration();
         self.bar.finish_and_clear();
         self.result.seconds = self.start.elapsed().as_secs_f64();
         if self.result.outputs.is_empty() {

@@ -57,6 +57,7 @@ fn options() -> RunOptions {
         image_topic: None,
         progress: false,
         estimator: EstimatorChoice::Geometric,
+        self_calibration_frames: 0,
     }
 }
 

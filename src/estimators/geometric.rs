@@ -11,11 +11,11 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector
 
 use crate::core::camera::PinholeCamera;
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
-use crate::core::frame::{Frame, GrayImage};
+use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::geometry::plane::fit_plane;
 use crate::geometry::two_view::{relative_pose, RansacParams};
-use crate::priors::flow::{dense_flow_between, flow_pyramid, FlowField, FlowParams};
+use crate::priors::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
 use crate::priors::pyramid::ImageF32;
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -222,26 +222,6 @@ impl GeometricEstimator {
     }
 }
 
-/// Downscales (area average of a bilinear pyramid step) so that the width is at most `max_width`.
-fn resize_to_width(img: &GrayImage, max_width: u32) -> ImageF32 {
-    let mut f = ImageF32::from_gray(img);
-    while f.width > max_width as usize * 3 / 2 {
-        f = f.downsample();
-    }
-    if f.width > max_width as usize {
-        let scale = f.width as f32 / max_width as f32;
-        let (w, h) = (max_width as usize, ((f.height as f32 / scale).round() as usize).max(1));
-        let mut data = Vec::with_capacity(w * h);
-        for y in 0..h {
-            for x in 0..w {
-                data.push(f.sample((x as f32 + 0.5) * scale - 0.5, (y as f32 + 0.5) * scale - 0.5));
-            }
-        }
-        f = ImageF32 { width: w, height: h, data };
-    }
-    f
-}
-
 /// Intrinsics of the frame, or the default field of view.
 pub(crate) fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
     match frame.camera {
@@ -257,33 +237,6 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     Some(v[v.len() / 2])
-}
-
-/// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
-fn consistent_matches(
-    forward: &FlowField,
-    backward: &FlowField,
-    step: usize,
-    fb: f32,
-) -> Vec<(Vector2<f64>, Vector2<f64>)> {
-    let (w, h) = (forward.width, forward.height);
-    let mut out = Vec::new();
-    let margin = step / 2;
-    for y in (margin..h.saturating_sub(margin)).step_by(step) {
-        for x in (margin..w.saturating_sub(margin)).step_by(step) {
-            let (u, v) = forward.at(x, y);
-            let (x1, y1) = (x as f32 + u, y as f32 + v);
-            if x1 < 0.0 || y1 < 0.0 || x1 > (w - 1) as f32 || y1 > (h - 1) as f32 {
-                continue;
-            }
-            let (bu, bv) = backward.sample(x1, y1);
-            if ((u + bu).powi(2) + (v + bv).powi(2)).sqrt() > fb {
-                continue;
-            }
-            out.push((Vector2::new(x as f64, y as f64), Vector2::new(x1 as f64, y1 as f64)));
-        }
-    }
-    out
 }
 
 /// Pinhole intrinsics at the processed resolution.

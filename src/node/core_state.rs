@@ -23,6 +23,7 @@ use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use crate::msgs::tf2_msgs::TFMessage;
 use crate::msgs::{Header, Time};
 use crate::params::NodeParams;
+use crate::priors::intrinsics::{FocalCalibration, FocalEstimate};
 
 pub use crate::core::estimator::BoxedEstimator;
 
@@ -94,8 +95,20 @@ pub enum IntrinsicsSource {
     ConfiguredFocal,
     /// The `camera.hfov_deg` parameter.
     ConfiguredFov,
+    /// Estimated from the first frames ([`FocalCalibration`]).
+    Estimated,
     /// None known: the estimator's default field of view is used.
     DefaultFov,
+}
+
+/// The node's focal-length self-calibration.
+enum SelfCalibration {
+    /// Not started (or disabled).
+    Idle,
+    /// Collecting frames of this size.
+    Running(Box<FocalCalibration>, (u32, u32)),
+    /// Finished: the focal length for frames of this size when the estimate was reliable.
+    Finished(Option<FocalEstimate>, (u32, u32), bool),
 }
 
 /// The node's state machine.
@@ -115,6 +128,7 @@ pub struct NodeCore {
     last_tracking: Option<Tracking>,
     last_scale_confidence: f64,
     last_intrinsics: IntrinsicsSource,
+    self_calibration: SelfCalibration,
     last_image_stamp: Option<Time>,
     last_event: Option<String>,
 }
@@ -158,6 +172,7 @@ impl NodeCore {
             last_tracking: None,
             last_scale_confidence: 0.0,
             last_intrinsics: IntrinsicsSource::DefaultFov,
+            self_calibration: SelfCalibration::Idle,
             last_image_stamp: None,
             last_event: None,
         }
@@ -274,8 +289,62 @@ impl NodeCore {
                 return Some(cam);
             }
         }
+        if let SelfCalibration::Finished(Some(e), size, true) = &self.self_calibration {
+            if *size == (width, height) {
+                if let Ok(cam) = PinholeCamera::new(e.fx, e.fx, cx, cy, width, height) {
+                    self.last_intrinsics = IntrinsicsSource::Estimated;
+                    return Some(cam);
+                }
+            }
+        }
         self.last_intrinsics = IntrinsicsSource::DefaultFov;
         None
+    }
+
+    /// Feeds a frame without intrinsics to the self-calibration (started on the first such
+    /// frame); when it finishes, later frames of that size use its focal length if reliable.
+    fn calibrate(&mut self, image: &GrayImage, params: &NodeParams) {
+        let size = (image.width, image.height);
+        if matches!(self.self_calibration, SelfCalibration::Idle) {
+            let frames = params.integer("camera.self_calibration_frames").max(0) as usize;
+            if frames == 0 {
+                return;
+            }
+            let down = self.base_from_camera.rotation.inverse() * -nalgebra::Vector3::z();
+            info!(
+                "no intrinsics known: estimating the focal length over up to {frames} frames (default FoV meanwhile)"
+            );
+            self.self_calibration =
+                SelfCalibration::Running(Box::new(FocalCalibration::new(size.0, size.1, down, frames)), size);
+        }
+        let SelfCalibration::Running(calibration, running_size) = &mut self.self_calibration else { return };
+        if *running_size != size || !calibration.push(image) {
+            return;
+        }
+        let estimate = calibration.estimate();
+        let reliable = estimate.is_some_and(|e| e.is_reliable());
+        match estimate.filter(|_| reliable) {
+            Some(e) => {
+                let event = format!(
+                    "focal length estimated: fx {:.1} px (horizontal FoV {:.1} deg, ±{:.1} %) from {} turning frame pairs",
+                    e.fx,
+                    e.hfov_deg,
+                    100.0 * e.relative_sigma,
+                    e.pairs
+                );
+                info!("{event}");
+                self.last_event = Some(event);
+            }
+            None => {
+                let event = format!(
+                    "focal length not estimated: {} frames did not turn enough; keeping the default FoV (set camera.hfov_deg or camera.fx)",
+                    calibration.frames()
+                );
+                warn!("{event}");
+                self.last_event = Some(event);
+            }
+        }
+        self.self_calibration = SelfCalibration::Finished(estimate, size, reliable);
     }
 
     fn on_decoded(&mut self, stamp: Time, decoded: Result<GrayImage, ImageError>) -> Option<Outgoing> {
@@ -301,6 +370,9 @@ impl NodeCore {
         self.last_image_stamp = Some(stamp);
         let params = self.params();
         let camera = self.intrinsics(image.width, image.height, &params);
+        if camera.is_none() {
+            self.calibrate(&image, &params);
+        }
         let stamp_ns = stamp.as_nanos();
         let depth = match self.depth.take() {
             Some((depth_stamp, depth))
@@ -383,6 +455,25 @@ impl NodeCore {
         Some(Outgoing { odom, path, tf })
     }
 
+    /// The self-calibration's state for diagnostics: its progress, or the estimate and its
+    /// confidence (0..1).
+    fn calibration_summary(&self) -> String {
+        match &self.self_calibration {
+            SelfCalibration::Idle => "none".into(),
+            SelfCalibration::Running(c, _) => format!("running: {} frames", c.frames()),
+            SelfCalibration::Finished(e, _, used) => match e {
+                Some(e) => format!(
+                    "fx {:.1} px, hfov {:.1} deg, confidence {:.2}, {}",
+                    e.fx,
+                    e.hfov_deg,
+                    e.confidence(),
+                    if *used { "used" } else { "unreliable: default FoV used" }
+                ),
+                None => "no road pairs: default FoV used".into(),
+            },
+        }
+    }
+
     /// The node's diagnostics at time `now`.
     pub fn diagnostics(&self, now: Time, hardware_id: &str) -> DiagnosticArray {
         let pipeline = self.pipeline.as_ref().map(|p| p.counters()).unwrap_or_default();
@@ -417,6 +508,7 @@ impl NodeCore {
             kv("latency_p99_ms", fmt_ms(self.latencies.percentile_ms(0.99))),
             kv("scale_confidence", format!("{:.3}", self.last_scale_confidence)),
             kv("intrinsics_source", format!("{:?}", self.last_intrinsics)),
+            kv("intrinsics_estimate", self.calibration_summary()),
             kv(
                 "last_image_stamp",
                 self.last_image_stamp.map(|t| format!("{:.9}", t.as_secs_f64())).unwrap_or_else(|| "none".into()),

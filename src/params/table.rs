@@ -91,6 +91,7 @@ fn fov(v: &ParamValue) -> Result<(), String> {
 fn non_negative(v: &ParamValue) -> Result<(), String> {
     match v {
         ParamValue::Double(d) if d.is_finite() && *d >= 0.0 => Ok(()),
+        ParamValue::Integer(i) if *i >= 0 => Ok(()),
         _ => Err("must be finite and >= 0 (0 = unknown)".into()),
     }
 }
@@ -143,7 +144,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees."),
     spec!("camera.hfov_deg", ParamValue::Double(0.0), false, fov, "Horizontal field of view when no CameraInfo arrives, degrees (0: estimate)."),
     spec!("camera.fx", ParamValue::Double(0.0), false, non_negative, "Focal length in pixels when no CameraInfo arrives (0: use hfov_deg or estimate)."),
-    spec!("weights", ParamValue::String(String::new()), false, any, "Network weights file (empty: the weights shipped with openvo)."),
+    spec!("camera.self_calibration_frames", ParamValue::Integer(150), false, non_negative, "With no CameraInfo, fx or hfov_deg: estimate the focal length over up to this many first frames (the road while the car turns) and use it once reliable; until then, and if it never is, the default 80 deg FoV (0: never estimate)."),
     spec!("use_sim_time", ParamValue::Bool(false), false, any, "Follow rosgraph_msgs/Clock on /clock for the node's own clock (diagnostics stamps)."),
 ];
 

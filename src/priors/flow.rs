@@ -5,6 +5,10 @@
 
 use std::io::Write;
 
+use nalgebra::Vector2;
+
+use crate::core::frame::GrayImage;
+
 use super::dis::search_level;
 use super::pyramid::{for_rows2, ImageF32};
 use super::variational::refine;
@@ -271,6 +275,53 @@ pub fn flow_to_rgb(flow: &FlowField, max_magnitude: Option<f32>) -> image::RgbIm
         *px = image::Rgb([((r + m) * 255.0) as u8, ((g + m) * 255.0) as u8, ((b + m) * 255.0) as u8]);
     }
     img
+}
+
+/// Downscales (area average of a bilinear pyramid step) so that the width is at most `max_width`.
+pub fn resize_to_width(img: &GrayImage, max_width: u32) -> ImageF32 {
+    let mut f = ImageF32::from_gray(img);
+    while f.width > max_width as usize * 3 / 2 {
+        f = f.downsample();
+    }
+    if f.width > max_width as usize {
+        let scale = f.width as f32 / max_width as f32;
+        let (w, h) = (max_width as usize, ((f.height as f32 / scale).round() as usize).max(1));
+        let mut data = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                data.push(f.sample((x as f32 + 0.5) * scale - 0.5, (y as f32 + 0.5) * scale - 0.5));
+            }
+        }
+        f = ImageF32 { width: w, height: h, data };
+    }
+    f
+}
+
+/// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
+pub fn consistent_matches(
+    forward: &FlowField,
+    backward: &FlowField,
+    step: usize,
+    fb: f32,
+) -> Vec<(Vector2<f64>, Vector2<f64>)> {
+    let (w, h) = (forward.width, forward.height);
+    let mut out = Vec::new();
+    let margin = step / 2;
+    for y in (margin..h.saturating_sub(margin)).step_by(step) {
+        for x in (margin..w.saturating_sub(margin)).step_by(step) {
+            let (u, v) = forward.at(x, y);
+            let (x1, y1) = (x as f32 + u, y as f32 + v);
+            if x1 < 0.0 || y1 < 0.0 || x1 > (w - 1) as f32 || y1 > (h - 1) as f32 {
+                continue;
+            }
+            let (bu, bv) = backward.sample(x1, y1);
+            if ((u + bu).powi(2) + (v + bv).powi(2)).sqrt() > fb {
+                continue;
+            }
+            out.push((Vector2::new(x as f64, y as f64), Vector2::new(x1 as f64, y1 as f64)));
+        }
+    }
+    out
 }
 
 #[cfg(test)]

@@ -1,7 +1,8 @@
 //! Priors the motion estimators need, computed with no downloaded weights: dense optical flow
-//! ([`flow`]).
+//! ([`flow`]) and the focal length of an uncalibrated camera ([`intrinsics`]).
 
 mod dis;
 pub mod flow;
+pub mod intrinsics;
 pub mod pyramid;
 mod variational;

@@ -1,0 +1,121 @@
+//! Focal-length self-calibration end to end: a synthetic 55° camera (unknown to openvo) driving
+//! the first 12 s of the real KITTI 07 route, which turns. The offline runner and the node core,
+//! given no intrinsics, must both find the focal length, and the odometry must be better for it
+//! than with the default 80° field of view.
+
+mod common;
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use openvo::core::geometry::CameraMount;
+use openvo::estimators::EstimatorChoice;
+use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory, TrajectoryFormat};
+use openvo::msgs::sensor_msgs::Image;
+use openvo::msgs::{Header, Time};
+use openvo::node::NodeCore;
+use openvo::params::NodeParams;
+use openvo::runner::{run_folder, CameraPriors, RunOptions};
+use openvo::synth::{RouteSource, Sequence, SynthConfig};
+
+const HFOV_DEG: f64 = 55.0;
+const FRAMES: usize = 120;
+
+fn route() -> Option<RouteSource> {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/kitti/gt_poses/07.txt");
+    let poses = read_trajectory(path.to_str()?, Some(TrajectoryFormat::Kitti)).ok()?.poses;
+    let stamps = (0..poses.len()).map(|i| i as f64 * 0.1).collect();
+    Some(RouteSource::Recorded { poses, stamps })
+}
+
+fn sequence(route: RouteSource) -> Sequence {
+    let mut config = SynthConfig::default_with_seed(77);
+    config.frames = FRAMES;
+    config.hfov_deg = HFOV_DEG;
+    config.route = route;
+    Sequence::new(config).unwrap()
+}
+
+fn options(self_calibration_frames: usize) -> RunOptions {
+    RunOptions {
+        mount: CameraMount::forward_at_height(1.65),
+        camera: CameraPriors::default(),
+        stride: 1,
+        fps: None,
+        image_topic: None,
+        progress: false,
+        estimator: EstimatorChoice::Geometric,
+        self_calibration_frames,
+    }
+}
+
+#[test]
+fn a_turning_drive_gives_the_focal_length_and_better_odometry_than_the_default_fov() {
+    let Some(route) = route() else {
+        return common::skip("../shared/data/kitti/gt_poses/07.txt is absent (shared data only)");
+    };
+    let seq = sequence(route);
+    let true_fx = seq.camera.fx;
+    let dir = tempfile::tempdir().unwrap();
+    seq.write_kitti(dir.path(), false, false).unwrap();
+    let gt = read_trajectory(dir.path().join("poses.txt").to_str().unwrap(), None).unwrap();
+
+    let calibrated = run_folder(dir.path(), &options(150)).unwrap();
+    let report = calibrated.self_calibration.expect("no intrinsics were given: the runner must self-calibrate");
+    let estimate = report.estimate.expect("an estimate");
+    eprintln!("estimate {estimate:?} (true fx {true_fx:.1}) after {} frames", report.frames);
+    assert!(report.used, "the estimate must be reliable on a turning drive: {estimate:?}");
+    assert!((estimate.fx / true_fx - 1.0).abs() < 0.08, "fx {} vs true {true_fx}", estimate.fx);
+    assert_eq!(calibrated.outputs.len(), FRAMES, "every frame held back during the calibration is run");
+
+    let default_fov = run_folder(dir.path(), &options(0)).unwrap();
+    assert!(default_fov.self_calibration.is_none());
+    let eval = |poses: Vec<_>| evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
+    let (with, without) = (eval(calibrated.camera_poses), eval(default_fov.camera_poses));
+    eprintln!(
+        "self-calibrated: ATE {:.2} m, s_err {:.3}; default 80 deg: ATE {:.2} m, s_err {:.3}",
+        with.ate_m, with.s_err, without.ate_m, without.s_err
+    );
+    assert!(with.ate_m < without.ate_m, "self-calibrated ATE {} vs default {}", with.ate_m, without.ate_m);
+}
+
+#[test]
+fn the_node_core_switches_to_the_estimated_focal_length_and_says_so() {
+    let Some(route) = route() else {
+        return common::skip("../shared/data/kitti/gt_poses/07.txt is absent (shared data only)");
+    };
+    let seq = sequence(route);
+    let params = Arc::new(Mutex::new(NodeParams::default()));
+    let estimator = EstimatorChoice::Geometric.build(&CameraMount::forward_at_height(1.65).base_from_camera()).unwrap();
+    let mut core = NodeCore::new(params, Some(estimator));
+    let value = |core: &NodeCore, key: &str| {
+        let d = core.diagnostics(Time::from_nanos(0), "test");
+        d.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone()).unwrap()
+    };
+    let mut sources = Vec::new();
+    for k in 0..seq.len() {
+        let view = seq.render(k);
+        let stamp = Time::from_secs_f64(10.0 + seq.stamps[k]);
+        let msg = Image {
+            header: Header { stamp, frame_id: "camera".into() },
+            height: view.image.height,
+            width: view.image.width,
+            encoding: "mono8".into(),
+            is_bigendian: 0,
+            step: view.image.width,
+            data: view.image.pixels.clone(),
+        };
+        let out = core.on_image(&msg);
+        if k > 0 {
+            let out = out.expect("odometry for every frame");
+            assert!(out.odom.pose.pose.position.x.is_finite());
+        }
+        sources.push(value(&core, "intrinsics_source"));
+    }
+    assert_eq!(sources[0], "DefaultFov", "the default FoV until the estimate is reliable");
+    assert_eq!(sources.last().unwrap(), "Estimated", "{:?}", value(&core, "intrinsics_estimate"));
+    let summary = value(&core, "intrinsics_estimate");
+    assert!(summary.contains("used"), "{summary}");
+    let fx: f64 = summary.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!((fx / seq.camera.fx - 1.0).abs() < 0.08, "{summary} vs true fx {}", seq.camera.fx);
+}

@@ -25,7 +25,7 @@ if [ -d "$KITTI" ]; then
       out=$("$BIN" run "$KITTI" --estimator "$est" --stride "$stride" $calib --gt "$KITTI/poses.txt" 2>"$TMP/err")
       fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
       rate=$(python3 -c "print(f'{10/$stride:.1f} Hz')")
-      label=$([ -n "$calib" ] && echo "calibration" || echo "none (80 deg default)")
+      label=$([ -n "$calib" ] && echo "calibration" || echo "none (self-calibration; the clip does not turn: 80 deg default)")
       m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
       echo "| KITTI 06 clip (real) | $rate | $label | $est | $m | $fps |"
      done

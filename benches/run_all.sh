@@ -56,6 +56,12 @@ OUT=$(mktemp)
   echo
   .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
   echo
+  echo "## Metric depth prior (\`cargo bench --bench depth_prior\`)"
+  echo
+  echo "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers."
+  echo
+  cargo bench --bench depth_prior 2>/dev/null | grep -E '^\|'
+  echo
   echo "## Focal-length self-calibration (\`benches/intrinsics.sh 11\`)"
   echo
   echo "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s"

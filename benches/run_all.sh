@@ -62,6 +62,10 @@ OUT=$(mktemp)
   echo
   cargo bench --bench depth_prior 2>/dev/null | grep -E '^\|'
   echo
+  echo "## Synthetic world rendering speed (\`cargo bench --bench synth_render\`)"
+  echo
+  cargo bench --bench synth_render 2>/dev/null | grep -E '^\|'
+  echo
   echo "## Focal-length self-calibration (\`benches/intrinsics.sh 11\`)"
   echo
   echo "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s"

@@ -180,6 +180,12 @@ struct SynthCommon {
     /// Sensor noise, grey levels.
     #[arg(long, default_value_t = 1.5)]
     noise: f32,
+    /// Motion blur: exposure time, milliseconds (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    motion_blur_ms: f64,
+    /// JPEG artefacts: encode every frame at this quality (1-100) and decode it.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100))]
+    jpeg_quality: Option<u8>,
 }
 
 impl SynthCommon {
@@ -192,6 +198,11 @@ impl SynthCommon {
         c.height = self.height;
         c.hfov_deg = self.hfov;
         c.noise_sigma = self.noise;
+        if !(self.motion_blur_ms >= 0.0 && self.motion_blur_ms.is_finite()) {
+            bail!("--motion-blur-ms must be >= 0");
+        }
+        c.motion_blur_s = self.motion_blur_ms * 1e-3;
+        c.jpeg_quality = self.jpeg_quality;
         c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
         c.mount.pitch = self.camera_pitch_deg.to_radians();
         c.route = match &self.route {

@@ -12,6 +12,7 @@ use std::path::Path;
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::core::camera::PinholeCamera;
+use crate::core::frame::GrayImage;
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::geometry::rng::SplitMix64;
 use crate::priors::flow::FlowField;
@@ -62,6 +63,11 @@ pub struct SynthConfig {
     pub stamp_jitter_s: f64,
     /// Probability that a frame is dropped.
     pub drop_probability: f64,
+    /// Exposure time for motion blur, seconds (0: none): each frame averages renders at poses
+    /// spread over this time around its stamp (the ground truth is the pose at the stamp).
+    pub motion_blur_s: f64,
+    /// JPEG compression artefacts: frames are encoded at this quality (1–100) and decoded.
+    pub jpeg_quality: Option<u8>,
 }
 
 impl SynthConfig {
@@ -81,6 +87,8 @@ impl SynthConfig {
             exposure_jitter: 0.02,
             stamp_jitter_s: 0.0,
             drop_probability: 0.0,
+            motion_blur_s: 0.0,
+            jpeg_quality: None,
         }
     }
 
@@ -189,9 +197,49 @@ impl Sequence {
         self.stamps.is_empty()
     }
 
-    /// Renders frame `k`.
+    /// Renders frame `k` (with the configured motion blur and JPEG artefacts).
     pub fn render(&self, k: usize) -> View {
-        render(&self.world, &self.camera, &self.world_from_camera[k], &self.exposures[k])
+        let pose = &self.world_from_camera[k];
+        let exposure = &self.exposures[k];
+        let mut view = if self.config.motion_blur_s > 0.0 && self.len() > 1 {
+            self.render_blurred(k)
+        } else {
+            render(&self.world, &self.camera, pose, exposure)
+        };
+        if let Some(q) = self.config.jpeg_quality {
+            view.image = jpeg_round_trip(&view.image, q);
+        }
+        view
+    }
+
+    /// Frame `k` as the mean of renders at poses spread over the exposure time, interpolated
+    /// towards the neighbouring frames; noise is added per render so that the mean has the
+    /// configured σ.
+    fn render_blurred(&self, k: usize) -> View {
+        const SAMPLES: usize = 5;
+        let poses = &self.world_from_camera;
+        let (neighbour, sign) = if k + 1 < poses.len() { (k + 1, 1.0) } else { (k - 1, -1.0) };
+        let gap = (self.stamps[neighbour] - self.stamps[k]).abs().max(1e-6);
+        let mut exposure = self.exposures[k];
+        exposure.noise_sigma *= (SAMPLES as f32).sqrt();
+        let (mut sum, mut centre) = (Vec::new(), None);
+        for i in 0..SAMPLES {
+            let offset = (i as f64 / (SAMPLES - 1) as f64 - 0.5) * self.config.motion_blur_s;
+            // Towards the neighbour, or beyond this frame on the other side (extrapolated).
+            let pose = poses[k].lerp_slerp(&poses[neighbour], sign * offset / gap);
+            exposure.noise_seed = self.exposures[k].noise_seed.wrapping_mul(31).wrapping_add(i as u64);
+            let view = render(&self.world, &self.camera, &pose, &exposure);
+            sum.resize(view.image.pixels.len(), 0.0f32);
+            for (s, p) in sum.iter_mut().zip(&view.image.pixels) {
+                *s += *p as f32;
+            }
+            if i == SAMPLES / 2 {
+                centre = Some(view);
+            }
+        }
+        let centre = centre.expect("the middle sample is rendered");
+        let pixels = sum.iter().map(|s| (s / SAMPLES as f32).round().clamp(0.0, 255.0) as u8).collect();
+        View { image: GrayImage { pixels, ..centre.image }, depth: centre.depth }
     }
 
     /// `camera_first_from_camera_k`: the KITTI ground-truth convention.
@@ -286,6 +334,7 @@ impl Sequence {
                 "seed": self.config.seed, "fps": self.config.fps, "frames": self.len(), "width": c.width, "height": c.height,
                 "hfov_deg": self.config.hfov_deg, "camera_height_m": self.config.mount.translation.z,
                 "camera_pitch_deg": self.config.mount.pitch.to_degrees(), "noise_sigma": self.config.noise_sigma,
+                "motion_blur_s": self.config.motion_blur_s, "jpeg_quality": self.config.jpeg_quality,
             })
             .to_string(),
         )?;
@@ -374,3 +423,23 @@ impl Sequence {
 
 #[cfg(test)]
 mod tests;
+
+/// The image after JPEG compression at `quality` and decoding.
+fn jpeg_round_trip(image: &GrayImage, quality: u8) -> GrayImage {
+    let mut bytes = Vec::new();
+    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
+    let encoded = image::ImageEncoder::write_image(
+        encoder,
+        &image.pixels,
+        image.width,
+        image.height,
+        image::ExtendedColorType::L8,
+    );
+    let decoded = encoded.ok().and_then(|_| image::load_from_memory(&bytes).ok()).map(|d| d.to_luma8());
+    match decoded {
+        Some(d) if d.dimensions() == (image.width, image.height) => {
+            GrayImage { width: image.width, height: image.height, pixels: d.into_raw() }
+        }
+        _ => image.clone(),
+    }
+}

@@ -106,3 +106,40 @@ fn depth_is_the_camera_height_over_the_ray_on_flat_road() {
     let expected = 1.65 / ((y as f64 - c.cy) / c.fy);
     assert!((d - expected).abs() < 1e-3 * expected, "{d} vs {expected}");
 }
+
+/// Mean absolute difference of two images' pixels.
+fn mean_abs_diff(a: &GrayImage, b: &GrayImage) -> f64 {
+    a.pixels.iter().zip(&b.pixels).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.pixels.len() as f64
+}
+
+/// Sum of squared horizontal gradients: what blur takes away.
+fn sharpness(img: &GrayImage) -> f64 {
+    img.pixels.windows(2).map(|w| (w[1] as f64 - w[0] as f64).powi(2)).sum::<f64>()
+}
+
+#[test]
+fn motion_blur_softens_moving_frames_keeps_depth_and_is_deterministic() {
+    let sharp = clean_sequence(8, 10.0);
+    let mut config = sharp.config.clone();
+    config.motion_blur_s = 0.03;
+    let blurred = Sequence::new(config).unwrap();
+    let (s, b) = (sharp.render(3), blurred.render(3));
+    assert!(sharpness(&b.image) < 0.9 * sharpness(&s.image), "blur must remove detail");
+    assert!(mean_abs_diff(&s.image, &b.image) < 20.0, "the same scene");
+    // The ground truth is the pose at the stamp: depth is the sharp frame's.
+    assert_eq!(s.depth.metres.len(), b.depth.metres.len());
+    assert!(s.depth.metres.iter().zip(&b.depth.metres).all(|(x, y)| x == y || (x.is_nan() && y.is_nan())));
+    assert_eq!(blurred.render(3).image, b.image);
+}
+
+#[test]
+fn jpeg_artefacts_change_pixels_but_not_the_picture() {
+    let clean = clean_sequence(9, 10.0);
+    let mut config = clean.config.clone();
+    config.jpeg_quality = Some(20);
+    let compressed = Sequence::new(config).unwrap();
+    let (a, b) = (clean.render(2), compressed.render(2));
+    let d = mean_abs_diff(&a.image, &b.image);
+    assert!(d > 0.3 && d < 10.0, "mean difference {d}");
+    assert_eq!((b.image.width, b.image.height), (a.image.width, a.image.height));
+}

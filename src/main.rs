@@ -186,6 +186,9 @@ struct SynthCommon {
     /// JPEG artefacts: encode every frame at this quality (1-100) and decode it.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: Option<u8>,
+    /// Radial lens distortion K1,K2 (plumb_bob; the bag's CameraInfo carries it), e.g. -0.25,0.07.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    radial_distortion: Vec<f64>,
 }
 
 impl SynthCommon {
@@ -203,6 +206,11 @@ impl SynthCommon {
         }
         c.motion_blur_s = self.motion_blur_ms * 1e-3;
         c.jpeg_quality = self.jpeg_quality;
+        c.radial_distortion = match self.radial_distortion.as_slice() {
+            [] => None,
+            [k1, k2] if k1.is_finite() && k2.is_finite() => Some((*k1, *k2)),
+            other => bail!("--radial-distortion takes two finite numbers K1,K2, got {other:?}"),
+        };
         c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
         c.mount.pitch = self.camera_pitch_deg.to_radians();
         c.route = match &self.route {

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::bag::{BagError, BagReader};
-use crate::convert::camera_info::pinhole_from_camera_info;
+use crate::convert::camera_info::{pinhole_from_camera_info, UndistortCache};
 use crate::convert::image::{decode_compressed, decode_image};
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
@@ -351,6 +351,8 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
     let count = bag.messages.iter().filter(|m| m.topic == image_topic).count();
     let mut session = Session::new(options, count.div_ceil(options.stride.max(1)))?;
     let mut info: Option<CameraInfo> = None;
+    // CameraInfo with lens distortion: images are undistorted to the pinhole camera of its K.
+    let (mut undistort, mut warned_distortion) = (UndistortCache::default(), false);
     let mut index = 0usize;
     for (record, m) in bag.messages.iter().enumerate() {
         if use_info && Some(&m.topic) == info_topic.as_ref() {
@@ -385,6 +387,21 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
                     None => stamp.as_nanos(),
                 };
                 let camera = info.as_ref().and_then(|ci| pinhole_from_camera_info(ci, image.width, image.height).ok());
+                let image = match (&info, &camera) {
+                    (Some(ci), Some(cam)) => match undistort.apply(ci, cam, &image) {
+                        Ok(pinhole) => pinhole.unwrap_or(image),
+                        Err(e) => {
+                            if !warned_distortion {
+                                session
+                                    .bar
+                                    .println(format!("{label}: CameraInfo distortion {e}; used as a pinhole image"));
+                                warned_distortion = true;
+                            }
+                            image
+                        }
+                    },
+                    _ => image,
+                };
                 session.frame(&label, stamp_ns, image, camera)?;
             }
             Err(why) => session.unreadable(format!("{label}: {why}")),

@@ -1,7 +1,49 @@
-//! `sensor_msgs/CameraInfo` → [`PinholeCamera`].
+//! `sensor_msgs/CameraInfo` → [`PinholeCamera`] and its lens [`Distortion`].
 
 use crate::core::camera::{CameraError, PinholeCamera};
+use crate::core::distortion::{Distortion, DistortionError, Undistorter};
+use crate::core::frame::GrayImage;
 use crate::msgs::sensor_msgs::CameraInfo;
+
+/// The lens distortion a `CameraInfo` declares (`None`: a pinhole image already).
+pub fn distortion_of(info: &CameraInfo) -> Result<Option<Distortion>, DistortionError> {
+    Distortion::from_ros(&info.distortion_model, &info.d)
+}
+
+/// What an undistortion map depends on: model, `D` and `K` (bit patterns), image size.
+type UndistortKey = (String, Vec<u64>, [u64; 9], u32, u32);
+
+/// Undistortion of images of `width × height` from a camera described by `info`, kept until the
+/// calibration or the image size changes.
+#[derive(Debug, Clone, Default)]
+pub struct UndistortCache {
+    key: Option<UndistortKey>,
+    undistorter: Option<Undistorter>,
+}
+
+impl UndistortCache {
+    /// The pinhole image of `image` for `camera` (the intrinsics `info` gives at the image's
+    /// size); `None` when `info` declares no distortion (the image is a pinhole image).
+    pub fn apply(
+        &mut self,
+        info: &CameraInfo,
+        camera: &PinholeCamera,
+        image: &GrayImage,
+    ) -> Result<Option<GrayImage>, DistortionError> {
+        let key = (
+            info.distortion_model.clone(),
+            info.d.iter().map(|v| v.to_bits()).collect(),
+            info.k.map(f64::to_bits),
+            image.width,
+            image.height,
+        );
+        if self.key.as_ref() != Some(&key) {
+            self.undistorter = distortion_of(info)?.map(|d| Undistorter::new(camera, &d));
+            self.key = Some(key);
+        }
+        Ok(self.undistorter.as_ref().and_then(|u| u.apply(image)))
+    }
+}
 
 /// Intrinsics of a `CameraInfo`, scaled to an image of `image_width × image_height` (a camera
 /// may publish calibration for its full sensor and images binned or resized).

@@ -4,6 +4,7 @@
 
 pub mod camera;
 pub mod clock;
+pub mod distortion;
 pub mod estimator;
 pub mod frame;
 pub mod geometry;

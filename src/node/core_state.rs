@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use tracing::{info, warn};
 
-use crate::convert::camera_info::pinhole_from_camera_info;
+use crate::convert::camera_info::{pinhole_from_camera_info, UndistortCache};
 use crate::convert::image::{decode_compressed, decode_depth, decode_image, ImageError};
 use crate::convert::outputs::{
     odom_transform_msg, odometry_is_finite, odometry_msg, pose_stamped_msg, transform_msg, OutputFrames,
@@ -129,6 +129,9 @@ pub struct NodeCore {
     last_scale_confidence: f64,
     last_intrinsics: IntrinsicsSource,
     self_calibration: SelfCalibration,
+    undistort: UndistortCache,
+    /// What happens to the lens distortion CameraInfo declares, for diagnostics.
+    distortion_status: String,
     last_image_stamp: Option<Time>,
     last_event: Option<String>,
 }
@@ -173,6 +176,8 @@ impl NodeCore {
             last_scale_confidence: 0.0,
             last_intrinsics: IntrinsicsSource::DefaultFov,
             self_calibration: SelfCalibration::Idle,
+            undistort: UndistortCache::default(),
+            distortion_status: "none".into(),
             last_image_stamp: None,
             last_event: None,
         }
@@ -373,6 +378,29 @@ impl NodeCore {
         if camera.is_none() {
             self.calibrate(&image, &params);
         }
+        let image = match (&self.camera_info, &camera) {
+            (Some(info), Some(cam)) if self.last_intrinsics == IntrinsicsSource::CameraInfo => {
+                match self.undistort.apply(info, cam, &image) {
+                    Ok(Some(pinhole)) => {
+                        self.distortion_status = format!("undistorted ({})", info.distortion_model);
+                        pinhole
+                    }
+                    Ok(None) => {
+                        self.distortion_status = "none".into();
+                        image
+                    }
+                    Err(e) => {
+                        let status = format!("ignored: {e}");
+                        if self.distortion_status != status {
+                            warn!("camera_info distortion {status}; images are used as pinhole images");
+                            self.distortion_status = status;
+                        }
+                        image
+                    }
+                }
+            }
+            _ => image,
+        };
         let stamp_ns = stamp.as_nanos();
         let depth = match self.depth.take() {
             Some((depth_stamp, depth))
@@ -509,6 +537,7 @@ impl NodeCore {
             kv("scale_confidence", format!("{:.3}", self.last_scale_confidence)),
             kv("intrinsics_source", format!("{:?}", self.last_intrinsics)),
             kv("intrinsics_estimate", self.calibration_summary()),
+            kv("distortion", self.distortion_status.clone()),
             kv(
                 "last_image_stamp",
                 self.last_image_stamp.map(|t| format!("{:.9}", t.as_secs_f64())).unwrap_or_else(|| "none".into()),

@@ -12,7 +12,8 @@ use std::path::Path;
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::core::camera::PinholeCamera;
-use crate::core::frame::GrayImage;
+use crate::core::distortion::Distortion;
+use crate::core::frame::{DepthImage, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::geometry::rng::SplitMix64;
 use crate::priors::flow::FlowField;
@@ -68,6 +69,9 @@ pub struct SynthConfig {
     pub motion_blur_s: f64,
     /// JPEG compression artefacts: frames are encoded at this quality (1–100) and decoded.
     pub jpeg_quality: Option<u8>,
+    /// Radial distortion `(k1, k2)` of the lens (plumb_bob; `None`: a pinhole camera). Images
+    /// and depth are the distorted ones; the bag's CameraInfo carries the coefficients.
+    pub radial_distortion: Option<(f64, f64)>,
 }
 
 impl SynthConfig {
@@ -89,6 +93,7 @@ impl SynthConfig {
             drop_probability: 0.0,
             motion_blur_s: 0.0,
             jpeg_quality: None,
+            radial_distortion: None,
         }
     }
 
@@ -206,10 +211,30 @@ impl Sequence {
         } else {
             render(&self.world, &self.camera, pose, exposure)
         };
+        if let Some(d) = self.distortion() {
+            view = distort_view(&view, &self.camera, &d);
+        }
         if let Some(q) = self.config.jpeg_quality {
             view.image = jpeg_round_trip(&view.image, q);
         }
         view
+    }
+
+    /// The lens distortion of the camera, if any.
+    pub fn distortion(&self) -> Option<Distortion> {
+        self.config.radial_distortion.map(|(k1, k2)| Distortion::Radial {
+            k: [k1, k2, 0.0],
+            k_denominator: [0.0; 3],
+            p: [0.0; 2],
+        })
+    }
+
+    /// `distortion_model` and `D` of the camera, as its CameraInfo says.
+    fn ros_distortion(&self) -> Vec<f64> {
+        match self.config.radial_distortion {
+            Some((k1, k2)) => vec![k1, k2, 0.0, 0.0, 0.0],
+            None => vec![0.0; 5],
+        }
     }
 
     /// Frame `k` as the mean of renders at poses spread over the exposure time, interpolated
@@ -282,6 +307,11 @@ impl Sequence {
     /// (16-bit millimetres, 0 = sky), `poses.txt`, `times.txt`, `calib.txt`, and with `flow` the
     /// ground-truth flow `flow/NNNNNN.flo` from each frame to the next.
     pub fn write_kitti(&self, out: &Path, flow: bool, progress: bool) -> Result<(), SynthError> {
+        if flow && self.config.radial_distortion.is_some() {
+            return Err(SynthError::Config(
+                "ground-truth flow is for pinhole cameras: drop the distortion or the flow".into(),
+            ));
+        }
         let werr = |p: &Path, e: &dyn std::fmt::Display| SynthError::Write {
             path: p.display().to_string(),
             why: e.to_string(),
@@ -335,6 +365,7 @@ impl Sequence {
                 "hfov_deg": self.config.hfov_deg, "camera_height_m": self.config.mount.translation.z,
                 "camera_pitch_deg": self.config.mount.pitch.to_degrees(), "noise_sigma": self.config.noise_sigma,
                 "motion_blur_s": self.config.motion_blur_s, "jpeg_quality": self.config.jpeg_quality,
+                "radial_distortion": self.config.radial_distortion.map(|(k1, k2)| [k1, k2]),
             })
             .to_string(),
         )?;
@@ -374,7 +405,7 @@ impl Sequence {
                 height: c.height,
                 width: c.width,
                 distortion_model: "plumb_bob".into(),
-                d: vec![0.0; 5],
+                d: self.ros_distortion(),
                 k: [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0],
                 r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
                 p: [c.fx, 0.0, c.cx, 0.0, 0.0, c.fy, c.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
@@ -442,4 +473,24 @@ fn jpeg_round_trip(image: &GrayImage, quality: u8) -> GrayImage {
         }
         _ => image.clone(),
     }
+}
+
+/// The view as a lens with `distortion` records it: the image resampled bilinearly, the depth
+/// (along the optical axis of each pixel's ray) taken from the nearest pinhole pixel.
+fn distort_view(view: &View, camera: &PinholeCamera, distortion: &Distortion) -> View {
+    let image = distortion.distort_image(camera, &view.image);
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut metres = vec![f32::NAN; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let (xd, yd) = ((u as f64 - camera.cx) / camera.fx, (v as f64 - camera.cy) / camera.fy);
+            if let Some((x, y)) = distortion.undistort(xd, yd) {
+                let (pu, pv) = ((camera.fx * x + camera.cx).round(), (camera.fy * y + camera.cy).round());
+                if pu >= 0.0 && pv >= 0.0 && (pu as usize) < w && (pv as usize) < h {
+                    metres[v * w + u] = view.depth.metres[pv as usize * w + pu as usize];
+                }
+            }
+        }
+    }
+    View { image, depth: DepthImage { width: camera.width, height: camera.height, metres } }
 }

@@ -33,7 +33,7 @@ const GRID: usize = 41;
 pub const MAX_RELATIVE_SIGMA: f64 = 0.03;
 /// Fewest road correspondences (homography inliers) for a pair to count.
 const MIN_ROAD_MATCHES: usize = 60;
-/// Huber threshold of the reprojection residuals, pixels.
+/// Huber threshold of the reprojection residuals, pixels of the flow resolution.
 const HUBER_PX: f64 = 1.0;
 /// Width the frames are downscaled to before flow, pixels.
 const FLOW_WIDTH: u32 = 640;
@@ -126,6 +126,12 @@ impl FocalSearch {
         self.pairs.iter().filter(|p| p.yaw.abs() >= MIN_YAW).count()
     }
 
+    /// The residual scale, pixels of the frames: one pixel of the flow, which runs on frames
+    /// downscaled to [`FLOW_WIDTH`].
+    fn huber(&self) -> f64 {
+        HUBER_PX * (self.width as f64 / FLOW_WIDTH as f64).max(1.0)
+    }
+
     /// The focal length the free fits assume: that of the default field of view.
     fn nominal_focal(&self) -> f64 {
         self.width as f64 / 2.0 / (crate::estimators::geometric::DEFAULT_HFOV_DEG.to_radians() / 2.0).tan()
@@ -170,7 +176,7 @@ impl FocalSearch {
         if moving < road.len() / 2 {
             return false;
         }
-        let mut road = homography_inliers(&road, 1.0);
+        let mut road = homography_inliers(&road, self.huber());
         if road.len() < MIN_ROAD_MATCHES {
             return false;
         }
@@ -179,7 +185,7 @@ impl FocalSearch {
             road = (0..MAX_ROAD_MATCHES).map(|i| road[(i as f64 * step) as usize]).collect();
         }
         let f = self.nominal_focal();
-        let (down, motion, cost) = fit_free(&road, f, &self.initial_down);
+        let (down, motion, cost) = fit_free(&road, f, &self.initial_down, self.huber());
         if !cost.is_finite() {
             return false;
         }
@@ -256,14 +262,16 @@ impl FocalSearch {
         });
         let mid = mid.unwrap_or(GRID / 2);
         let mut costs = vec![f64::INFINITY; GRID];
-        let (start, c) = fit_motion(&pair.road, self.candidates[mid], &down_at(self.candidates[mid]), &pair.motion, 60);
+        let huber = self.huber();
+        let (start, c) =
+            fit_motion(&pair.road, self.candidates[mid], &down_at(self.candidates[mid]), &pair.motion, 60, huber);
         costs[mid] = c;
         // Walk outwards from the nominal focal length, each fit starting from its neighbour's.
         for range in [(mid + 1..GRID).collect::<Vec<_>>(), (0..mid).rev().collect()] {
             let mut motion = start;
             for i in range {
                 let f = self.candidates[i];
-                let (m, c) = fit_motion(&pair.road, f, &down_at(f), &motion, 40);
+                let (m, c) = fit_motion(&pair.road, f, &down_at(f), &motion, 40, huber);
                 costs[i] = c;
                 motion = m;
             }
@@ -401,7 +409,12 @@ fn down_of(pitch: f64, roll: f64) -> Vector3<f64> {
 
 /// The free fit at focal `f`: road direction and motion, from a level start near `down`.
 /// Returns the road direction, the motion and the cost.
-fn fit_free(road: &[(Vector2<f64>, Vector2<f64>)], f: f64, down: &Vector3<f64>) -> (Vector3<f64>, Motion, f64) {
+fn fit_free(
+    road: &[(Vector2<f64>, Vector2<f64>)],
+    f: f64,
+    down: &Vector3<f64>,
+    huber: f64,
+) -> (Vector3<f64>, Motion, f64) {
     let roll = (-down.x).clamp(-1.0, 1.0).asin();
     let pitch = down.z.atan2(down.y);
     let start = SVector::<f64, 7>::from_column_slice(&[pitch, roll, 0.0, 0.0, 0.0, 0.0, 0.0]);
@@ -411,6 +424,7 @@ fn fit_free(road: &[(Vector2<f64>, Vector2<f64>)], f: f64, down: &Vector3<f64>) 
         },
         start,
         30,
+        huber,
     );
     (down_of(p[0], p[1]), Motion::from_params(&p.as_slice()[2..]), cost)
 }
@@ -422,6 +436,7 @@ fn fit_motion(
     down: &Vector3<f64>,
     start: &Motion,
     iterations: usize,
+    huber: f64,
 ) -> (Motion, f64) {
     let (p, cost) = gauss_newton(
         |p: &SVector<f64, 5>, out: &mut Vec<f64>| {
@@ -429,6 +444,7 @@ fn fit_motion(
         },
         start.to_params(),
         iterations,
+        huber,
     );
     (Motion::from_params(p.as_slice()), cost)
 }
@@ -438,9 +454,10 @@ fn gauss_newton<const N: usize>(
     residuals: impl Fn(&SVector<f64, N>, &mut Vec<f64>),
     start: SVector<f64, N>,
     iterations: usize,
+    huber: f64,
 ) -> (SVector<f64, N>, f64) {
-    let huber = |r: f64| if r <= HUBER_PX { 0.5 * r * r } else { HUBER_PX * (r - 0.5 * HUBER_PX) };
-    let cost_of = |r: &[f64]| r.chunks(2).map(|c| huber(c[0].hypot(c[1]))).sum::<f64>();
+    let loss = |r: f64| if r <= huber { 0.5 * r * r } else { huber * (r - 0.5 * huber) };
+    let cost_of = |r: &[f64]| r.chunks(2).map(|c| loss(c[0].hypot(c[1]))).sum::<f64>();
     let mut p = start;
     let mut r = Vec::new();
     residuals(&p, &mut r);
@@ -464,7 +481,7 @@ fn gauss_newton<const N: usize>(
         let mut jtr = SVector::<f64, N>::zeros();
         for (i, pair) in r.chunks(2).enumerate() {
             let norm = pair[0].hypot(pair[1]);
-            let w = if norm <= HUBER_PX { 1.0 } else { HUBER_PX / norm };
+            let w = if norm <= huber { 1.0 } else { huber / norm };
             for d in 0..2 {
                 let j = &jac[2 * i + d];
                 jtj += j * j.transpose() * w;

@@ -19,7 +19,7 @@ use crate::geometry::rng::SplitMix64;
 use crate::priors::flow::FlowField;
 use render::{project, render, Exposure, View};
 use trajectory::{Route, VehicleModel};
-use world::World;
+use world::{Material, SceneBox, World};
 
 /// Where the vehicle drives.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,6 +69,10 @@ pub struct SynthConfig {
     pub motion_blur_s: f64,
     /// JPEG compression artefacts: frames are encoded at this quality (1–100) and decoded.
     pub jpeg_quality: Option<u8>,
+    /// Moving vehicles (dynamic objects): half drive ahead in the ego lane, half come the
+    /// other way in the opposite lane. Depth includes them; the ground-truth flow treats every
+    /// pixel as static, so `write_kitti` refuses flow with moving vehicles.
+    pub moving_vehicles: usize,
     /// Radial distortion `(k1, k2)` of the lens (plumb_bob; `None`: a pinhole camera). Images
     /// and depth are the distorted ones; the bag's CameraInfo carries the coefficients.
     pub radial_distortion: Option<(f64, f64)>,
@@ -93,6 +97,7 @@ impl SynthConfig {
             drop_probability: 0.0,
             motion_blur_s: 0.0,
             jpeg_quality: None,
+            moving_vehicles: 0,
             radial_distortion: None,
         }
     }
@@ -124,6 +129,8 @@ pub struct Sequence {
     /// `world_from_camera` (optical frame) of each kept frame.
     pub world_from_camera: Vec<Pose3>,
     exposures: Vec<Exposure>,
+    /// The moving vehicles at each kept frame's stamp.
+    vehicles: Vec<Vec<SceneBox>>,
 }
 
 /// Why a sequence cannot be made or written.
@@ -152,7 +159,9 @@ impl Sequence {
             )));
         }
         let camera = config.camera().map_err(|e| SynthError::Config(e.to_string()))?;
-        let duration = config.frames as f64 / config.fps + 1.0;
+        // Lead vehicles drive up to 4 s ahead: the route runs on beyond the last frame for them.
+        let ahead = if config.moving_vehicles > 0 { 5.0 } else { 0.0 };
+        let duration = config.frames as f64 / config.fps + 1.0 + ahead;
         let route = match &config.route {
             RouteSource::Model(model) => Route::from_model(model, duration, config.seed),
             RouteSource::Recorded { poses, stamps } => Route::from_camera_poses(poses, stamps)
@@ -189,7 +198,8 @@ impl Sequence {
         if poses.len() < 2 {
             return Err(SynthError::Config("the route is shorter than two frames".into()));
         }
-        Ok(Sequence { config, camera, world, stamps, world_from_camera: poses, exposures })
+        let vehicles = moving_vehicles(&route, &stamps, config.moving_vehicles, config.seed);
+        Ok(Sequence { config, camera, world, stamps, world_from_camera: poses, exposures, vehicles })
     }
 
     /// Frames in the sequence.
@@ -209,7 +219,7 @@ impl Sequence {
         let mut view = if self.config.motion_blur_s > 0.0 && self.len() > 1 {
             self.render_blurred(k)
         } else {
-            render(&self.world, &self.camera, pose, exposure)
+            render(&self.world, &self.vehicles[k], &self.camera, pose, exposure)
         };
         if let Some(d) = self.distortion() {
             view = distort_view(&view, &self.camera, &d);
@@ -253,7 +263,7 @@ impl Sequence {
             // Towards the neighbour, or beyond this frame on the other side (extrapolated).
             let pose = poses[k].lerp_slerp(&poses[neighbour], sign * offset / gap);
             exposure.noise_seed = self.exposures[k].noise_seed.wrapping_mul(31).wrapping_add(i as u64);
-            let view = render(&self.world, &self.camera, &pose, &exposure);
+            let view = render(&self.world, &self.vehicles[k], &self.camera, &pose, &exposure);
             sum.resize(view.image.pixels.len(), 0.0f32);
             for (s, p) in sum.iter_mut().zip(&view.image.pixels) {
                 *s += *p as f32;
@@ -312,6 +322,11 @@ impl Sequence {
                 "ground-truth flow is for pinhole cameras: drop the distortion or the flow".into(),
             ));
         }
+        if flow && self.config.moving_vehicles > 0 {
+            return Err(SynthError::Config(
+                "ground-truth flow is for a static world: drop the moving vehicles or the flow".into(),
+            ));
+        }
         let werr = |p: &Path, e: &dyn std::fmt::Display| SynthError::Write {
             path: p.display().to_string(),
             why: e.to_string(),
@@ -366,6 +381,7 @@ impl Sequence {
                 "camera_pitch_deg": self.config.mount.pitch.to_degrees(), "noise_sigma": self.config.noise_sigma,
                 "motion_blur_s": self.config.motion_blur_s, "jpeg_quality": self.config.jpeg_quality,
                 "radial_distortion": self.config.radial_distortion.map(|(k1, k2)| [k1, k2]),
+                "moving_vehicles": self.config.moving_vehicles,
             })
             .to_string(),
         )?;
@@ -493,4 +509,41 @@ fn distort_view(view: &View, camera: &PinholeCamera, distortion: &Distortion) ->
         }
     }
     View { image, depth: DepthImage { width: camera.width, height: camera.height, metres } }
+}
+
+/// Where `count` moving vehicles are at each of `stamps`: lead vehicles drive the route 1.5–4 s
+/// ahead of the camera's car, oncoming ones drive it backwards 3.2 m to the left.
+fn moving_vehicles(route: &Route, stamps: &[f64], count: usize, seed: u64) -> Vec<Vec<SceneBox>> {
+    let mut rng = SplitMix64::new(seed ^ 0x6d6f_7665);
+    let duration = route.duration();
+    let plans: Vec<(bool, f64, f32)> = (0..count)
+        .map(|i| {
+            let lead = i % 2 == 0;
+            let time = if lead { 1.5 + 2.5 * rng.unit() } else { duration * rng.unit() + 4.0 };
+            (lead, time, rng.unit() as f32)
+        })
+        .collect();
+    stamps
+        .iter()
+        .map(|&t| {
+            plans
+                .iter()
+                .filter_map(|&(lead, time, tint)| {
+                    let at = if lead { t + time } else { time - t };
+                    if !(0.0..=duration).contains(&at) {
+                        return None;
+                    }
+                    let s = route.at(at);
+                    let (offset, yaw) = if lead { (0.0, s.yaw) } else { (3.2, s.yaw + std::f64::consts::PI) };
+                    Some(SceneBox {
+                        centre: Point3::new(s.x - s.yaw.sin() * offset, s.y + s.yaw.cos() * offset, 0.0),
+                        half: Vector3::new(2.2, 0.9, 0.75),
+                        yaw,
+                        material: Material::Car,
+                        tint,
+                    })
+                })
+                .collect()
+        })
+        .collect()
 }

@@ -97,8 +97,15 @@ fn gaussian(seed: u64, i: u64) -> f32 {
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
-/// Renders the view of `world` from a camera at `world_from_camera` (optical frame).
-pub fn render(world: &World, camera: &PinholeCamera, world_from_camera: &Pose3, exposure: &Exposure) -> View {
+/// Renders the view of `world`, with `vehicles` (moving objects at this instant) in it, from a
+/// camera at `world_from_camera` (optical frame).
+pub fn render(
+    world: &World,
+    vehicles: &[SceneBox],
+    camera: &PinholeCamera,
+    world_from_camera: &Pose3,
+    exposure: &Exposure,
+) -> View {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let o = world_from_camera.translation.vector;
     let rot = world_from_camera.rotation;
@@ -106,6 +113,7 @@ pub fn render(world: &World, camera: &PinholeCamera, world_from_camera: &Pose3, 
     let locals: Vec<LocalBox> = world
         .boxes
         .iter()
+        .chain(vehicles)
         .filter(|b| {
             let c = Vector3::new(b.centre.x, b.centre.y, b.centre.z + b.half.z);
             let to = c - o;

@@ -32,6 +32,7 @@ fn warp_errors_with(seq: &Sequence, k: usize, claimed: Pose3) -> Vec<f32> {
         world: seq.world.clone(),
         stamps: seq.stamps.clone(),
         exposures: seq.exposures.clone(),
+        vehicles: seq.vehicles.clone(),
     };
     let flow = claimed_seq.ground_truth_flow(k, &a.depth);
     let next = crate::priors::pyramid::ImageF32::from_gray(&b.image);
@@ -142,4 +143,42 @@ fn jpeg_artefacts_change_pixels_but_not_the_picture() {
     let d = mean_abs_diff(&a.image, &b.image);
     assert!(d > 0.3 && d < 10.0, "mean difference {d}");
     assert_eq!((b.image.width, b.image.height), (a.image.width, a.image.height));
+}
+
+#[test]
+fn moving_vehicles_appear_and_keep_pace_ahead_of_the_camera() {
+    let mut config = SynthConfig::default_with_seed(12);
+    config.frames = 40;
+    config.noise_sigma = 0.0;
+    config.exposure_jitter = 0.0;
+    config.moving_vehicles = 1; // one lead vehicle
+    let busy = Sequence::new(config.clone()).unwrap();
+    // The same world and drive without it.
+    let mut empty = Sequence::new(config).unwrap();
+    empty.vehicles.iter_mut().for_each(Vec::clear);
+    let (k0, k1) = (5, 35);
+    let lead_depths = |k: usize| -> Vec<f32> {
+        let (a, b) = (empty.render(k), busy.render(k));
+        a.depth
+            .metres
+            .iter()
+            .zip(&b.depth.metres)
+            .filter(|(x, y)| !(*x == *y || (x.is_nan() && y.is_nan())))
+            .map(|(_, y)| *y)
+            .collect()
+    };
+    let (d0, d1) = (lead_depths(k0), lead_depths(k1));
+    assert!(d0.len() > 200 && d1.len() > 200, "the lead vehicle is in view: {} and {} pixels", d0.len(), d1.len());
+    let median = |mut v: Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let travelled =
+        (busy.world_from_camera[k1].translation.vector - busy.world_from_camera[k0].translation.vector).norm();
+    let (m0, m1) = (median(d0), median(d1));
+    // A parked car would come closer by the distance travelled; the lead vehicle keeps pace.
+    assert!(travelled > 10.0, "travelled {travelled}");
+    assert!((m1 - m0).abs() < 0.5 * travelled as f32, "lead vehicle at {m0} m then {m1} m; travelled {travelled} m");
+    assert_eq!(busy.render(k1).image, Sequence::new(busy.config.clone()).unwrap().render(k1).image);
+    assert!(busy.write_kitti(&std::env::temp_dir().join("openvo-no-flow"), true, false).is_err());
 }

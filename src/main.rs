@@ -653,6 +653,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
     if let Some(calibration) = &result.self_calibration {
         eprintln!("{calibration}");
     }
+    if let Some(distortion) = &result.distortion {
+        eprintln!("lens distortion: {distortion}");
+    }
     for why in result.unreadable.iter().chain(&result.degraded).take(20) {
         eprintln!("  {why}");
     }

@@ -85,6 +85,9 @@ pub struct RunResult {
     pub seconds: f64,
     /// The focal length estimated for a camera without intrinsics, when it was.
     pub self_calibration: Option<SelfCalibration>,
+    /// What was done with the lens distortion a bag's CameraInfo declares, when it declares one:
+    /// `undistorted (MODEL)` or why it was ignored.
+    pub distortion: Option<String>,
 }
 
 /// Why a run could not happen.
@@ -204,6 +207,7 @@ impl Session {
                 damage: None,
                 seconds: 0.0,
                 self_calibration: None,
+                distortion: None,
             },
             bar,
             start: Instant::now(),
@@ -226,8 +230,9 @@ impl Session {
     ) -> Result<(), RunError> {
         self.bar.inc(1);
         let size = (image.width, image.height);
-        if camera.is_some() {
-            // Intrinsics arrived (a late CameraInfo): the held frames go first, in order.
+        if camera.is_some() || self.calibrating.as_ref().is_some_and(|c| c.size != size) {
+            // Intrinsics arrived (a late CameraInfo) or the image size changed: the held frames
+            // go first, in order.
             self.end_calibration();
         }
         let camera = match camera {
@@ -352,7 +357,7 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
     let mut session = Session::new(options, count.div_ceil(options.stride.max(1)))?;
     let mut info: Option<CameraInfo> = None;
     // CameraInfo with lens distortion: images are undistorted to the pinhole camera of its K.
-    let (mut undistort, mut warned_distortion) = (UndistortCache::default(), false);
+    let mut undistort = UndistortCache::default();
     let mut index = 0usize;
     for (record, m) in bag.messages.iter().enumerate() {
         if use_info && Some(&m.topic) == info_topic.as_ref() {
@@ -389,13 +394,15 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
                 let camera = info.as_ref().and_then(|ci| pinhole_from_camera_info(ci, image.width, image.height).ok());
                 let image = match (&info, &camera) {
                     (Some(ci), Some(cam)) => match undistort.apply(ci, cam, &image) {
-                        Ok(pinhole) => pinhole.unwrap_or(image),
+                        Ok(Some(pinhole)) => {
+                            session.result.distortion = Some(format!("undistorted ({})", ci.distortion_model));
+                            pinhole
+                        }
+                        Ok(None) => image,
                         Err(e) => {
-                            if !warned_distortion {
-                                session
-                                    .bar
-                                    .println(format!("{label}: CameraInfo distortion {e}; used as a pinhole image"));
-                                warned_distortion = true;
+                            if !session.result.distortion.as_ref().is_some_and(|d| d.starts_with("ignored")) {
+                                session.result.distortion =
+                                    Some(format!("ignored from {label} on ({e}): used as pinhole images"));
                             }
                             image
                         }

@@ -39,7 +39,9 @@ fn distorted_images_are_undistorted_with_the_camera_info_coefficients() {
     let ate = |poses| evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap().ate_m;
 
     let through_pinhole = ate(run_bag(&dir.path().join("pinhole.mcap"), &options(None)).unwrap().camera_poses);
-    let undistorted = ate(run_bag(&dir.path().join("distorted.mcap"), &options(None)).unwrap().camera_poses);
+    let run = run_bag(&dir.path().join("distorted.mcap"), &options(None)).unwrap();
+    assert_eq!(run.distortion.as_deref(), Some("undistorted (plumb_bob)"));
+    let undistorted = ate(run.camera_poses);
     let calib = dir.path().join("folder/calib.txt").display().to_string();
     let ignored = ate(run_folder(&dir.path().join("folder"), &options(Some(calib))).unwrap().camera_poses);
     eprintln!("ATE: pinhole lens {through_pinhole:.2} m, distorted + undistorted {undistorted:.2} m, distortion ignored {ignored:.2} m");

@@ -57,10 +57,10 @@ for v in $VARIANTS; do
       echo "$fps $(echo "$out" | metric t_err_percent r_err_deg_per_100m s_err)" >>"$TMP/rows"
     done
   done
-  python3 - "$v" "$val" "$RATES" <"$TMP/rows" <<'EOF'
+  python3 - "$v" "$val" "$RATES" "$TMP/rows" <<'EOF'
 import sys, math
 v, val, rates = sys.argv[1], sys.argv[2], sys.argv[3].split()
-rows = [l.split() for l in sys.stdin if l.strip()]
+rows = [l.split() for l in open(sys.argv[4]) if l.strip()]
 def mean(xs):
     xs = [x for x in xs if not math.isnan(x)]
     return sum(xs) / len(xs) if xs else float("nan")

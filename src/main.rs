@@ -186,6 +186,9 @@ struct SynthCommon {
     /// JPEG artefacts: encode every frame at this quality (1-100) and decode it.
     #[arg(long, value_parser = clap::value_parser!(u8).range(1..=100))]
     jpeg_quality: Option<u8>,
+    /// Cross roads every 120-220 m.
+    #[arg(long)]
+    intersections: bool,
     /// Moving vehicles: half ahead in the ego lane, half oncoming.
     #[arg(long, default_value_t = 0)]
     moving_vehicles: usize,
@@ -210,6 +213,7 @@ impl SynthCommon {
         c.motion_blur_s = self.motion_blur_ms * 1e-3;
         c.jpeg_quality = self.jpeg_quality;
         c.moving_vehicles = self.moving_vehicles;
+        c.intersections = self.intersections;
         c.radial_distortion = match self.radial_distortion.as_slice() {
             [] => None,
             [k1, k2] if k1.is_finite() && k2.is_finite() => Some((*k1, *k2)),

@@ -69,6 +69,8 @@ pub struct SynthConfig {
     pub motion_blur_s: f64,
     /// JPEG compression artefacts: frames are encoded at this quality (1–100) and decoded.
     pub jpeg_quality: Option<u8>,
+    /// Cross roads every 120–220 m (a gap in the buildings, asphalt across the route).
+    pub intersections: bool,
     /// Moving vehicles (dynamic objects): half drive ahead in the ego lane, half come the
     /// other way in the opposite lane. Depth includes them; the ground-truth flow treats every
     /// pixel as static, so `write_kitti` refuses flow with moving vehicles.
@@ -97,6 +99,7 @@ impl SynthConfig {
             drop_probability: 0.0,
             motion_blur_s: 0.0,
             jpeg_quality: None,
+            intersections: false,
             moving_vehicles: 0,
             radial_distortion: None,
         }
@@ -167,7 +170,7 @@ impl Sequence {
             RouteSource::Recorded { poses, stamps } => Route::from_camera_poses(poses, stamps)
                 .ok_or_else(|| SynthError::Config("recorded route needs 2+ poses with stamps".into()))?,
         };
-        let world = World::generate(&route, config.seed);
+        let world = World::generate_with(&route, config.seed, config.intersections);
         let base_from_camera = config.mount.base_from_camera();
         let mut rng = SplitMix64::new(config.seed ^ 0x73_7461_6d70);
         let (mut stamps, mut poses, mut exposures) = (Vec::new(), Vec::new(), Vec::new());
@@ -381,7 +384,7 @@ impl Sequence {
                 "camera_pitch_deg": self.config.mount.pitch.to_degrees(), "noise_sigma": self.config.noise_sigma,
                 "motion_blur_s": self.config.motion_blur_s, "jpeg_quality": self.config.jpeg_quality,
                 "radial_distortion": self.config.radial_distortion.map(|(k1, k2)| [k1, k2]),
-                "moving_vehicles": self.config.moving_vehicles,
+                "moving_vehicles": self.config.moving_vehicles, "intersections": self.config.intersections,
             })
             .to_string(),
         )?;

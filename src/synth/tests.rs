@@ -182,3 +182,37 @@ fn moving_vehicles_appear_and_keep_pace_ahead_of_the_camera() {
     assert_eq!(busy.render(k1).image, Sequence::new(busy.config.clone()).unwrap().render(k1).image);
     assert!(busy.write_kitti(&std::env::temp_dir().join("openvo-no-flow"), true, false).is_err());
 }
+
+#[test]
+fn intersections_cut_across_the_route_and_leave_the_rest_of_the_world_alone() {
+    let mut config = SynthConfig::default_with_seed(3);
+    config.frames = 150;
+    let plain = Sequence::new(config.clone()).unwrap();
+    config.intersections = true;
+    let crossed = Sequence::new(config).unwrap();
+    assert!(plain.world.crossings.is_empty());
+    let c = *crossed.world.crossings.first().expect("a cross road within 150 m");
+    // 20 m to the side of the route, on the cross road's centreline: asphalt, not verge or a
+    // building; without the cross road, that point is off the road.
+    let (nx, ny) = (-c.yaw.sin(), c.yaw.cos());
+    let (x, y) = (c.x + 20.0 * nx, c.y + 20.0 * ny);
+    assert!(crossed.world.cross_road(x, y, crossed.world.road_half_width).is_some());
+    assert!(plain.world.cross_road(x, y, plain.world.road_half_width).is_none());
+    for b in &crossed.world.boxes {
+        assert!(
+            crossed.world.cross_road(b.centre.x, b.centre.y, crossed.world.road_half_width).is_none(),
+            "nothing stands on the cross road: {b:?}"
+        );
+    }
+    // Away from the cross roads, the same objects stand where they stood.
+    let clear_of_crossings = |b: &&world::SceneBox| crossed.world.cross_road(b.centre.x, b.centre.y, 60.0).is_none();
+    let a: Vec<_> = plain.world.boxes.iter().filter(clear_of_crossings).collect();
+    let b: Vec<_> = crossed.world.boxes.iter().filter(clear_of_crossings).collect();
+    assert!(!a.is_empty());
+    assert!(
+        a.iter().filter(|x| b.contains(x)).count() * 10 >= a.len() * 9,
+        "{} of {} kept",
+        a.iter().filter(|x| b.contains(x)).count(),
+        a.len()
+    );
+}

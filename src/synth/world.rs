@@ -64,8 +64,24 @@ pub struct World {
     pub boxes: Vec<SceneBox>,
     /// Direction towards the sun (unit, z up).
     pub sun: Vector3<f64>,
+    /// Cross roads: where they meet the route and the route's direction there.
+    pub crossings: Vec<Crossing>,
     field: RoadField,
 }
+
+/// A straight cross road, perpendicular to the route where it meets it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Crossing {
+    /// Where its centreline meets the route's, world metres.
+    pub x: f64,
+    /// Where its centreline meets the route's, world metres.
+    pub y: f64,
+    /// The route's heading there, radians.
+    pub yaw: f64,
+}
+
+/// How far a cross road reaches on either side of the route, metres.
+const CROSS_ROAD_LENGTH: f64 = 80.0;
 
 const FIELD_RADIUS: f64 = 40.0;
 
@@ -148,6 +164,13 @@ impl RoadField {
 impl World {
     /// Generates a street along `route`.
     pub fn generate(route: &Route, seed: u64) -> Self {
+        Self::generate_with(route, seed, false)
+    }
+
+    /// As [`World::generate`], with cross roads every 120–220 m when `intersections` (their
+    /// own random stream: the rest of the world stays as without them, less the buildings
+    /// that would stand on them).
+    pub fn generate_with(route: &Route, seed: u64, intersections: bool) -> Self {
         let mut rng = SplitMix64::new(seed ^ 0x0077_6f72_6c64);
         let road_half_width = 5.0 + 2.0 * rng.unit();
         let sidewalk_width = 2.0 + 1.5 * rng.unit();
@@ -155,9 +178,22 @@ impl World {
         let sun_az = rng.unit() * std::f64::consts::TAU;
         let sun_el = 0.3 + 0.8 * rng.unit();
         let sun = Vector3::new(sun_el.cos() * sun_az.cos(), sun_el.cos() * sun_az.sin(), sun_el.sin());
-        let mut world = World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, field };
+        let crossings = if intersections { crossings_along(route, seed) } else { Vec::new() };
+        let mut world = World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, crossings, field };
         world.place_objects(route, &mut rng);
         world
+    }
+
+    /// Position across the nearest cross road whose corridor holds `(x, y)`: the distance from
+    /// its centreline (along the route's direction) and along it; `None` off every cross road.
+    pub(crate) fn cross_road(&self, x: f64, y: f64, half_width: f64) -> Option<(f64, f64)> {
+        self.crossings.iter().find_map(|c| {
+            let (tx, ty) = (c.yaw.cos(), c.yaw.sin());
+            let (dx, dy) = (x - c.x, y - c.y);
+            let across = dx * tx + dy * ty;
+            let along = -dx * ty + dy * tx;
+            (across.abs() < half_width && along.abs() < CROSS_ROAD_LENGTH).then_some((across.abs(), along))
+        })
     }
 
     fn footprint_clear(&self, b: &SceneBox, clearance: f64) -> bool {
@@ -166,7 +202,9 @@ impl World {
             for fy in [-1.0, -0.5, 0.0, 0.5, 1.0] {
                 let (lx, ly) = (fx * b.half.x, fy * b.half.y);
                 let (x, y) = (b.centre.x + c * lx - s * ly, b.centre.y + s * lx + c * ly);
-                if self.field.at(x, y).0 < clearance {
+                if self.field.at(x, y).0 < clearance
+                    || self.cross_road(x, y, self.road_half_width + self.sidewalk_width + 1.0).is_some()
+                {
                     return false;
                 }
             }
@@ -260,6 +298,15 @@ impl World {
         let seed = self.seed;
         let (d, arc, _) = self.field.at(x, y);
         let fine = fbm2(x, y, 0.6, 5, seed ^ 1);
+        if let Some((across, along)) = self.cross_road(x, y, self.road_half_width) {
+            if d >= self.road_half_width - 0.5 {
+                // Cross-road asphalt with its own dashed centre line; the route's edge line stops.
+                let grain = fbm2(x, y, 0.2, 4, seed ^ 5);
+                let patches = fbm2(x, y, 2.5, 3, seed ^ 6);
+                let dashed = across < 0.08 && along.rem_euclid(9.0) < 4.5 && d > self.road_half_width + 1.0;
+                return if dashed { 215.0 + 20.0 * fine } else { 45.0 + 70.0 * grain + 45.0 * patches };
+            }
+        }
         if d < self.road_half_width {
             // Asphalt (fine grain over larger patches), dashed lane lines, edge lines.
             let grain = fbm2(x, y, 0.2, 4, seed ^ 5);
@@ -321,4 +368,20 @@ impl World {
             Material::Ground => self.ground_albedo(u, v),
         }
     }
+}
+
+/// Cross roads every 120–220 m of the route (not in its first 40 m).
+fn crossings_along(route: &Route, seed: u64) -> Vec<Crossing> {
+    let mut rng = SplitMix64::new(seed ^ 0x7869_6e67);
+    let states = route.states();
+    let (mut out, mut arc) = (Vec::new(), 0.0);
+    let mut next = 40.0 + 100.0 * rng.unit();
+    for w in states.windows(2) {
+        arc += (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+        if arc >= next {
+            out.push(Crossing { x: w[1].x, y: w[1].y, yaw: w[1].yaw });
+            next = arc + 120.0 + 100.0 * rng.unit();
+        }
+    }
+    out
 }

@@ -189,6 +189,18 @@ struct SynthCommon {
     /// Cross roads every 120-220 m.
     #[arg(long)]
     intersections: bool,
+    /// Camera roll, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    camera_roll_deg: f64,
+    /// Principal point offset from the image centre, pixels: DX,DY.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    principal_offset: Vec<f64>,
+    /// Timestamp jitter, seconds (standard deviation).
+    #[arg(long, default_value_t = 0.0)]
+    stamp_jitter: f64,
+    /// Probability that a frame is dropped (a gap in the stamps).
+    #[arg(long, default_value_t = 0.0)]
+    drop_probability: f64,
     /// Moving vehicles: half ahead in the ego lane, half oncoming.
     #[arg(long, default_value_t = 0)]
     moving_vehicles: usize,
@@ -214,6 +226,19 @@ impl SynthCommon {
         c.jpeg_quality = self.jpeg_quality;
         c.moving_vehicles = self.moving_vehicles;
         c.intersections = self.intersections;
+        c.principal_offset = match self.principal_offset.as_slice() {
+            [] => (0.0, 0.0),
+            [dx, dy] if dx.is_finite() && dy.is_finite() => (*dx, *dy),
+            other => bail!("--principal-offset takes two numbers DX,DY, got {other:?}"),
+        };
+        if !(self.stamp_jitter >= 0.0 && self.stamp_jitter.is_finite()) {
+            bail!("--stamp-jitter must be >= 0");
+        }
+        if !(0.0..1.0).contains(&self.drop_probability) {
+            bail!("--drop-probability must be in [0, 1)");
+        }
+        c.stamp_jitter_s = self.stamp_jitter;
+        c.drop_probability = self.drop_probability;
         c.radial_distortion = match self.radial_distortion.as_slice() {
             [] => None,
             [k1, k2] if k1.is_finite() && k2.is_finite() => Some((*k1, *k2)),
@@ -221,6 +246,7 @@ impl SynthCommon {
         };
         c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
         c.mount.pitch = self.camera_pitch_deg.to_radians();
+        c.mount.roll = self.camera_roll_deg.to_radians();
         c.route = match &self.route {
             None => RouteSource::Model(VehicleModel { max_speed: self.max_speed, ..Default::default() }),
             Some(path) => {

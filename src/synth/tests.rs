@@ -191,6 +191,9 @@ fn intersections_cut_across_the_route_and_leave_the_rest_of_the_world_alone() {
     config.intersections = true;
     let crossed = Sequence::new(config).unwrap();
     assert!(plain.world.crossings.is_empty());
+    let signs = |w: &World| w.boxes.iter().filter(|b| b.material == world::Material::Sign).count();
+    assert_eq!(signs(&plain.world), 0);
+    assert_eq!(signs(&crossed.world), 2 * crossed.world.crossings.len(), "a sign on each side before each junction");
     let c = *crossed.world.crossings.first().expect("a cross road within 150 m");
     // 20 m to the side of the route, on the cross road's centreline: asphalt, not verge or a
     // building; without the cross road, that point is off the road.

@@ -21,6 +21,8 @@ pub enum Material {
     Pole,
     /// Tree crown.
     Foliage,
+    /// Traffic sign board.
+    Sign,
 }
 
 /// An oriented box standing on (or above) the ground.
@@ -181,7 +183,32 @@ impl World {
         let crossings = if intersections { crossings_along(route, seed) } else { Vec::new() };
         let mut world = World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, crossings, field };
         world.place_objects(route, &mut rng);
+        world.place_signs();
         world
+    }
+
+    /// A traffic sign on a pole at each side of the route, 3 m before each cross road, facing
+    /// the approaching camera.
+    fn place_signs(&mut self) {
+        let lateral = self.road_half_width + 0.6;
+        let before = self.road_half_width + self.sidewalk_width + 3.0;
+        let mut signs = Vec::new();
+        for c in &self.crossings {
+            let (tx, ty, nx, ny) = (c.yaw.cos(), c.yaw.sin(), -c.yaw.sin(), c.yaw.cos());
+            for side in [1.0, -1.0] {
+                let (x, y) = (c.x - tx * before + side * nx * lateral, c.y - ty * before + side * ny * lateral);
+                let pole = |half: Vector3<f64>, z: f64, material| SceneBox {
+                    centre: Point3::new(x, y, z),
+                    half,
+                    yaw: c.yaw,
+                    material,
+                    tint: 0.5,
+                };
+                signs.push(pole(Vector3::new(0.05, 0.05, 1.2), 0.0, Material::Pole));
+                signs.push(pole(Vector3::new(0.03, 0.45, 0.45), 2.0, Material::Sign));
+            }
+        }
+        self.boxes.extend(signs);
     }
 
     /// Position across the nearest cross road whose corridor holds `(x, y)`: the distance from
@@ -364,6 +391,17 @@ impl World {
                 }
             }
             Material::Pole => 110.0 + 60.0 * fine,
+            // A bright board with a dark rim and a dark symbol bar across it.
+            Material::Sign => {
+                let (du, dv) = (u.rem_euclid(0.9) - 0.45, v.rem_euclid(0.9) - 0.45);
+                if du.abs() > 0.38 || dv.abs() > 0.38 {
+                    35.0 + 20.0 * fine
+                } else if dv.abs() < 0.09 {
+                    60.0 + 20.0 * fine
+                } else {
+                    225.0 + 20.0 * fine
+                }
+            }
             Material::Foliage => 30.0 + 110.0 * fbm2(u * 3.0, v * 3.0, 0.5, 4, seed),
             Material::Ground => self.ground_albedo(u, v),
         }

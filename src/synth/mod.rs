@@ -215,7 +215,8 @@ impl Sequence {
         self.stamps.is_empty()
     }
 
-    /// Renders frame `k` (with the configured motion blur and JPEG artefacts).
+    /// Renders frame `k`, with the configured moving vehicles, motion blur, lens distortion and
+    /// JPEG artefacts.
     pub fn render(&self, k: usize) -> View {
         let pose = &self.world_from_camera[k];
         let exposure = &self.exposures[k];
@@ -242,7 +243,7 @@ impl Sequence {
         })
     }
 
-    /// `distortion_model` and `D` of the camera, as its CameraInfo says.
+    /// `D` of the camera's CameraInfo (model `plumb_bob`).
     fn ros_distortion(&self) -> Vec<f64> {
         match self.config.radial_distortion {
             Some((k1, k2)) => vec![k1, k2, 0.0, 0.0, 0.0],

@@ -24,6 +24,7 @@ use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
 use crate::core::frame::GrayImage;
 use crate::geometry::rng::SplitMix64;
 use crate::priors::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
+use crate::priors::pyramid::ImageF32;
 
 /// Candidate horizontal fields of view span this range, degrees.
 pub const FOV_RANGE_DEG: (f64, f64) = (30.0, 150.0);
@@ -37,6 +38,8 @@ const MIN_ROAD_MATCHES: usize = 60;
 const HUBER_PX: f64 = 1.0;
 /// Width the frames are downscaled to before flow, pixels.
 const FLOW_WIDTH: u32 = 640;
+/// The flow settings of the search.
+const SEARCH_FLOW: FlowParams = FlowParams::MEDIUM;
 
 /// The focal length found by a [`FocalSearch`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,18 +140,18 @@ impl FocalSearch {
         self.width as f64 / 2.0 / (crate::estimators::geometric::DEFAULT_HFOV_DEG.to_radians() / 2.0).tan()
     }
 
-    /// Adds the consecutive frames `previous`, `current` (same size as the search): computes
+    /// The flow pyramid of a frame as the search uses it; `None` when the frame is not of the
+    /// search's size.
+    pub fn pyramid(&self, image: &GrayImage) -> Option<Vec<ImageF32>> {
+        ((image.width, image.height) == (self.width, self.height))
+            .then(|| flow_pyramid(resize_to_width(image, FLOW_WIDTH), &SEARCH_FLOW))
+    }
+
+    /// Adds the consecutive frames of pyramids `p0`, `p1` ([`FocalSearch::pyramid`]): computes
     /// their flow and adds the road correspondences. Returns whether the pair had enough road.
-    pub fn add_frames(&mut self, previous: &GrayImage, current: &GrayImage) -> bool {
-        if (previous.width, previous.height) != (self.width, self.height)
-            || (current.width, current.height) != (self.width, self.height)
-        {
-            return false;
-        }
-        let params = FlowParams::MEDIUM;
-        let p0 = flow_pyramid(resize_to_width(previous, FLOW_WIDTH), &params);
-        let p1 = flow_pyramid(resize_to_width(current, FLOW_WIDTH), &params);
-        let (Ok(fwd), Ok(bwd)) = (dense_flow_between(&p0, &p1, &params), dense_flow_between(&p1, &p0, &params)) else {
+    pub fn add_pyramids(&mut self, p0: &[ImageF32], p1: &[ImageF32]) -> bool {
+        let (Ok(fwd), Ok(bwd)) = (dense_flow_between(p0, p1, &SEARCH_FLOW), dense_flow_between(p1, p0, &SEARCH_FLOW))
+        else {
             return false;
         };
         let s = self.width as f64 / p0[0].width as f64;
@@ -300,7 +303,8 @@ impl FocalSearch {
 #[derive(Debug, Clone)]
 pub struct FocalCalibration {
     search: FocalSearch,
-    previous: Option<GrayImage>,
+    /// The previous frame's flow pyramid.
+    previous: Option<Vec<ImageF32>>,
     frames: usize,
     max_frames: usize,
     done: bool,
@@ -330,16 +334,18 @@ impl FocalCalibration {
             return true;
         }
         self.frames += 1;
-        if let Some(previous) = self.previous.take() {
+        // Each frame's pyramid is built once: as the current frame, then kept as the previous.
+        let current = self.search.pyramid(image);
+        if let (Some(previous), Some(current)) = (self.previous.take(), &current) {
             let turning = self.search.turning_pairs();
-            if self.search.add_frames(&previous, image) && self.search.turning_pairs() > turning {
+            if self.search.add_pyramids(&previous, current) && self.search.turning_pairs() > turning {
                 let turning = turning + 1;
                 if turning >= MIN_PAIRS && turning.is_multiple_of(5) {
                     self.done = self.search.estimate().is_some_and(|e| e.is_reliable());
                 }
             }
         }
-        self.previous = Some(image.clone());
+        self.previous = current;
         self.done |= self.frames >= self.max_frames;
         self.done
     }

@@ -341,6 +341,14 @@ struct RunArgs {
     /// 80 deg FoV.
     #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
     self_calibration_frames: usize,
+    /// Time between keyframes, seconds: each frame is measured from the last keyframe (default:
+    /// the estimator's own, network 0.2 s, geometric 0 = every frame).
+    #[arg(long)]
+    keyframe_interval: Option<f64>,
+    /// Network: take the depth prior's road plane from the mount as given (--camera-pitch-deg)
+    /// instead of measuring its tilt from the flow.
+    #[arg(long)]
+    fixed_road_plane: bool,
     /// Write the camera trajectory in TUM format.
     #[arg(long)]
     tum: Option<PathBuf>,
@@ -655,8 +663,10 @@ fn run_offline(args: RunArgs) -> Result<()> {
         image_topic: args.image_topic.clone(),
         progress: true,
         estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
-            .map_err(anyhow::Error::msg)?,
+            .map_err(anyhow::Error::msg)?
+            .with_road_tracking(!args.fixed_road_plane),
         self_calibration_frames: args.self_calibration_frames,
+        keyframe_interval_s: args.keyframe_interval,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -685,6 +695,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
     }
     if let Some(distortion) = &result.distortion {
         eprintln!("lens distortion: {distortion}");
+    }
+    for (key, value) in &result.priors {
+        eprintln!("{key}: {value}");
     }
     for why in result.unreadable.iter().chain(&result.degraded).take(20) {
         eprintln!("  {why}");
@@ -788,6 +801,8 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         fx: None,
         calib: None,
         self_calibration_frames: openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
+        keyframe_interval: None,
+        fixed_road_plane: false,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),
         gt: Some(out.join("poses.txt")),

@@ -53,6 +53,8 @@ pub struct RunOptions {
     /// focal length from up to this many first frames before running ([`FocalCalibration`]);
     /// 0 keeps the default field of view.
     pub self_calibration_frames: usize,
+    /// Time between keyframes, seconds (`None`: the estimator's own; 0: every frame).
+    pub keyframe_interval_s: Option<f64>,
 }
 
 /// How the focal length of a run without intrinsics was found.
@@ -88,6 +90,8 @@ pub struct RunResult {
     /// What was done with the lens distortion a bag's CameraInfo declares, when it declares one:
     /// `undistorted (MODEL)` or why it was ignored.
     pub distortion: Option<String>,
+    /// The estimator's priors at the end of the run ([`MotionEstimator::prior_diagnostics`]).
+    pub priors: Vec<(String, String)>,
 }
 
 /// Why a run could not happen.
@@ -192,7 +196,13 @@ impl Session {
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         Ok(Session {
-            pipeline: Pipeline::new(estimator, base_from_camera, policy),
+            pipeline: {
+                let mut pipeline = Pipeline::new(estimator, base_from_camera, policy);
+                if let Some(seconds) = options.keyframe_interval_s {
+                    pipeline.set_keyframe_interval(seconds);
+                }
+                pipeline
+            },
             base_from_camera,
             priors: options.camera.clone(),
             self_calibration_frames: options.self_calibration_frames,
@@ -208,6 +218,7 @@ impl Session {
                 seconds: 0.0,
                 self_calibration: None,
                 distortion: None,
+                priors: Vec::new(),
             },
             bar,
             start: Instant::now(),
@@ -305,6 +316,7 @@ impl Session {
         self.end_calibration();
         self.bar.finish_and_clear();
         self.result.seconds = self.start.elapsed().as_secs_f64();
+        self.result.priors = self.pipeline.estimator().prior_diagnostics();
         if self.result.outputs.is_empty() {
             return Err(RunError::NothingUsable(input.display().to_string()));
         }

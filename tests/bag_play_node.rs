@@ -123,6 +123,7 @@ fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
         progress: false,
         estimator: EstimatorChoice::Geometric,
         self_calibration_frames: 0,
+        keyframe_interval_s: None,
     };
     let offline = run_bag(&bag, &options).unwrap();
     for (a, b) in live.iter().zip(&offline.camera_poses) {

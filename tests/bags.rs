@@ -58,6 +58,7 @@ fn options() -> RunOptions {
         progress: false,
         estimator: EstimatorChoice::Geometric,
         self_calibration_frames: 0,
+        keyframe_interval_s: None,
     }
 }
 

@@ -20,6 +20,7 @@ fn options(calib: Option<String>) -> RunOptions {
         progress: false,
         estimator: EstimatorChoice::Geometric,
         self_calibration_frames: 0,
+        keyframe_interval_s: None,
     }
 }
 

@@ -45,8 +45,70 @@ fn shipped_weights_track_a_held_out_drive() {
         report.path_length_m, report.ate_m, report.s_err
     );
     assert!(report.path_length_m > 20.0, "the drive must move");
-    assert!(report.s_err < 0.15, "scale error {:.3}", report.s_err);
-    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+    // s_err compares consecutive frames; between keyframes (0.2 s) each frame is measured from
+    // the keyframe on its own, so a frame-to-frame step is the difference of two measurements.
+    assert!(report.s_err < 0.2, "scale error {:.3}", report.s_err);
+    assert!(report.ate_m < 0.08 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+}
+
+/// Runs the network over a drive; `keyframe_interval_s` `None` keeps the network's own.
+fn drive(
+    seq: &Sequence,
+    priors: NetworkPriors,
+    keyframe_interval_s: Option<f64>,
+) -> (openvo::eval::metrics::EvalReport, NetworkEstimator) {
+    let base_from_camera = seq.config.mount.base_from_camera();
+    let estimator = NetworkEstimator::shipped(priors).unwrap();
+    let mut pipeline = Pipeline::new(estimator, base_from_camera, ClockPolicy::default());
+    if let Some(seconds) = keyframe_interval_s {
+        pipeline.set_keyframe_interval(seconds);
+    }
+    let mut poses = Vec::new();
+    for frame in frames(seq) {
+        let out = pipeline.process(frame).unwrap();
+        poses.push(base_from_camera.inverse() * out.odom_from_base * base_from_camera);
+    }
+    let gt = Trajectory { poses: seq.relative_poses(), stamps: None };
+    let report = evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
+    (report, pipeline.into_estimator())
+}
+
+#[test]
+fn keyframes_keep_a_20_hz_drive_metric() {
+    let mut config = SynthConfig::default_with_seed(103);
+    config.fps = 20.0;
+    config.frames = 100;
+    let seq = Sequence::new(config).unwrap();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    let (every_frame, _) = drive(&seq, priors.clone(), Some(0.0));
+    let (keyframes, _) = drive(&seq, priors, None);
+    eprintln!(
+        "20 Hz, {:.1} m: consecutive frames ATE {:.2} m s_err {:.3}; 0.2 s keyframes ATE {:.2} m s_err {:.3}",
+        keyframes.path_length_m, every_frame.ate_m, every_frame.s_err, keyframes.ate_m, keyframes.s_err
+    );
+    assert!(keyframes.path_length_m > 20.0, "the drive must move");
+    assert!(keyframes.ate_m < 0.6 * every_frame.ate_m, "keyframes must help at 20 Hz");
+    assert!(keyframes.ate_m < 0.1 * keyframes.path_length_m, "ATE {:.2} m", keyframes.ate_m);
+}
+
+#[test]
+fn a_camera_pitched_more_than_configured_is_measured_from_the_road() {
+    let mut config = SynthConfig::default_with_seed(104);
+    config.frames = 60;
+    let configured = config.mount.base_from_camera();
+    config.mount.pitch += 2f64.to_radians();
+    let seq = Sequence::new(config).unwrap();
+    // The network is told the mount without the extra pitch.
+    let priors = NetworkPriors::for_mount(&configured);
+    let (report, estimator) = drive(&seq, priors, None);
+    let road = estimator.road_estimate();
+    eprintln!("{road}; ATE {:.2} m on {:.1} m, s_err {:.3}", report.ate_m, report.path_length_m, report.s_err);
+    assert!(road.is_measured(), "{road}");
+    assert!((road.pitch_offset_deg - 2.0).abs() < 0.6, "{road}");
+    assert!(road.roll_offset_deg.abs() < 0.5, "{road}");
+    assert!(road.confidence() > 0.3, "{road}");
+    let diagnostics = estimator.prior_diagnostics();
+    assert!(diagnostics.iter().any(|(k, v)| k == "depth_prior" && v.contains("measured")), "{diagnostics:?}");
 }
 
 #[test]
@@ -80,7 +142,11 @@ fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
 fn weights_from_a_missing_file_are_a_clear_error() {
     let err = NetworkEstimator::from_file(
         std::path::Path::new("/nonexistent/model.bpk"),
-        NetworkPriors { camera_height: 1.65, ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0) },
+        NetworkPriors {
+            camera_height: 1.65,
+            ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0),
+            track_road_normal: true,
+        },
     )
     .err()
     .expect("an error");

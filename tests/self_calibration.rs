@@ -46,6 +46,7 @@ fn options(self_calibration_frames: usize) -> RunOptions {
         progress: false,
         estimator: EstimatorChoice::Geometric,
         self_calibration_frames,
+        keyframe_interval_s: None,
     }
 }
 

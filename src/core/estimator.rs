@@ -46,6 +46,19 @@ pub trait MotionEstimator {
 
     /// Forgets any state carried between frames (called when the trajectory restarts).
     fn reset(&mut self) {}
+
+    /// The time between keyframes this estimator measures best, seconds: the pipeline measures
+    /// every frame from the last keyframe and makes a frame the next keyframe once it is this far
+    /// from the last one. 0: every frame is a keyframe (consecutive frames).
+    fn preferred_keyframe_interval_s(&self) -> f64 {
+        0.0
+    }
+
+    /// The state of the estimator's priors as diagnostics key/value pairs (for example where its
+    /// metric depth prior comes from and how confident it is).
+    fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        Vec::new()
+    }
 }
 
 /// A boxed estimator, as the node and the runner hold it.
@@ -60,5 +73,11 @@ impl MotionEstimator for BoxedEstimator {
     }
     fn reset(&mut self) {
         self.as_mut().reset()
+    }
+    fn preferred_keyframe_interval_s(&self) -> f64 {
+        self.as_ref().preferred_keyframe_interval_s()
+    }
+    fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        self.as_ref().prior_diagnostics()
     }
 }

@@ -36,6 +36,17 @@ impl BodyTwist {
     }
 }
 
+/// A pose after one step, as [`PoseIntegrator::preview`] gives it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntegratedStep {
+    /// `odom_from_base` after the step.
+    pub odom_from_base: Pose3,
+    /// Its covariance (x, y, z, roll, pitch, yaw) in the odometry frame.
+    pub covariance: Matrix6<f64>,
+    /// The body twist over the step.
+    pub twist: BodyTwist,
+}
+
 /// The running pose of the base in the odometry frame.
 #[derive(Debug, Clone)]
 pub struct PoseIntegrator {
@@ -74,20 +85,31 @@ impl PoseIntegrator {
     /// frame) and returns the body twist over `dt_s`. A non-finite step is refused (`None`) and
     /// the pose is left as it was.
     pub fn apply(&mut self, step: &Pose3, step_covariance: &Matrix6<f64>, dt_s: f64) -> Option<BodyTwist> {
+        let preview = self.preview(step, step_covariance, dt_s)?;
+        self.odom_from_base = preview.odom_from_base;
+        self.covariance = preview.covariance;
+        Some(preview.twist)
+    }
+
+    /// What [`apply`](Self::apply) would give, without moving the pose: the pose and covariance
+    /// after `step`, and the body twist over `dt_s`. `None` for a non-finite step.
+    pub fn preview(&self, step: &Pose3, step_covariance: &Matrix6<f64>, dt_s: f64) -> Option<IntegratedStep> {
         if !is_finite(step) || step_covariance.iter().any(|v| !v.is_finite()) || dt_s.is_nan() || dt_s <= 0.0 {
             return None;
         }
         let rotation = self.odom_from_base.rotation.to_rotation_matrix().into_inner();
-        let next = self.odom_from_base * step;
+        let mut next = self.odom_from_base * step;
         if !is_finite(&next) {
             return None;
         }
-        self.covariance = sanitize(self.covariance + rotate_blocks(step_covariance, &rotation));
-        self.odom_from_base = next;
-        self.odom_from_base.rotation.renormalize();
+        next.rotation.renormalize();
         let linear = step.translation.vector / dt_s;
         let angular = step.rotation.scaled_axis() / dt_s;
-        Some(BodyTwist { linear, angular, covariance: sanitize(step_covariance / (dt_s * dt_s)) })
+        Some(IntegratedStep {
+            odom_from_base: next,
+            covariance: sanitize(self.covariance + rotate_blocks(step_covariance, &rotation)),
+            twist: BodyTwist { linear, angular, covariance: sanitize(step_covariance / (dt_s * dt_s)) },
+        })
     }
 
     /// Holds the pose over an interval with no measurement and grows the covariance by what the

@@ -1,4 +1,9 @@
 //! The core pipeline: clock → estimator → integrator, one frame at a time.
+//!
+//! Each frame is measured from the last keyframe, not from the frame before it: an estimator
+//! that is most accurate over a longer interval than the camera's frame time (the network, at
+//! 0.2 s) then gets that interval at any frame rate, and only keyframe steps accumulate drift.
+//! Frames between keyframes are published at the keyframe's pose composed with their step.
 
 use nalgebra::Matrix6;
 
@@ -83,21 +88,41 @@ pub struct Pipeline<E: MotionEstimator> {
     estimator: E,
     base_from_camera: Pose3,
     integrator: PoseIntegrator,
-    previous: Option<Frame>,
+    /// The frame every new frame is measured from; the integrator holds its pose.
+    keyframe: Option<Frame>,
+    /// The interval asked for ([`Self::set_keyframe_interval`]), before the gap limit.
+    requested_keyframe_interval_s: f64,
     counters: PipelineCounters,
 }
 
 impl<E: MotionEstimator> Pipeline<E> {
     /// A pipeline for a camera mounted at `base_from_camera` (optical frame).
+    /// Keyframes are the estimator's preferred interval apart
+    /// ([`MotionEstimator::preferred_keyframe_interval_s`]).
     pub fn new(estimator: E, base_from_camera: Pose3, clock_policy: ClockPolicy) -> Self {
-        Pipeline {
+        let keyframe_interval_s = estimator.preferred_keyframe_interval_s();
+        let mut pipeline = Pipeline {
             clock: FrameClock::new(clock_policy),
             estimator,
             base_from_camera,
             integrator: PoseIntegrator::new(),
-            previous: None,
+            keyframe: None,
+            requested_keyframe_interval_s: 0.0,
             counters: PipelineCounters::default(),
-        }
+        };
+        pipeline.set_keyframe_interval(keyframe_interval_s);
+        pipeline
+    }
+
+    /// Sets the time between keyframes, seconds (0: every frame). Limited to half the clock's
+    /// gap limit, so that a frame is never measured across a gap; non-finite or negative: 0.
+    pub fn set_keyframe_interval(&mut self, seconds: f64) {
+        self.requested_keyframe_interval_s = if seconds.is_finite() && seconds > 0.0 { seconds } else { 0.0 };
+    }
+
+    /// The time between keyframes in force, seconds.
+    pub fn keyframe_interval_s(&self) -> f64 {
+        self.requested_keyframe_interval_s.min(0.5 * self.clock.policy().max_gap_s)
     }
 
     /// The counters so far.
@@ -110,6 +135,11 @@ impl<E: MotionEstimator> Pipeline<E> {
         &self.estimator
     }
 
+    /// The estimator, the pipeline given up.
+    pub fn into_estimator(self) -> E {
+        self.estimator
+    }
+
     /// Changes the clock policy at run time.
     pub fn set_clock_policy(&mut self, policy: ClockPolicy) {
         self.clock.set_policy(policy);
@@ -120,7 +150,7 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.clock.reset();
         self.integrator.reset();
         self.estimator.reset();
-        self.previous = None;
+        self.keyframe = None;
         self.counters.resets += 1;
     }
 
@@ -143,8 +173,8 @@ impl<E: MotionEstimator> Pipeline<E> {
             }
             ClockEvent::Gap { dt_s } => {
                 self.counters.gaps += 1;
-                self.integrator.hold(dt_s);
-                self.previous = Some(frame);
+                self.integrator.hold(self.seconds_since_keyframe(stamp_ns).unwrap_or(dt_s));
+                self.keyframe = Some(frame);
                 let reason = format!("{dt_s:.3} s gap in the stamps: motion across it is unknown");
                 self.held(stamp_ns, event, reason)
             }
@@ -156,7 +186,7 @@ impl<E: MotionEstimator> Pipeline<E> {
 
     fn start(&mut self, frame: Frame, event: ClockEvent) -> PoseOutput {
         let stamp_ns = frame.stamp_ns;
-        self.previous = Some(frame);
+        self.keyframe = Some(frame);
         PoseOutput {
             stamp_ns,
             odom_from_base: self.integrator.odom_from_base(),
@@ -182,34 +212,49 @@ impl<E: MotionEstimator> Pipeline<E> {
         }
     }
 
+    fn seconds_since_keyframe(&self, stamp_ns: i64) -> Option<f64> {
+        self.keyframe.as_ref().map(|k| (stamp_ns - k.stamp_ns) as f64 * 1e-9)
+    }
+
+    /// Measures `frame` from the keyframe (`dt_s`: seconds since the previous frame).
     fn step(&mut self, frame: Frame, event: ClockEvent, dt_s: f64) -> PoseOutput {
         let stamp_ns = frame.stamp_ns;
-        let measured = match self.previous.as_ref() {
-            Some(previous) => self.estimator.estimate(previous, &frame, dt_s).map_err(|e| e.to_string()),
+        let since_keyframe_s = self.seconds_since_keyframe(stamp_ns).unwrap_or(dt_s);
+        let measured = match self.keyframe.as_ref() {
+            Some(keyframe) => self.estimator.estimate(keyframe, &frame, since_keyframe_s).map_err(|e| e.to_string()),
             None => Err("no previous frame".to_string()),
         };
-        self.previous = Some(frame);
+        // Half a frame of slack, so that stamp jitter does not skip a keyframe.
+        let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
         let applied = measured.and_then(|step| {
             let (base_step, base_covariance) = self.to_base(&step);
             self.integrator
-                .apply(&base_step, &base_covariance, dt_s)
-                .map(|twist| (twist, step.scale_confidence))
+                .preview(&base_step, &base_covariance, since_keyframe_s)
+                .map(|integrated| (integrated, base_step, base_covariance, step.scale_confidence))
                 .ok_or_else(|| "estimator returned a non-finite step".to_string())
         });
         match applied {
-            Ok((twist, scale_confidence)) => PoseOutput {
-                stamp_ns,
-                odom_from_base: self.integrator.odom_from_base(),
-                pose_covariance: self.integrator.covariance(),
-                twist,
-                tracking: Tracking::Ok,
-                clock_event: event,
-                scale_confidence: scale_confidence.clamp(0.0, 1.0),
-                trajectory_started: false,
-            },
+            Ok((integrated, base_step, base_covariance, scale_confidence)) => {
+                if becomes_keyframe {
+                    self.integrator.apply(&base_step, &base_covariance, since_keyframe_s);
+                    self.keyframe = Some(frame);
+                }
+                PoseOutput {
+                    stamp_ns,
+                    odom_from_base: integrated.odom_from_base,
+                    pose_covariance: integrated.covariance,
+                    twist: integrated.twist,
+                    tracking: Tracking::Ok,
+                    clock_event: event,
+                    scale_confidence: scale_confidence.clamp(0.0, 1.0),
+                    trajectory_started: false,
+                }
+            }
             Err(reason) => {
+                // The motion since the keyframe is unknown: hold, and measure from this frame.
                 self.counters.estimate_failures += 1;
-                self.integrator.hold(dt_s);
+                self.integrator.hold(since_keyframe_s);
+                self.keyframe = Some(frame);
                 self.held(stamp_ns, event, reason)
             }
         }
@@ -281,6 +326,65 @@ mod tests {
         assert!((out.odom_from_base.translation.vector - nalgebra::Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9);
         assert!((out.twist.linear.x - 1.0).abs() < 1e-9);
         assert_eq!(out.stamp_ns, 1_000_000_000);
+    }
+
+    /// Test double: the camera sits at z = t² metres at t seconds, and it prefers 0.2 s
+    /// keyframes. It records the pairs of stamps it was asked about.
+    struct Accelerating {
+        pairs: Vec<(i64, i64)>,
+    }
+
+    impl MotionEstimator for Accelerating {
+        fn name(&self) -> &str {
+            "test-accelerating"
+        }
+        fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+            self.pairs.push((previous.stamp_ns, current.stamp_ns));
+            let (a, b) = (previous.stamp_ns as f64 * 1e-9, current.stamp_ns as f64 * 1e-9);
+            assert!((b - a - dt_s).abs() < 1e-12, "dt_s is the time since the keyframe");
+            if current.image.pixels[0] == 0 {
+                return Err(EstimateError::TrackingFailed("black frame".into()));
+            }
+            Ok(MotionStep {
+                previous_from_current: Pose3::from_parts(
+                    Translation3::new(0.0, 0.0, b * b - a * a),
+                    UnitQuaternion::identity(),
+                ),
+                covariance: Matrix6::identity() * 1e-4,
+                scale_confidence: 0.9,
+            })
+        }
+        fn preferred_keyframe_interval_s(&self) -> f64 {
+            0.2
+        }
+    }
+
+    #[test]
+    fn frames_are_measured_from_keyframes_the_preferred_interval_apart() {
+        let mount = CameraMount::forward_at_height(1.5);
+        let mut p = Pipeline::new(Accelerating { pairs: vec![] }, mount.base_from_camera(), ClockPolicy::default());
+        assert_eq!(p.keyframe_interval_s(), 0.2);
+        // 20 Hz, with a stamp 1 ms early where a keyframe is due.
+        let stamps_ms: Vec<i64> = (0..=12).map(|i| if i == 4 { 199 } else { i * 50 }).collect();
+        for &ms in &stamps_ms {
+            let out = p.process(frame(ms, 9)).unwrap();
+            let t = ms as f64 * 1e-3;
+            assert!((out.odom_from_base.translation.vector.x - t * t).abs() < 1e-9, "{ms} ms: {out:?}");
+        }
+        let firsts: Vec<i64> = p.estimator().pairs.iter().map(|(a, _)| a / 1_000_000).collect();
+        assert_eq!(firsts, vec![0, 0, 0, 0, 199, 199, 199, 199, 400, 400, 400, 400]);
+        // Only keyframe steps accumulate covariance: 3 of them, not 12.
+        let out = p.process(frame(650, 9)).unwrap();
+        assert!((out.pose_covariance[(0, 0)] - 4e-4).abs() < 1e-8, "{}", out.pose_covariance[(0, 0)]);
+
+        // A failure makes the failed frame the keyframe; the interval never exceeds half the gap.
+        assert!(matches!(p.process(frame(700, 0)).unwrap().tracking, Tracking::Degraded(_)));
+        p.process(frame(750, 9)).unwrap();
+        assert_eq!(*p.estimator().pairs.last().unwrap(), (700_000_000, 750_000_000));
+        p.set_keyframe_interval(5.0);
+        assert_eq!(p.keyframe_interval_s(), 0.5);
+        p.set_keyframe_interval(f64::NAN);
+        assert_eq!(p.keyframe_interval_s(), 0.0);
     }
 
     #[test]

@@ -20,6 +20,7 @@ use crate::model::input::{
 use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
 use crate::priors::pyramid::ImageF32;
+use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
 use super::geometric::intrinsics;
 
@@ -55,8 +56,11 @@ pub enum WeightsError {
 pub struct NetworkPriors {
     /// Camera height above the ground, metres.
     pub camera_height: f64,
-    /// Up direction of the ground in the optical frame.
+    /// Up direction of the ground in the optical frame, as mounted.
     pub ground_up_in_camera: Vector3<f64>,
+    /// Measure the road's orientation from the flow and tilt the depth prior to it
+    /// ([`RoadNormalTracker`]) instead of trusting `ground_up_in_camera`.
+    pub track_road_normal: bool,
 }
 
 impl NetworkPriors {
@@ -65,17 +69,23 @@ impl NetworkPriors {
         NetworkPriors {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: base_from_camera.rotation.inverse() * Vector3::z(),
+            track_road_normal: true,
         }
     }
 }
+
+/// The time between the network's keyframes, seconds.
+pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
 /// The network estimator.
 pub struct NetworkEstimator {
     net: OpenVoNet,
     device: Device,
     priors: NetworkPriors,
-    /// The flow pyramid of the last current frame: (stamp, size, pyramid).
-    cache: Option<(i64, (u32, u32), Vec<ImageF32>)>,
+    road: RoadNormalTracker,
+    /// The flow pyramids of the last pair's two frames (the next pair starts from one of them:
+    /// the keyframe or the last frame): (stamp, size, pyramid).
+    cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
 }
 
 impl NetworkEstimator {
@@ -114,14 +124,20 @@ impl NetworkEstimator {
     }
 
     fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
-        NetworkEstimator { net: net.valid(), device, priors, cache: None }
+        let road = RoadNormalTracker::new(priors.ground_up_in_camera);
+        NetworkEstimator { net: net.valid(), device, priors, road, cache: Vec::new() }
+    }
+
+    /// The road orientation the depth prior uses now (measured, or the mount as configured).
+    pub fn road_estimate(&self) -> RoadNormalEstimate {
+        self.road.estimate()
     }
 
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
         let size = (frame.image.width, frame.image.height);
-        match self.cache.take() {
-            Some((stamp, s, p)) if stamp == frame.stamp_ns && s == size => p,
-            _ => flow_input_pyramid(&frame.image, crop),
+        match self.cache.iter().position(|(stamp, s, _)| *stamp == frame.stamp_ns && *s == size) {
+            Some(i) => self.cache.swap_remove(i).2,
+            None => flow_input_pyramid(&frame.image, crop),
         }
     }
 }
@@ -134,7 +150,7 @@ impl MotionEstimator for NetworkEstimator {
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
         let (w, h) = (current.image.width, current.image.height);
         if (previous.image.width, previous.image.height) != (w, h) {
-            self.cache = None;
+            self.cache.clear();
             return Err(EstimateError::SizeChanged {
                 previous: (previous.image.width, previous.image.height),
                 current: (w, h),
@@ -149,9 +165,15 @@ impl MotionEstimator for NetworkEstimator {
         let p0 = self.pyramid(previous, &crop);
         let p1 = flow_input_pyramid(&current.image, &crop);
         let flow = grid_flow(&p0, &p1).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
-        self.cache = Some((current.stamp_ns, (w, h), p1));
+        self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let flow = flow?;
-        let up = self.priors.ground_up_in_camera.cast::<f32>();
+        let up = if self.priors.track_road_normal {
+            self.road.observe(current.stamp_ns, &current.image, &camera);
+            self.road.estimate().up_in_camera
+        } else {
+            self.priors.ground_up_in_camera
+        };
+        let up = up.cast::<f32>();
         let depth = road_plane_depth(&grid_camera, &up, self.priors.camera_height as f32);
         let input = PairInput {
             flow,
@@ -184,6 +206,22 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn reset(&mut self) {
-        self.cache = None;
+        self.cache.clear();
+    }
+
+    /// The network is most accurate on pairs about 0.2 s apart (BENCHMARKS.md: 5 Hz against
+    /// 10 and 20 Hz), and it was trained on 0.05–0.4 s.
+    fn preferred_keyframe_interval_s(&self) -> f64 {
+        NETWORK_KEYFRAME_INTERVAL_S
+    }
+
+    fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        let (text, confidence) = if self.priors.track_road_normal {
+            let e = self.road.estimate();
+            (e.to_string(), e.confidence())
+        } else {
+            ("road plane from the mount as configured (tracking off)".to_string(), 0.0)
+        };
+        vec![("depth_prior".into(), text), ("depth_prior_tilt_confidence".into(), format!("{confidence:.3}"))]
     }
 }

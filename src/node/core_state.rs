@@ -426,6 +426,12 @@ impl NodeCore {
             max_gap_s: params.double("max_gap_s"),
             backward_reset_s: params.double("backward_reset_s"),
         });
+        let keyframe_interval_s = params.double("keyframe_interval_s");
+        pipeline.set_keyframe_interval(if keyframe_interval_s < 0.0 {
+            pipeline.estimator().preferred_keyframe_interval_s()
+        } else {
+            keyframe_interval_s
+        });
         let output = match pipeline.process(frame) {
             Ok(output) => output,
             Err(reason) => {
@@ -518,8 +524,12 @@ impl NodeCore {
         };
         let fmt_ms = |v: Option<f64>| v.map(|ms| format!("{ms:.3}")).unwrap_or_else(|| "n/a".into());
         let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
-        let values = vec![
+        let mut values = vec![
             kv("estimator", self.estimator_name.clone()),
+            kv(
+                "keyframe_interval_s",
+                self.pipeline.as_ref().map(|p| format!("{:.3}", p.keyframe_interval_s())).unwrap_or_default(),
+            ),
             kv("frames_in", c.images_in.to_string()),
             kv("frames_processed", pipeline.outputs.to_string()),
             kv("frames_dropped_non_monotonic", pipeline.dropped.to_string()),
@@ -544,6 +554,9 @@ impl NodeCore {
             ),
             kv("last_event", self.last_event.clone().unwrap_or_else(|| "none".into())),
         ];
+        if let Some(pipeline) = &self.pipeline {
+            values.extend(pipeline.estimator().prior_diagnostics().into_iter().map(|(key, value)| kv(&key, value)));
+        }
         DiagnosticArray {
             header: Header { stamp: now, frame_id: String::new() },
             status: vec![DiagnosticStatus {

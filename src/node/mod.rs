@@ -80,7 +80,8 @@ pub fn run_from_args(args: &[String]) -> Result<(), NodeError> {
 fn configured_estimator(config: &NodeConfig) -> Result<Option<BoxedEstimator>, NodeError> {
     let mount = core_state::mount_from_params(&config.params);
     let choice = EstimatorChoice::from_names(&config.params.string("estimator"), &config.params.string("weights"))
-        .map_err(NodeError::Estimator)?;
+        .map_err(NodeError::Estimator)?
+        .with_road_tracking(config.params.bool("track_road_plane"));
     let estimator = choice.build(&mount.base_from_camera()).map_err(|e| NodeError::Estimator(e.to_string()))?;
     info!("estimator: {}", estimator.name());
     Ok(Some(estimator))

@@ -172,33 +172,13 @@ impl FocalSearch {
             .filter(|(a, _)| a.y > centre.y + 0.12 * h && (a.x - centre.x).abs() < 0.45 * w)
             .map(|(a, b)| (a - centre, b - centre))
             .collect();
-        if road.len() < MIN_ROAD_MATCHES {
+        let Some(fit) = fit_road_pair(&road, self.nominal_focal(), &self.initial_down, self.huber(), 0.5) else {
             return false;
-        }
-        let moving = road.iter().filter(|(a, b)| (b - a).norm() > 0.5).count();
-        if moving < road.len() / 2 {
-            return false;
-        }
-        let mut road = homography_inliers(&road, self.huber());
-        if road.len() < MIN_ROAD_MATCHES {
-            return false;
-        }
-        if road.len() > MAX_ROAD_MATCHES {
-            let step = road.len() as f64 / MAX_ROAD_MATCHES as f64;
-            road = (0..MAX_ROAD_MATCHES).map(|i| road[(i as f64 * step) as usize]).collect();
-        }
-        let f = self.nominal_focal();
-        let (down, motion, cost) = fit_free(&road, f, &self.initial_down, self.huber());
-        if !cost.is_finite() {
-            return false;
-        }
+        };
+        let (down, f) = (fit.down, self.nominal_focal());
         // The horizon, where the road plane meets infinity: downᵀ (u/f, v/f, 1) = 0.
-        if down.y.abs() < 0.5 {
-            return false;
-        }
         let horizon = (-down.x / down.y, -down.z * f / down.y);
-        let yaw = motion.rotation.dot(&down);
-        self.pairs.push(RoadPair { road, horizon, yaw, motion });
+        self.pairs.push(RoadPair { road: fit.road, horizon, yaw: fit.yaw, motion: fit.motion });
         true
     }
 
@@ -359,6 +339,54 @@ impl FocalCalibration {
     pub fn estimate(&self) -> Option<FocalEstimate> {
         self.search.estimate()
     }
+}
+
+/// One frame pair's road, fitted with planar motion at a known focal length.
+#[derive(Debug, Clone)]
+pub(crate) struct RoadFit {
+    /// The correspondences the fit used (homography inliers, at most [`MAX_ROAD_MATCHES`]).
+    road: Vec<(Vector2<f64>, Vector2<f64>)>,
+    /// Down direction of the road in the first camera's optical frame.
+    pub down: Vector3<f64>,
+    /// Yaw between the frames about the road normal, radians.
+    pub yaw: f64,
+    motion: Motion,
+}
+
+/// Fits planar motion to a pair's candidate road correspondences `(p_previous, p_current)`,
+/// pixels from the principal point of a camera of focal length `f`: keeps those a common
+/// homography explains within `huber` pixels, then fits road normal, rotation and motion parallel
+/// to the road starting from `initial_down`. `None` when there are too few correspondences, fewer
+/// than half move by `min_motion` pixels, or the fit fails or finds no road ahead.
+pub(crate) fn fit_road_pair(
+    road: &[(Vector2<f64>, Vector2<f64>)],
+    f: f64,
+    initial_down: &Vector3<f64>,
+    huber: f64,
+    min_motion: f64,
+) -> Option<RoadFit> {
+    if road.len() < MIN_ROAD_MATCHES {
+        return None;
+    }
+    let moving = road.iter().filter(|(a, b)| (b - a).norm() > min_motion).count();
+    if moving < road.len() / 2 {
+        return None;
+    }
+    let mut road = homography_inliers(road, huber);
+    if road.len() < MIN_ROAD_MATCHES {
+        return None;
+    }
+    if road.len() > MAX_ROAD_MATCHES {
+        let step = road.len() as f64 / MAX_ROAD_MATCHES as f64;
+        road = (0..MAX_ROAD_MATCHES).map(|i| road[(i as f64 * step) as usize]).collect();
+    }
+    let (down, motion, cost) = fit_free(&road, f, initial_down, huber);
+    // A road ahead is mostly below the optical axis.
+    if !cost.is_finite() || down.y.abs() < 0.5 {
+        return None;
+    }
+    let yaw = motion.rotation.dot(&down);
+    Some(RoadFit { road, down, yaw, motion })
 }
 
 /// A camera's motion between two frames over the road: rotation vector (`camera2_from_camera1`)

@@ -1,8 +1,10 @@
 //! Priors the motion estimators need, computed with no downloaded weights: dense optical flow
-//! ([`flow`]) and the focal length of an uncalibrated camera ([`intrinsics`]).
+//! ([`flow`]), the focal length of an uncalibrated camera ([`intrinsics`]) and the road's
+//! orientation for the metric depth prior ([`road`]).
 
 mod dis;
 pub mod flow;
 pub mod intrinsics;
 pub mod pyramid;
+pub mod road;
 mod variational;

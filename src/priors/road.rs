@@ -1,0 +1,280 @@
+//! The road's orientation in the camera, tracked online: the metric depth prior's tilt.
+//!
+//! The road-plane depth prior puts the ground `height` metres below the camera, along the down
+//! direction of the mount as configured. A mount pitched 2° more than configured makes that
+//! prior 12–19 % wrong (BENCHMARKS.md, depth prior). [`RoadNormalTracker`] measures the down
+//! direction instead: four times a second, a pair of consecutive frames' road correspondences (below the image centre, the
+//! outliers of a robust homography removed) are fitted with planar motion at the known focal
+//! length (road normal, rotation, motion along the road); the straight pairs' road normals, as
+//! pitch and roll, are kept over a window of [`WINDOW`] (about 20 s), and their median is the estimate once there are
+//! [`MIN_PAIRS`] of them. Turning pairs are left out (a free fit trades yaw for roll), and so are
+//! normals more than [`MAX_DEVIATION_DEG`] from the mount's (not the road under the car).
+
+use std::collections::VecDeque;
+
+use nalgebra::{Rotation3, Vector2, Vector3};
+
+use super::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
+use super::intrinsics::fit_road_pair;
+use super::pyramid::ImageF32;
+use crate::core::camera::PinholeCamera;
+use crate::core::frame::GrayImage;
+
+/// Yaw above which a pair is a turn, radians (a free fit in a turn trades yaw for roll).
+pub const MAX_YAW: f64 = 0.01;
+
+/// Seconds between road measurements (the mount's tilt changes slowly).
+pub const SAMPLE_PERIOD_S: f64 = 0.25;
+/// Width the road flow runs at, pixels (frames are downscaled by halves to about this).
+const FLOW_WIDTH: u32 = 640;
+
+/// Straight pairs needed before the estimate replaces the mount's down direction.
+pub const MIN_PAIRS: usize = 5;
+/// Pairs the median runs over (the most recent).
+pub const WINDOW: usize = 60;
+/// A fitted road normal this far from the mount's is not the road, degrees.
+pub const MAX_DEVIATION_DEG: f64 = 10.0;
+
+/// Where the depth prior's down direction comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadNormalEstimate {
+    /// Up direction of the road in the optical frame (unit).
+    pub up_in_camera: Vector3<f64>,
+    /// Pitch of the estimate relative to the mount's, degrees (positive: the road is seen more
+    /// from above, the camera looks further down than configured).
+    pub pitch_offset_deg: f64,
+    /// Roll of the estimate relative to the mount's, degrees.
+    pub roll_offset_deg: f64,
+    /// Straight pairs the estimate is the median of (0: the mount as configured).
+    pub pairs: usize,
+    /// Standard error of the median pitch, degrees (infinite when not estimated).
+    pub sigma_deg: f64,
+}
+
+impl RoadNormalEstimate {
+    /// Whether the estimate is measured (else it is the mount as configured).
+    pub fn is_measured(&self) -> bool {
+        self.pairs >= MIN_PAIRS
+    }
+
+    /// Confidence in the prior's tilt, `[0, 1]`: 0 on the configured mount alone, 0.5 at a
+    /// standard error of 0.25°, towards 1 as it shrinks.
+    pub fn confidence(&self) -> f64 {
+        if !self.is_measured() || !self.sigma_deg.is_finite() {
+            return 0.0;
+        }
+        1.0 / (1.0 + self.sigma_deg / 0.25)
+    }
+}
+
+impl std::fmt::Display for RoadNormalEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.is_measured() {
+            write!(
+                f,
+                "road plane measured over {} straight pairs: pitch {:+.2} deg, roll {:+.2} deg from the mount (sigma {:.2} deg)",
+                self.pairs, self.pitch_offset_deg, self.roll_offset_deg, self.sigma_deg
+            )
+        } else {
+            write!(f, "road plane from the mount as configured ({} of {MIN_PAIRS} straight pairs measured)", self.pairs)
+        }
+    }
+}
+
+/// Online estimate of the road's down direction in the camera.
+#[derive(Debug, Clone)]
+pub struct RoadNormalTracker {
+    mount_down: Vector3<f64>,
+    /// (pitch, roll) of the recent straight pairs' road normals, radians (see [`down_of`]).
+    samples: VecDeque<(f64, f64)>,
+    /// The flow pyramid of the frame a due measurement starts from: (stamp, size, pyramid).
+    armed: Option<(i64, (u32, u32), Vec<ImageF32>)>,
+    /// Stamp of the last measurement.
+    last_sample_ns: Option<i64>,
+}
+
+/// `(pitch, roll)` of a down direction: `down = Rx(pitch) · Rz(roll) · (0, 1, 0)`.
+fn angles_of(down: &Vector3<f64>) -> (f64, f64) {
+    ((down.z).atan2(down.y), (-down.x).clamp(-1.0, 1.0).asin())
+}
+
+fn down_of(pitch: f64, roll: f64) -> Vector3<f64> {
+    Rotation3::from_axis_angle(&Vector3::x_axis(), pitch)
+        * Rotation3::from_axis_angle(&Vector3::z_axis(), roll)
+        * Vector3::y()
+}
+
+impl RoadNormalTracker {
+    /// A tracker for a camera whose road-up direction as mounted is `mount_up_in_camera`.
+    pub fn new(mount_up_in_camera: Vector3<f64>) -> Self {
+        let mount_down = -mount_up_in_camera.try_normalize(1e-9).unwrap_or_else(|| -Vector3::y());
+        RoadNormalTracker { mount_down, samples: VecDeque::new(), armed: None, last_sample_ns: None }
+    }
+
+    /// Adds one pair's correspondences `(p_previous, p_current)` in pixels from the principal
+    /// point of a camera of focal length `f` (square pixels), `huber` the flow's accuracy in those
+    /// pixels, of an image `size` = (width, height) pixels. Only those well below the principal
+    /// point and away from the sides are used. Returns whether the pair was used.
+    pub fn add_matches(
+        &mut self,
+        matches: &[(Vector2<f64>, Vector2<f64>)],
+        f: f64,
+        huber: f64,
+        size: (f64, f64),
+    ) -> bool {
+        let (image_width, image_height) = size;
+        let road: Vec<(Vector2<f64>, Vector2<f64>)> = matches
+            .iter()
+            .filter(|(a, _)| a.y > 0.12 * image_height && a.x.abs() < 0.45 * image_width)
+            .copied()
+            .collect();
+        let Some(fit) = fit_road_pair(&road, f, &self.mount_down, huber, 0.5 * huber) else {
+            return false;
+        };
+        if fit.yaw.abs() >= MAX_YAW || fit.down.angle(&self.mount_down) > MAX_DEVIATION_DEG.to_radians() {
+            return false;
+        }
+        if self.samples.len() == WINDOW {
+            self.samples.pop_front();
+        }
+        self.samples.push_back(angles_of(&fit.down));
+        true
+    }
+
+    /// Feeds the next frame of the stream (`stamp_ns` increasing), from `camera`. Every
+    /// [`SAMPLE_PERIOD_S`] it measures the road between two consecutive frames: dense flow at
+    /// [`FLOW_WIDTH`] pixels wide, forward–backward checked (the coarser flow the network takes
+    /// tilts the fit by 0.5–0.8°). About 30 ms on the sampled frame, nothing on the others.
+    /// Returns whether a pair was added.
+    pub fn observe(&mut self, stamp_ns: i64, image: &GrayImage, camera: &PinholeCamera) -> bool {
+        let size = (image.width, image.height);
+        let due = self.last_sample_ns.is_none_or(|t| (stamp_ns - t) as f64 * 1e-9 >= SAMPLE_PERIOD_S);
+        if !due || (camera.width, camera.height) != size {
+            self.armed = None;
+            return false;
+        }
+        let pyramid = flow_pyramid(resize_to_width(image, FLOW_WIDTH), &FlowParams::MEDIUM);
+        // The first frame of a due pair is kept; the next one completes it.
+        let Some((_, _, p0)) = self.armed.take().filter(|(t, s, _)| *t < stamp_ns && *s == size) else {
+            self.armed = Some((stamp_ns, size, pyramid));
+            return false;
+        };
+        self.last_sample_ns = Some(stamp_ns);
+        let p1 = pyramid;
+        let (Ok(fwd), Ok(bwd)) =
+            (dense_flow_between(&p0, &p1, &FlowParams::MEDIUM), dense_flow_between(&p1, &p0, &FlowParams::MEDIUM))
+        else {
+            return false;
+        };
+        let s = image.width as f64 / p0[0].width as f64;
+        let (cx, cy, aspect) = (camera.cx, camera.cy, camera.fx / camera.fy);
+        let to_camera = |p: Vector2<f64>| {
+            let q = (p.add_scalar(0.5) * s).add_scalar(-0.5);
+            Vector2::new(q.x - cx, (q.y - cy) * aspect)
+        };
+        let matches: Vec<(Vector2<f64>, Vector2<f64>)> =
+            consistent_matches(&fwd, &bwd, 6, 0.75).into_iter().map(|(a, b)| (to_camera(a), to_camera(b))).collect();
+        let huber = (image.width as f64 / FLOW_WIDTH as f64).max(1.0);
+        self.add_matches(&matches, camera.fx, huber, (image.width as f64, image.height as f64 * aspect))
+    }
+
+    /// The estimate: the median of the recent straight pairs once there are [`MIN_PAIRS`], else
+    /// the mount as configured.
+    pub fn estimate(&self) -> RoadNormalEstimate {
+        let (mount_pitch, mount_roll) = angles_of(&self.mount_down);
+        let n = self.samples.len();
+        if n < MIN_PAIRS {
+            return RoadNormalEstimate {
+                up_in_camera: -self.mount_down,
+                pitch_offset_deg: 0.0,
+                roll_offset_deg: 0.0,
+                pairs: n,
+                sigma_deg: f64::INFINITY,
+            };
+        }
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let pitches: Vec<f64> = self.samples.iter().map(|s| s.0).collect();
+        let pitch = median(pitches.clone());
+        let roll = median(self.samples.iter().map(|s| s.1).collect());
+        // Median absolute deviation → σ of one sample → standard error of the median.
+        let mad = median(pitches.iter().map(|p| (p - pitch).abs()).collect());
+        let sigma = 1.4826 * mad * 1.2533 / (n as f64).sqrt();
+        RoadNormalEstimate {
+            up_in_camera: -down_of(pitch, roll),
+            pitch_offset_deg: (pitch - mount_pitch).to_degrees(),
+            roll_offset_deg: (roll - mount_roll).to_degrees(),
+            pairs: n,
+            sigma_deg: sigma.to_degrees(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact road correspondences of a camera `height` metres above the road, pitched down by
+    /// `pitch` (radians), moving `forward` metres along the road, focal `f`.
+    fn road_pair(f: f64, pitch: f64, forward: f64, yaw: f64) -> Vec<(Vector2<f64>, Vector2<f64>)> {
+        let down = down_of(pitch, 0.0);
+        let along = (Vector3::z() - down * down.z).normalize();
+        let height = 1.5;
+        let r = Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(-down), yaw);
+        let mut out = Vec::new();
+        for v in (20..180).step_by(6) {
+            for u in (-280..280).step_by(12) {
+                let ray = Vector3::new(u as f64 / f, v as f64 / f, 1.0);
+                let s = height / ray.dot(&down);
+                if !(s > 0.0 && s < 60.0) {
+                    continue;
+                }
+                let p = ray * s;
+                let q = r.inverse() * (p - along * forward);
+                if q.z <= 0.1 {
+                    continue;
+                }
+                out.push((Vector2::new(u as f64, v as f64), Vector2::new(f * q.x / q.z, f * q.y / q.z)));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn measures_a_pitch_the_mount_does_not_know() {
+        let f = 400.0;
+        let mut tracker = RoadNormalTracker::new(-Vector3::y());
+        for i in 0..8 {
+            let pitch = 2.5f64.to_radians() + (i as f64 - 3.5) * 1e-3;
+            assert!(tracker.add_matches(&road_pair(f, pitch, 1.0, 0.0), f, 0.5, (640.0, 384.0)));
+            let e = tracker.estimate();
+            assert_eq!(e.is_measured(), i + 1 >= MIN_PAIRS, "{e}");
+        }
+        let e = tracker.estimate();
+        assert!((e.pitch_offset_deg - 2.5).abs() < 0.1, "{e}");
+        assert!(e.roll_offset_deg.abs() < 0.1, "{e}");
+        assert!(e.confidence() > 0.5, "{e}");
+        let expected_up = -down_of(2.5f64.to_radians(), 0.0);
+        assert!(e.up_in_camera.angle(&expected_up) < 0.1f64.to_radians());
+    }
+
+    #[test]
+    fn turns_and_far_off_planes_are_left_out() {
+        let f = 400.0;
+        let mut tracker = RoadNormalTracker::new(-Vector3::y());
+        assert!(!tracker.add_matches(&road_pair(f, 0.0, 1.0, 0.02), f, 0.5, (640.0, 384.0)), "a turn");
+        assert!(
+            !tracker.add_matches(&road_pair(f, 20f64.to_radians(), 1.0, 0.0), f, 0.5, (640.0, 384.0)),
+            "20 deg off"
+        );
+        assert!(!tracker.add_matches(&road_pair(f, 0.0, 0.0, 0.0), f, 0.5, (640.0, 384.0)), "standing still");
+        assert!(!tracker.add_matches(&[], f, 0.5, (640.0, 384.0)));
+        let e = tracker.estimate();
+        assert!(!e.is_measured());
+        assert_eq!(e.confidence(), 0.0);
+        assert_eq!(e.up_in_camera, -Vector3::y());
+        assert!(e.to_string().contains("as configured"), "{e}");
+    }
+}

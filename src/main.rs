@@ -333,7 +333,8 @@ struct RunArgs {
     /// Focal length, pixels.
     #[arg(long, conflicts_with = "calib")]
     fx: Option<f64>,
-    /// KITTI calibration file (first 3x4 projection matrix).
+    /// Calibration file: KITTI (first 3x4 projection matrix) or a ROS camera-calibration YAML
+    /// (its lens distortion, plumb_bob / rational_polynomial / equidistant, is undistorted).
     #[arg(long)]
     calib: Option<String>,
     /// With no intrinsics (no --calib, --fx, --hfov or CameraInfo): estimate the focal length

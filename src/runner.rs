@@ -9,12 +9,13 @@ use crate::convert::camera_info::{pinhole_from_camera_info, UndistortCache};
 use crate::convert::image::{decode_compressed, decode_image};
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
+use crate::core::distortion::Undistorter;
 use crate::core::estimator::BoxedEstimator;
 use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
 use crate::estimators::EstimatorChoice;
-use crate::io::calib::read_projection;
+use crate::io::calib::{read_distortion, read_projection};
 use crate::io::image_folder::{FolderError, ImageFolder};
 use crate::io::video::{Video, VideoError, VideoFrame};
 use crate::msgs::cdr::from_payload;
@@ -172,6 +173,8 @@ struct Session {
     priors: CameraPriors,
     self_calibration_frames: usize,
     camera_cache: Option<((u32, u32), Option<PinholeCamera>)>,
+    /// The undistortion a `--calib` YAML declares, for one image size (`None` inside: none).
+    calib_undistorter: Option<((u32, u32), Option<Undistorter>)>,
     /// Self-calibration in progress: the search and the frames held back until it ends.
     calibrating: Option<Calibrating>,
     result: RunResult,
@@ -207,6 +210,7 @@ impl Session {
             priors: options.camera.clone(),
             self_calibration_frames: options.self_calibration_frames,
             camera_cache: None,
+            calib_undistorter: None,
             calibrating: None,
             result: RunResult {
                 outputs: Vec::new(),
@@ -246,6 +250,12 @@ impl Session {
             // go first, in order.
             self.end_calibration();
         }
+        // A --calib YAML with lens distortion: undistort to the pinhole camera of its K (not
+        // when the input brings its own CameraInfo).
+        let image = match camera {
+            None => self.undistort_with_calib(image)?,
+            Some(_) => image,
+        };
         let camera = match camera {
             Some(c) => Some(c),
             None => match &self.camera_cache {
@@ -274,6 +284,28 @@ impl Session {
         }
         self.process(label, stamp_ns, image, camera);
         Ok(())
+    }
+
+    /// The pinhole image of `image` when the `--calib` file declares lens distortion (the map is
+    /// built once per image size); else `image` unchanged.
+    fn undistort_with_calib(&mut self, image: GrayImage) -> Result<GrayImage, RunError> {
+        let Some(path) = self.priors.calib.clone() else { return Ok(image) };
+        let size = (image.width, image.height);
+        if self.calib_undistorter.as_ref().is_none_or(|(s, _)| *s != size) {
+            let undistorter = match read_distortion(&path)? {
+                Some((model, distortion)) => {
+                    let camera = read_projection(&path, size.0, size.1)?;
+                    self.result.distortion = Some(format!("undistorted ({model}, from {path})"));
+                    Some(Undistorter::new(&camera, &distortion))
+                }
+                None => None,
+            };
+            self.calib_undistorter = Some((size, undistorter));
+        }
+        Ok(match self.calib_undistorter.as_ref().and_then(|(_, u)| u.as_ref()) {
+            Some(u) => u.apply(&image).unwrap_or(image),
+            None => image,
+        })
     }
 
     /// Ends the self-calibration: picks the camera and runs the frames held back.

@@ -45,9 +45,29 @@ fn distorted_images_are_undistorted_with_the_camera_info_coefficients() {
     let undistorted = ate(run.camera_poses);
     let calib = dir.path().join("folder/calib.txt").display().to_string();
     let ignored = ate(run_folder(&dir.path().join("folder"), &options(Some(calib))).unwrap().camera_poses);
-    eprintln!("ATE: pinhole lens {through_pinhole:.2} m, distorted + undistorted {undistorted:.2} m, distortion ignored {ignored:.2} m");
+    // The same folder with a camera-calibration YAML that declares the distortion.
+    let c = distorted.camera;
+    let yaml = dir.path().join("camera.yaml");
+    std::fs::write(
+        &yaml,
+        format!(
+            "image_width: {}\nimage_height: {}\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{}, 0, {}, 0, {}, {}, 0, 0, 1]\n\
+             distortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.25, 0.07, 0, 0, 0]\n",
+            c.width, c.height, c.fx, c.cx, c.fy, c.cy
+        ),
+    )
+    .unwrap();
+    let yaml = yaml.display().to_string();
+    let run = run_folder(&dir.path().join("folder"), &options(Some(yaml.clone()))).unwrap();
+    assert_eq!(run.distortion, Some(format!("undistorted (plumb_bob, from {yaml})")));
+    let from_yaml = ate(run.camera_poses);
+    eprintln!(
+        "ATE: pinhole lens {through_pinhole:.2} m, distorted + undistorted {undistorted:.2} m (bag CameraInfo), \
+         {from_yaml:.2} m (folder, --calib YAML), distortion ignored {ignored:.2} m"
+    );
     assert!(undistorted < 1.5 * through_pinhole + 0.2, "undistorted {undistorted} vs pinhole {through_pinhole}");
     assert!(undistorted < 0.6 * ignored, "undistorted {undistorted} vs distortion ignored {ignored}");
+    assert!((from_yaml - undistorted).abs() < 0.05 + 0.1 * undistorted, "YAML {from_yaml} vs CameraInfo {undistorted}");
 }
 
 #[test]

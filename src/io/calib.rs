@@ -3,6 +3,7 @@
 //! `camera_calibration` writes and camera drivers load as their CameraInfo).
 
 use crate::core::camera::PinholeCamera;
+use crate::core::distortion::Distortion;
 
 /// A calibration file that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -47,8 +48,8 @@ pub fn parse_projection(path: &str, text: &str, width: u32, height: u32) -> Resu
 }
 
 /// The intrinsics of a ROS camera-calibration YAML (`image_width`, `image_height`,
-/// `camera_matrix.data`), scaled to an image of `width × height` when the sizes differ.
-/// Distortion coefficients are not applied.
+/// `camera_matrix.data`), scaled to an image of `width × height` when the sizes differ. The
+/// distortion is read by [`parse_distortion_yaml`].
 pub fn parse_camera_info_yaml(path: &str, text: &str, width: u32, height: u32) -> Result<PinholeCamera, CalibError> {
     let bad = |why: String| CalibError::Parse { path: path.into(), why };
     let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| bad(e.to_string()))?;
@@ -68,6 +69,31 @@ pub fn parse_camera_info_yaml(path: &str, text: &str, width: u32, height: u32) -
     };
     let (fx, cx, fy, cy) = (k[0] * sx, (k[2] + 0.5) * sx - 0.5, k[4] * sy, (k[5] + 0.5) * sy - 0.5);
     PinholeCamera::new(fx, fy, cx, cy, width, height).map_err(|e| bad(e.to_string()))
+}
+
+/// The lens distortion of a ROS camera-calibration YAML (`distortion_model`, plumb_bob when
+/// absent, and `distortion_coefficients.data`): `None` when it declares none or only zeros.
+pub fn parse_distortion_yaml(path: &str, text: &str) -> Result<Option<(String, Distortion)>, CalibError> {
+    let bad = |why: String| CalibError::Parse { path: path.into(), why };
+    let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| bad(e.to_string()))?;
+    let Some(data) = doc["distortion_coefficients"]["data"].as_sequence() else { return Ok(None) };
+    let d: Vec<f64> = data
+        .iter()
+        .map(|v| v.as_f64().ok_or_else(|| bad(format!("distortion_coefficients.data: {v:?} is not a number"))))
+        .collect::<Result<_, _>>()?;
+    let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob").to_string();
+    let distortion = Distortion::from_ros(&model, &d).map_err(|e| bad(e.to_string()))?;
+    Ok(distortion.map(|d| (model, d)))
+}
+
+/// Reads a calibration file's lens distortion (camera-calibration YAML only; a KITTI
+/// calibration has none): the model's name and the distortion.
+pub fn read_distortion(path: &str) -> Result<Option<(String, Distortion)>, CalibError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io { path: path.into(), source })?;
+    if text.contains("camera_matrix") {
+        return parse_distortion_yaml(path, &text);
+    }
+    Ok(None)
 }
 
 /// Reads a calibration file (a KITTI calibration, or a camera-calibration YAML by its
@@ -94,6 +120,23 @@ mod tests {
         assert_eq!(parse_projection("rows", bare, 10, 10).unwrap().cx, 601.0);
         assert!(parse_projection("x", "P0: 1 2 3\n", 10, 10).is_err());
         assert!(parse_projection("x", "0 0 0 0 0 0 0 0 0 0 1 0\n", 10, 10).is_err());
+    }
+
+    #[test]
+    fn camera_calibration_yaml_distortion() {
+        let yaml = |model: &str, d: &str| {
+            format!("camera_matrix:\n  data: [500, 0, 320, 0, 500, 240, 0, 0, 1]\n{model}distortion_coefficients:\n  data: [{d}]\n")
+        };
+        let (model, d) = parse_distortion_yaml("c.yaml", &yaml("", "-0.25, 0.07, 0, 0, 0")).unwrap().unwrap();
+        assert_eq!(model, "plumb_bob");
+        assert_eq!(d, Distortion::from_ros("plumb_bob", &[-0.25, 0.07, 0.0, 0.0, 0.0]).unwrap().unwrap());
+        let fisheye = parse_distortion_yaml("c.yaml", &yaml("distortion_model: equidistant\n", "0.1, 0.01, 0, 0"));
+        assert_eq!(fisheye.unwrap().unwrap().0, "equidistant");
+        assert!(parse_distortion_yaml("c.yaml", &yaml("", "0, 0, 0, 0, 0")).unwrap().is_none());
+        assert!(parse_distortion_yaml("c.yaml", "camera_matrix:\n  data: [1]\n").unwrap().is_none());
+        let unknown = parse_distortion_yaml("c.yaml", &yaml("distortion_model: mei\n", "0.1")).unwrap_err();
+        assert!(unknown.to_string().contains("mei"), "{unknown}");
+        assert!(parse_distortion_yaml("c.yaml", &yaml("", "0.1, x")).is_err());
     }
 
     #[test]

@@ -350,6 +350,10 @@ struct RunArgs {
     /// instead of measuring its tilt from the flow.
     #[arg(long)]
     fixed_road_plane: bool,
+    /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
+    /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
+    #[arg(long)]
+    depth_model: Option<PathBuf>,
     /// Write the camera trajectory in TUM format.
     #[arg(long)]
     tum: Option<PathBuf>,
@@ -665,7 +669,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
         progress: true,
         estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
             .map_err(anyhow::Error::msg)?
-            .with_road_tracking(!args.fixed_road_plane),
+            .with_road_tracking(!args.fixed_road_plane)
+            .with_depth_model(args.depth_model.clone())
+            .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
         keyframe_interval_s: args.keyframe_interval,
     };
@@ -804,6 +810,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         self_calibration_frames: openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
         keyframe_interval: None,
         fixed_road_plane: false,
+        depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),
         gt: Some(out.join("poses.txt")),

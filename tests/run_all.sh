@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs every test with its real peers: rclpy (ROS 2 Jazzy wheels, Python 3.12), evo, the Python
-# bag readers and ffmpeg.
+# bag readers, ffmpeg, and ONNX Runtime (the onnxruntime wheel) with the onnx package.
 # Installs the peers into .venv/ on first use (PyPI only), then runs the Rust tests in release
 # mode inside a private network namespace with only loopback when one can be made, so DDS
 # traffic never leaves the machine.
@@ -37,16 +37,21 @@ if [ ! -x "$ROS_VENV/bin/python" ] || ! "$ROS_VENV/bin/python" -c "import rclpy,
     ros-jazzy-nav-msgs ros-jazzy-geometry-msgs ros-jazzy-std-msgs ros-jazzy-rosgraph-msgs \
     ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs numpy
 fi
-if [ ! -x "$TOOLS_VENV/bin/evo_ape" ] || ! "$TOOLS_VENV/bin/python" -c "import mcap_ros2, rosbags, numpy" 2>/dev/null; then
+if [ ! -x "$TOOLS_VENV/bin/evo_ape" ] || ! "$TOOLS_VENV/bin/python" -c "import mcap_ros2, rosbags, numpy, onnx, onnxruntime" 2>/dev/null; then
   [ -x "$TOOLS_VENV/bin/python" ] || python3 -m venv "$TOOLS_VENV"
   "$TOOLS_VENV/bin/pip" install -q --upgrade pip
-  "$TOOLS_VENV/bin/pip" install -q evo numpy mcap mcap-ros2-support rosbags
+  # onnx writes the tiny depth models of tests/onnx_depth.rs; the onnxruntime wheel ships the
+  # libonnxruntime.so the `onnx` feature loads.
+  "$TOOLS_VENV/bin/pip" install -q evo numpy mcap mcap-ros2-support rosbags onnx==1.23.2 onnxruntime==1.32.0
 fi
 
 export OPENVO_ROS_PYTHON="$PWD/$ROS_VENV/bin/python"
 export OPENVO_EVO_APE="$PWD/$TOOLS_VENV/bin/evo_ape"
 export OPENVO_TOOLS_PYTHON="$PWD/$TOOLS_VENV/bin/python"
 export MPLBACKEND=Agg
+ORT_DYLIB_PATH=$("$TOOLS_VENV/bin/python" -c \
+  "import glob, os, onnxruntime; print(sorted(glob.glob(os.path.dirname(onnxruntime.__file__) + '/capi/libonnxruntime.so*'))[0])")
+export ORT_DYLIB_PATH
 # Tests that need a peer or shared data fail instead of skipping when it is missing.
 export OPENVO_REQUIRE_PEERS=1
 
@@ -64,8 +69,9 @@ set +e
 run_tests "$@" 2>&1 | tee "$LOG"
 status=${PIPESTATUS[0]}
 if [ $# -eq 0 ]; then
-  # The video test again with every codec FFmpeg reads (rebuilds only this crate).
-  run_tests --features ffmpeg --test video 2>&1 | tee -a "$LOG"
+  # The video test again with every codec FFmpeg reads, and the ONNX depth-model test (one
+  # rebuild of this crate with both features).
+  run_tests --features ffmpeg,onnx --test video --test onnx_depth 2>&1 | tee -a "$LOG"
   ffmpeg_status=${PIPESTATUS[0]}
   [ "$status" -ne 0 ] || status=$ffmpeg_status
 fi

@@ -7,8 +7,20 @@ use std::path::PathBuf;
 
 use crate::core::estimator::BoxedEstimator;
 use crate::core::geometry::Pose3;
+use crate::priors::depth_model::{DepthModelError, OnnxDepthModel};
 use geometric::{GeometricConfig, GeometricEstimator};
 use network::{NetworkEstimator, NetworkPriors, WeightsError};
+
+/// Why an estimator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// The network's weights.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// The depth model.
+    #[error(transparent)]
+    DepthModel(#[from] DepthModelError),
+}
 
 /// Which estimator measures the motion.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,6 +32,8 @@ pub enum EstimatorChoice {
         /// Tilt the depth prior to the road measured from the flow (else: the mount as
         /// configured); see [`NetworkPriors::track_road_normal`].
         track_road_normal: bool,
+        /// A user's ONNX depth model for the depth prior instead of the road plane.
+        depth_model: Option<PathBuf>,
     },
     /// The weight-free geometric estimator (essential matrix + road-plane scale).
     Geometric,
@@ -33,6 +47,7 @@ impl EstimatorChoice {
             "network" => Ok(EstimatorChoice::Network {
                 weights: (!weights.is_empty()).then(|| PathBuf::from(weights)),
                 track_road_normal: true,
+                depth_model: None,
             }),
             "geometric" => Ok(EstimatorChoice::Geometric),
             other => Err(format!("unknown estimator {other:?} (network, geometric)")),
@@ -43,23 +58,44 @@ impl EstimatorChoice {
     /// estimator, which fits the road in every frame).
     pub fn with_road_tracking(self, on: bool) -> Self {
         match self {
-            EstimatorChoice::Network { weights, .. } => EstimatorChoice::Network { weights, track_road_normal: on },
+            EstimatorChoice::Network { weights, depth_model, .. } => {
+                EstimatorChoice::Network { weights, track_road_normal: on, depth_model }
+            }
             other => other,
         }
     }
 
+    /// The same choice, with the network's depth prior from an ONNX model (`None` or an empty
+    /// path: the road plane). An error for the geometric estimator, which takes no depth model.
+    pub fn with_depth_model(self, model: Option<PathBuf>) -> Result<Self, String> {
+        let model = model.filter(|p| !p.as_os_str().is_empty());
+        match (self, model) {
+            (EstimatorChoice::Network { weights, track_road_normal, .. }, model) => {
+                Ok(EstimatorChoice::Network { weights, track_road_normal, depth_model: model })
+            }
+            (choice, None) => Ok(choice),
+            (_, Some(path)) => {
+                Err(format!("a depth model ({}) needs the network estimator (--estimator network)", path.display()))
+            }
+        }
+    }
+
     /// Builds the estimator for a camera mounted at `base_from_camera`.
-    pub fn build(&self, base_from_camera: &Pose3) -> Result<BoxedEstimator, WeightsError> {
+    pub fn build(&self, base_from_camera: &Pose3) -> Result<BoxedEstimator, BuildError> {
         Ok(match self {
-            EstimatorChoice::Network { weights, track_road_normal } => {
+            EstimatorChoice::Network { weights, track_road_normal, depth_model } => {
                 let priors = NetworkPriors {
                     track_road_normal: *track_road_normal,
                     ..NetworkPriors::for_mount(base_from_camera)
                 };
-                Box::new(match weights {
+                let mut estimator = match weights {
                     Some(path) => NetworkEstimator::from_file(path, priors)?,
                     None => NetworkEstimator::shipped(priors)?,
-                })
+                };
+                if let Some(path) = depth_model {
+                    estimator = estimator.with_depth_model(OnnxDepthModel::load(path)?);
+                }
+                Box::new(estimator)
             }
             EstimatorChoice::Geometric => {
                 Box::new(GeometricEstimator::new(GeometricConfig::for_mount(base_from_camera)))

@@ -19,6 +19,7 @@ use crate::model::input::{
 };
 use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
+use crate::priors::depth_model::OnnxDepthModel;
 use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
@@ -74,6 +75,14 @@ impl NetworkPriors {
     }
 }
 
+/// A depth model with the last frames' depth on the grid and its last error.
+struct ModelDepth {
+    model: OnnxDepthModel,
+    /// (stamp, depth on the grid) of the last two frames it ran on.
+    recent: Vec<(i64, Vec<f32>)>,
+    last_error: Option<String>,
+}
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -83,6 +92,8 @@ pub struct NetworkEstimator {
     device: Device,
     priors: NetworkPriors,
     road: RoadNormalTracker,
+    /// A user's depth model replacing the road plane.
+    depth_model: Option<ModelDepth>,
     /// The flow pyramids of the last pair's two frames (the next pair starts from one of them:
     /// the keyframe or the last frame): (stamp, size, pyramid).
     cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
@@ -125,12 +136,45 @@ impl NetworkEstimator {
 
     fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
         let road = RoadNormalTracker::new(priors.ground_up_in_camera);
-        NetworkEstimator { net: net.valid(), device, priors, road, cache: Vec::new() }
+        NetworkEstimator { net: net.valid(), device, priors, road, depth_model: None, cache: Vec::new() }
+    }
+
+    /// Takes the depth prior from `model` instead of the road plane.
+    pub fn with_depth_model(mut self, model: OnnxDepthModel) -> Self {
+        self.depth_model = Some(ModelDepth { model, recent: Vec::new(), last_error: None });
+        self
     }
 
     /// The road orientation the depth prior uses now (measured, or the mount as configured).
     pub fn road_estimate(&self) -> RoadNormalEstimate {
         self.road.estimate()
+    }
+
+    /// Both frames' depth from the depth model, when there is one and it ran (else the road
+    /// plane is used, and the error is kept for the diagnostics).
+    fn model_depth(&mut self, previous: &Frame, current: &Frame, crop: &Crop) -> Option<(Vec<f32>, Vec<f32>)> {
+        let ModelDepth { model, recent: cache, last_error } = self.depth_model.as_mut()?;
+        let mut depth_of = |frame: &Frame| -> Option<Vec<f32>> {
+            if let Some((_, d)) = cache.iter().find(|(stamp, _)| *stamp == frame.stamp_ns) {
+                return Some(d.clone());
+            }
+            match model.depth_on_grid(&frame.image, crop) {
+                Ok(d) => {
+                    if cache.len() >= 2 {
+                        cache.remove(0);
+                    }
+                    cache.push((frame.stamp_ns, d.clone()));
+                    Some(d)
+                }
+                Err(e) => {
+                    *last_error = Some(e.to_string());
+                    None
+                }
+            }
+        };
+        let d0 = depth_of(previous)?;
+        let d1 = depth_of(current)?;
+        Some((d0, d1))
     }
 
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
@@ -174,14 +218,12 @@ impl MotionEstimator for NetworkEstimator {
             self.priors.ground_up_in_camera
         };
         let up = up.cast::<f32>();
-        let depth = road_plane_depth(&grid_camera, &up, self.priors.camera_height as f32);
-        let input = PairInput {
-            flow,
-            depth_previous: depth.clone(),
-            depth_current: depth,
-            camera: grid_camera,
-            dt_s: dt_s as f32,
+        let plane = road_plane_depth(&grid_camera, &up, self.priors.camera_height as f32);
+        let (depth_previous, depth_current) = match self.model_depth(previous, current, &crop) {
+            Some(pair) => pair,
+            None => (plane.clone(), plane),
         };
+        let input = PairInput { flow, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
         let out = self.net.forward(batch(&[input], &self.device));
         let a: Matrix3<f64> = matrices(&out.fisher)[0];
         let t = out.translation.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
@@ -216,6 +258,14 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        if let Some(ModelDepth { model, recent: cache, last_error }) = &self.depth_model {
+            let coverage = cache.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
+            return vec![
+                ("depth_prior".into(), format!("depth model {}", model.describe())),
+                ("depth_prior_coverage".into(), coverage.map(|c| format!("{c:.3}")).unwrap_or_else(|| "n/a".into())),
+                ("depth_prior_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
+            ];
+        }
         let (text, confidence) = if self.priors.track_road_normal {
             let e = self.road.estimate();
             (e.to_string(), e.confidence())

@@ -1,7 +1,9 @@
 //! Priors the motion estimators need, computed with no downloaded weights: dense optical flow
 //! ([`flow`]), the focal length of an uncalibrated camera ([`intrinsics`]) and the road's
-//! orientation for the metric depth prior ([`road`]).
+//! orientation for the metric depth prior ([`road`]); and a user's ONNX depth model behind the
+//! `onnx` feature ([`depth_model`]).
 
+pub mod depth_model;
 mod dis;
 pub mod flow;
 pub mod intrinsics;

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates BENCHMARKS.md: runs every benchmark on this machine and writes the file.
 # Needs the test peers (tests/run_all.sh makes .venv/ros and .venv/tools) and installs
-# opencv-python-headless into .venv/tools for the flow comparison. Takes about 20 minutes on 2 cores.
+# opencv-python-headless into .venv/tools for the flow comparison. Takes about 50 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --all-targets
@@ -22,6 +22,12 @@ OUT=$(mktemp)
   echo "seeds no test uses, 30 s each, 640x384, camera at 1.65 m; frames/s includes PNG decoding."
   echo
   benches/accuracy.sh "$BIN"
+  echo
+  echo "## Keyframes and the measured road plane (\`benches/keyframes_road.sh\`)"
+  echo
+  echo "The network three ways on held-out drives (t_err % / r_err deg/100m / ATE m / s_err)."
+  echo
+  benches/keyframes_road.sh "$BIN"
   echo
   echo "## Per-stage latency (\`cargo bench --bench stages\`)"
   echo

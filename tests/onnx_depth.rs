@@ -129,7 +129,7 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let diagnostics = estimator.prior_diagnostics();
     let value = |key: &str| diagnostics.iter().find(|(k, _)| k == key).map(|(_, v)| v.clone()).unwrap_or_default();
     assert!(value("depth_prior").contains("scene.onnx"), "{diagnostics:?}");
-    assert_eq!(value("depth_prior_error"), "none");
+    assert_eq!(value("depth_prior_last_error"), "none");
     let coverage: f64 = value("depth_prior_coverage").parse().unwrap();
     assert!(coverage > 0.5, "{diagnostics:?}");
 

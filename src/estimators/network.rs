@@ -78,7 +78,7 @@ impl NetworkPriors {
 /// A depth model with the last frames' depth on the grid and its last error.
 struct ModelDepth {
     model: OnnxDepthModel,
-    /// (stamp, depth on the grid) of the last two frames it ran on.
+    /// (stamp, depth on the grid) of the last pair's two frames.
     recent: Vec<(i64, Vec<f32>)>,
     last_error: Option<String>,
 }
@@ -151,29 +151,19 @@ impl NetworkEstimator {
     }
 
     /// Both frames' depth from the depth model, when there is one and it ran (else the road
-    /// plane is used, and the error is kept for the diagnostics).
+    /// plane is used, and the error is kept for the diagnostics). The pair's depths are kept:
+    /// the next pair starts from one of its frames (the keyframe or the last frame).
     fn model_depth(&mut self, previous: &Frame, current: &Frame, crop: &Crop) -> Option<(Vec<f32>, Vec<f32>)> {
-        let ModelDepth { model, recent: cache, last_error } = self.depth_model.as_mut()?;
+        let ModelDepth { model, recent, last_error } = self.depth_model.as_mut()?;
         let mut depth_of = |frame: &Frame| -> Option<Vec<f32>> {
-            if let Some((_, d)) = cache.iter().find(|(stamp, _)| *stamp == frame.stamp_ns) {
+            if let Some((_, d)) = recent.iter().find(|(stamp, _)| *stamp == frame.stamp_ns) {
                 return Some(d.clone());
             }
-            match model.depth_on_grid(&frame.image, crop) {
-                Ok(d) => {
-                    if cache.len() >= 2 {
-                        cache.remove(0);
-                    }
-                    cache.push((frame.stamp_ns, d.clone()));
-                    Some(d)
-                }
-                Err(e) => {
-                    *last_error = Some(e.to_string());
-                    None
-                }
-            }
+            model.depth_on_grid(&frame.image, crop).map_err(|e| *last_error = Some(e.to_string())).ok()
         };
         let d0 = depth_of(previous)?;
         let d1 = depth_of(current)?;
+        *recent = vec![(previous.stamp_ns, d0.clone()), (current.stamp_ns, d1.clone())];
         Some((d0, d1))
     }
 
@@ -211,7 +201,7 @@ impl MotionEstimator for NetworkEstimator {
         let flow = grid_flow(&p0, &p1).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let flow = flow?;
-        let up = if self.priors.track_road_normal {
+        let up = if self.priors.track_road_normal && self.depth_model.is_none() {
             self.road.observe(current.stamp_ns, &current.image, &camera);
             self.road.estimate().up_in_camera
         } else {
@@ -258,12 +248,12 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
-        if let Some(ModelDepth { model, recent: cache, last_error }) = &self.depth_model {
-            let coverage = cache.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
+        if let Some(ModelDepth { model, recent, last_error }) = &self.depth_model {
+            let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
             return vec![
                 ("depth_prior".into(), format!("depth model {}", model.describe())),
                 ("depth_prior_coverage".into(), coverage.map(|c| format!("{c:.3}")).unwrap_or_else(|| "n/a".into())),
-                ("depth_prior_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
+                ("depth_prior_last_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
             ];
         }
         let (text, confidence) = if self.priors.track_road_normal {

@@ -32,29 +32,34 @@ const FLOW_WIDTH: u32 = 640;
 pub const MIN_PAIRS: usize = 5;
 /// Pairs the median runs over (the most recent).
 pub const WINDOW: usize = 60;
+/// The median replaces the mount's plane only when its standard error is at most this, degrees
+/// (the synthetic drives give 0.07–0.3°; a 1° error costs about 6 % of the prior's depth).
+pub const MAX_SIGMA_DEG: f64 = 0.5;
 /// A fitted road normal this far from the mount's is not the road, degrees.
 pub const MAX_DEVIATION_DEG: f64 = 10.0;
 
 /// Where the depth prior's down direction comes from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RoadNormalEstimate {
-    /// Up direction of the road in the optical frame (unit).
+    /// Up direction of the road in the optical frame (unit): the measured one when
+    /// [`is_measured`](Self::is_measured), else the mount's.
     pub up_in_camera: Vector3<f64>,
     /// Pitch of the estimate relative to the mount's, degrees (positive: the road is seen more
     /// from above, the camera looks further down than configured).
     pub pitch_offset_deg: f64,
     /// Roll of the estimate relative to the mount's, degrees.
     pub roll_offset_deg: f64,
-    /// Straight pairs the estimate is the median of (0: the mount as configured).
+    /// Straight pairs the median is over (offsets and σ are 0 and infinite below [`MIN_PAIRS`]).
     pub pairs: usize,
     /// Standard error of the median pitch, degrees (infinite when not estimated).
     pub sigma_deg: f64,
 }
 
 impl RoadNormalEstimate {
-    /// Whether the estimate is measured (else it is the mount as configured).
+    /// Whether the measured plane is used: enough pairs and a standard error of at most
+    /// [`MAX_SIGMA_DEG`] (else the mount as configured is).
     pub fn is_measured(&self) -> bool {
-        self.pairs >= MIN_PAIRS
+        self.pairs >= MIN_PAIRS && self.sigma_deg <= MAX_SIGMA_DEG
     }
 
     /// Confidence in the prior's tilt, `[0, 1]`: 0 on the configured mount alone, 0.5 at a
@@ -73,6 +78,12 @@ impl std::fmt::Display for RoadNormalEstimate {
             write!(
                 f,
                 "road plane measured over {} straight pairs: pitch {:+.2} deg, roll {:+.2} deg from the mount (sigma {:.2} deg)",
+                self.pairs, self.pitch_offset_deg, self.roll_offset_deg, self.sigma_deg
+            )
+        } else if self.pairs >= MIN_PAIRS {
+            write!(
+                f,
+                "road plane from the mount as configured: the {} straight pairs measured disagree (pitch {:+.2} deg, roll {:+.2} deg, sigma {:.2} deg > {MAX_SIGMA_DEG})",
                 self.pairs, self.pitch_offset_deg, self.roll_offset_deg, self.sigma_deg
             )
         } else {
@@ -202,8 +213,9 @@ impl RoadNormalTracker {
         // Median absolute deviation → σ of one sample → standard error of the median.
         let mad = median(pitches.iter().map(|p| (p - pitch).abs()).collect());
         let sigma = 1.4826 * mad * 1.2533 / (n as f64).sqrt();
+        let used = sigma.to_degrees() <= MAX_SIGMA_DEG;
         RoadNormalEstimate {
-            up_in_camera: -down_of(pitch, roll),
+            up_in_camera: if used { -down_of(pitch, roll) } else { -self.mount_down },
             pitch_offset_deg: (pitch - mount_pitch).to_degrees(),
             roll_offset_deg: (roll - mount_roll).to_degrees(),
             pairs: n,
@@ -276,5 +288,16 @@ mod tests {
         assert_eq!(e.confidence(), 0.0);
         assert_eq!(e.up_in_camera, -Vector3::y());
         assert!(e.to_string().contains("as configured"), "{e}");
+
+        // Pairs that disagree by ±3° leave the mount's plane in use, and say so.
+        for i in 0..8 {
+            let pitch = if i % 2 == 0 { 3f64 } else { -3.0 }.to_radians() + i as f64 * 1e-3;
+            assert!(tracker.add_matches(&road_pair(f, pitch, 1.0, 0.0), f, 0.5, (640.0, 384.0)));
+        }
+        let e = tracker.estimate();
+        assert_eq!(e.pairs, 8);
+        assert!(!e.is_measured() && e.sigma_deg > MAX_SIGMA_DEG, "{e}");
+        assert_eq!(e.up_in_camera, -Vector3::y());
+        assert!(e.to_string().contains("disagree"), "{e}");
     }
 }

@@ -58,6 +58,25 @@ pub struct RunOptions {
     pub keyframe_interval_s: Option<f64>,
 }
 
+impl Default for RunOptions {
+    /// The command line's defaults: a forward camera 1.65 m up, no intrinsics (self-calibrated
+    /// over [`DEFAULT_CALIBRATION_FRAMES`](crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)), every frame at its stamp, the geometric estimator,
+    /// the estimator's own keyframe interval, no progress bar.
+    fn default() -> Self {
+        RunOptions {
+            mount: CameraMount::forward_at_height(1.65),
+            camera: CameraPriors::default(),
+            stride: 1,
+            fps: None,
+            image_topic: None,
+            progress: false,
+            estimator: EstimatorChoice::Geometric,
+            self_calibration_frames: crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
+            keyframe_interval_s: None,
+        }
+    }
+}
+
 /// How the focal length of a run without intrinsics was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SelfCalibration {

@@ -10,11 +10,10 @@ use std::time::{Duration, Instant};
 
 use openvo::bag::BagReader;
 use openvo::core::geometry::{CameraMount, Pose3};
-use openvo::estimators::EstimatorChoice;
 use openvo::eval::{evaluate, EvalOptions, Trajectory};
 use openvo::msgs::cdr::from_payload;
 use openvo::msgs::nav_msgs::Odometry;
-use openvo::runner::{run_bag, CameraPriors, RunOptions};
+use openvo::runner::{run_bag, RunOptions};
 use openvo::synth::{Sequence, SynthConfig};
 
 fn openvo(args: &[&str], domain: &str) -> Child {
@@ -114,17 +113,7 @@ fn play_a_synthetic_bag_into_the_node_and_record_its_odometry() {
     assert!(report.ate_m < 0.05 * report.path_length_m.max(10.0), "ATE {}", report.ate_m);
 
     // Same core offline: `openvo run` of the same bag gives the same poses.
-    let options = RunOptions {
-        mount: CameraMount::forward_at_height(1.65),
-        camera: CameraPriors::default(),
-        stride: 1,
-        fps: None,
-        image_topic: None,
-        progress: false,
-        estimator: EstimatorChoice::Geometric,
-        self_calibration_frames: 0,
-        keyframe_interval_s: None,
-    };
+    let options = RunOptions { self_calibration_frames: 0, ..RunOptions::default() };
     let offline = run_bag(&bag, &options).unwrap();
     for (a, b) in live.iter().zip(&offline.camera_poses) {
         assert!((a.translation.vector - b.translation.vector).norm() < 1e-6, "live {a:?} offline {b:?}");

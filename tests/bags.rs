@@ -12,9 +12,7 @@ use std::path::Path;
 use std::process::Command;
 
 use openvo::bag::BagReader;
-use openvo::core::geometry::CameraMount;
-use openvo::estimators::EstimatorChoice;
-use openvo::runner::{run_bag, run_folder, CameraPriors, RunOptions};
+use openvo::runner::{run_bag, run_folder, RunOptions};
 use openvo::synth::{Sequence, SynthConfig};
 use serde_json::Value;
 
@@ -49,17 +47,7 @@ fn small_sequence(frames: usize) -> Sequence {
 }
 
 fn options() -> RunOptions {
-    RunOptions {
-        mount: CameraMount::forward_at_height(1.65),
-        camera: CameraPriors::default(),
-        stride: 1,
-        fps: None,
-        image_topic: None,
-        progress: false,
-        estimator: EstimatorChoice::Geometric,
-        self_calibration_frames: 0,
-        keyframe_interval_s: None,
-    }
+    RunOptions { self_calibration_frames: 0, ..RunOptions::default() }
 }
 
 #[test]

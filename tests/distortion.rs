@@ -12,15 +12,9 @@ use openvo::synth::{Sequence, SynthConfig};
 
 fn options(calib: Option<String>) -> RunOptions {
     RunOptions {
-        mount: CameraMount::forward_at_height(1.65),
         camera: CameraPriors { calib, ..Default::default() },
-        stride: 1,
-        fps: None,
-        image_topic: None,
-        progress: false,
-        estimator: EstimatorChoice::Geometric,
         self_calibration_frames: 0,
-        keyframe_interval_s: None,
+        ..RunOptions::default()
     }
 }
 

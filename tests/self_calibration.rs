@@ -15,7 +15,7 @@ use openvo::msgs::sensor_msgs::Image;
 use openvo::msgs::{Header, Time};
 use openvo::node::NodeCore;
 use openvo::params::NodeParams;
-use openvo::runner::{run_folder, CameraPriors, RunOptions};
+use openvo::runner::{run_folder, RunOptions};
 use openvo::synth::{RouteSource, Sequence, SynthConfig};
 
 const HFOV_DEG: f64 = 55.0;
@@ -37,17 +37,7 @@ fn sequence(route: RouteSource) -> Sequence {
 }
 
 fn options(self_calibration_frames: usize) -> RunOptions {
-    RunOptions {
-        mount: CameraMount::forward_at_height(1.65),
-        camera: CameraPriors::default(),
-        stride: 1,
-        fps: None,
-        image_topic: None,
-        progress: false,
-        estimator: EstimatorChoice::Geometric,
-        self_calibration_frames,
-        keyframe_interval_s: None,
-    }
+    RunOptions { self_calibration_frames, ..RunOptions::default() }
 }
 
 #[test]

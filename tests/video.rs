@@ -8,8 +8,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use openvo::core::geometry::CameraMount;
-use openvo::estimators::EstimatorChoice;
 use openvo::io::video::{Video, VideoFrame};
 use openvo::runner::{run_folder, run_video, CameraPriors, RunOptions};
 use openvo::synth::{Sequence, SynthConfig};
@@ -47,15 +45,9 @@ fn drive(dir: &Path, faststart: bool) -> (Sequence, PathBuf) {
 
 fn options() -> RunOptions {
     RunOptions {
-        mount: CameraMount::forward_at_height(1.65),
         camera: CameraPriors { hfov_deg: Some(80.0), ..CameraPriors::default() },
-        stride: 1,
-        fps: None,
-        image_topic: None,
-        progress: false,
-        estimator: EstimatorChoice::Geometric,
         self_calibration_frames: 0,
-        keyframe_interval_s: None,
+        ..RunOptions::default()
     }
 }
 

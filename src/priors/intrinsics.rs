@@ -167,12 +167,10 @@ impl FocalSearch {
     pub fn add_matches(&mut self, matches: &[(Vector2<f64>, Vector2<f64>)]) -> bool {
         let (w, h) = (self.width as f64, self.height as f64);
         let centre = Vector2::new((w - 1.0) / 2.0, (h - 1.0) / 2.0);
-        let road: Vec<(Vector2<f64>, Vector2<f64>)> = matches
-            .iter()
-            .filter(|(a, _)| a.y > centre.y + 0.12 * h && (a.x - centre.x).abs() < 0.45 * w)
-            .map(|(a, b)| (a - centre, b - centre))
-            .collect();
-        let Some(fit) = fit_road_pair(&road, self.nominal_focal(), &self.initial_down, self.huber(), 0.5) else {
+        let centred: Vec<(Vector2<f64>, Vector2<f64>)> =
+            matches.iter().map(|(a, b)| (a - centre, b - centre)).collect();
+        let Some(fit) = fit_road_pair(&centred, (w, h), self.nominal_focal(), &self.initial_down, self.huber(), 0.5)
+        else {
             return false;
         };
         let (down, f) = (fit.down, self.nominal_focal());
@@ -353,18 +351,23 @@ pub(crate) struct RoadFit {
     motion: Motion,
 }
 
-/// Fits planar motion to a pair's candidate road correspondences `(p_previous, p_current)`,
-/// pixels from the principal point of a camera of focal length `f`: keeps those a common
-/// homography explains within `huber` pixels, then fits road normal, rotation and motion parallel
+/// Fits planar motion to a pair's road correspondences `(p_previous, p_current)`, pixels from the
+/// principal point of a camera of focal length `f` whose images are `size` = (width, height):
+/// keeps those at least 0.12 of the height below the principal point and within 0.45 of the
+/// width of it that a common homography explains within `huber` pixels, then fits road normal, rotation and motion parallel
 /// to the road starting from `initial_down`. `None` when there are too few correspondences, fewer
 /// than half move by `min_motion` pixels, or the fit fails or finds no road ahead.
 pub(crate) fn fit_road_pair(
-    road: &[(Vector2<f64>, Vector2<f64>)],
+    matches: &[(Vector2<f64>, Vector2<f64>)],
+    size: (f64, f64),
     f: f64,
     initial_down: &Vector3<f64>,
     huber: f64,
     min_motion: f64,
 ) -> Option<RoadFit> {
+    let (w, h) = size;
+    let road: Vec<(Vector2<f64>, Vector2<f64>)> =
+        matches.iter().filter(|(a, _)| a.y > 0.12 * h && a.x.abs() < 0.45 * w).copied().collect();
     if road.len() < MIN_ROAD_MATCHES {
         return None;
     }
@@ -372,7 +375,7 @@ pub(crate) fn fit_road_pair(
     if moving < road.len() / 2 {
         return None;
     }
-    let mut road = homography_inliers(road, huber);
+    let mut road = homography_inliers(&road, huber);
     if road.len() < MIN_ROAD_MATCHES {
         return None;
     }
@@ -435,10 +438,15 @@ fn road_residuals(road: &[(Vector2<f64>, Vector2<f64>)], f: f64, h: &Matrix3<f64
 }
 
 /// The road direction from (pitch, roll): `Rx(pitch) · Rz(roll) · (0, 1, 0)`.
-fn down_of(pitch: f64, roll: f64) -> Vector3<f64> {
+pub(crate) fn down_of(pitch: f64, roll: f64) -> Vector3<f64> {
     Rotation3::from_axis_angle(&Vector3::x_axis(), pitch)
         * Rotation3::from_axis_angle(&Vector3::z_axis(), roll)
         * Vector3::y()
+}
+
+/// `(pitch, roll)` of a road direction: the inverse of [`down_of`].
+pub(crate) fn angles_of(down: &Vector3<f64>) -> (f64, f64) {
+    (down.z.atan2(down.y), (-down.x).clamp(-1.0, 1.0).asin())
 }
 
 /// The free fit at focal `f`: road direction and motion, from a level start near `down`.
@@ -449,8 +457,7 @@ fn fit_free(
     down: &Vector3<f64>,
     huber: f64,
 ) -> (Vector3<f64>, Motion, f64) {
-    let roll = (-down.x).clamp(-1.0, 1.0).asin();
-    let pitch = down.z.atan2(down.y);
+    let (pitch, roll) = angles_of(down);
     let start = SVector::<f64, 7>::from_column_slice(&[pitch, roll, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let (p, cost) = gauss_newton(
         |p: &SVector<f64, 7>, out: &mut Vec<f64>| {

@@ -12,10 +12,10 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Rotation3, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 
 use super::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
-use super::intrinsics::fit_road_pair;
+use super::intrinsics::{angles_of, down_of, fit_road_pair};
 use super::pyramid::ImageF32;
 use crate::core::camera::PinholeCamera;
 use crate::core::frame::GrayImage;
@@ -96,23 +96,12 @@ impl std::fmt::Display for RoadNormalEstimate {
 #[derive(Debug, Clone)]
 pub struct RoadNormalTracker {
     mount_down: Vector3<f64>,
-    /// (pitch, roll) of the recent straight pairs' road normals, radians (see [`down_of`]).
+    /// (pitch, roll) of the recent straight pairs' road normals, radians (`intrinsics::down_of`).
     samples: VecDeque<(f64, f64)>,
     /// The flow pyramid of the frame a due measurement starts from: (stamp, size, pyramid).
     armed: Option<(i64, (u32, u32), Vec<ImageF32>)>,
     /// Stamp of the last measurement.
     last_sample_ns: Option<i64>,
-}
-
-/// `(pitch, roll)` of a down direction: `down = Rx(pitch) · Rz(roll) · (0, 1, 0)`.
-fn angles_of(down: &Vector3<f64>) -> (f64, f64) {
-    ((down.z).atan2(down.y), (-down.x).clamp(-1.0, 1.0).asin())
-}
-
-fn down_of(pitch: f64, roll: f64) -> Vector3<f64> {
-    Rotation3::from_axis_angle(&Vector3::x_axis(), pitch)
-        * Rotation3::from_axis_angle(&Vector3::z_axis(), roll)
-        * Vector3::y()
 }
 
 impl RoadNormalTracker {
@@ -133,13 +122,7 @@ impl RoadNormalTracker {
         huber: f64,
         size: (f64, f64),
     ) -> bool {
-        let (image_width, image_height) = size;
-        let road: Vec<(Vector2<f64>, Vector2<f64>)> = matches
-            .iter()
-            .filter(|(a, _)| a.y > 0.12 * image_height && a.x.abs() < 0.45 * image_width)
-            .copied()
-            .collect();
-        let Some(fit) = fit_road_pair(&road, f, &self.mount_down, huber, 0.5 * huber) else {
+        let Some(fit) = fit_road_pair(matches, size, f, &self.mount_down, huber, 0.5 * huber) else {
             return false;
         };
         if fit.yaw.abs() >= MAX_YAW || fit.down.angle(&self.mount_down) > MAX_DEVIATION_DEG.to_radians() {
@@ -227,6 +210,7 @@ impl RoadNormalTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Rotation3;
 
     /// Exact road correspondences of a camera `height` metres above the road, pitched down by
     /// `pitch` (radians), moving `forward` metres along the road, focal `f`.

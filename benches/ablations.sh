@@ -8,6 +8,8 @@
 #   no-context  without the geometry-aware context encoder
 #   single-dt   trained only on pairs dt <= 0.1 s (10-20 Hz), the paper's "{12} only"
 # Training resumes where a run folder stopped (rerun the script after an interruption).
+# OPENVO_ABLATION_SEED (default 7, the seed of the first table) sets the initialisation and sampler
+# seed; other seeds train into runs/ablation-STEPS-sSEED-*/.
 # Usage: benches/ablations.sh [STEPS] [OPENVO_BINARY]     (runs in runs/ablation-*/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,6 +17,8 @@ STEPS=${1:-1500}
 BIN=${2:-target/release/openvo}
 [ -x "$BIN" ] || cargo build --release
 VARIANTS=${OPENVO_ABLATIONS:-full no-time no-flow3d no-context single-dt}
+SEED=${OPENVO_ABLATION_SEED:-7}
+run_dir() { if [ "$SEED" = 7 ]; then echo "runs/ablation-$STEPS-$1"; else echo "runs/ablation-$STEPS-s$SEED-$1"; fi; }
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 
@@ -30,10 +34,10 @@ flags() {
 }
 
 for v in $VARIANTS; do
-  dir=runs/ablation-$STEPS-$v
+  dir=$(run_dir "$v")
   if [ ! -f "$dir/model.bpk" ]; then
     # shellcheck disable=SC2046
-    "$BIN" train --out "$dir" --steps "$STEPS" --sequences 120 --checkpoint-every 250 --average-last 2 $(flags "$v") \
+    "$BIN" train --out "$dir" --steps "$STEPS" --sequences 120 --checkpoint-every 250 --average-last 2 --seed "$SEED" $(flags "$v") \
       >"$TMP/train.log" 2>&1 || { cat "$TMP/train.log" >&2; exit 1; }
     # "steps N (S s): validation on P pairs: translation X m (Y % of the step), ..."
     tail -n 1 "$TMP/train.log" >"$dir/summary.txt"
@@ -46,7 +50,7 @@ RATES="2.5 5 10 20"
 echo "| variant | validation translation m (% of step) | t_err % 2.5 Hz | 5 Hz | 10 Hz | 20 Hz | r_err deg/100m (mean) | s_err (mean) |"
 echo "|---|---|---|---|---|---|---|---|"
 for v in $VARIANTS; do
-  dir=runs/ablation-$STEPS-$v
+  dir=$(run_dir "$v")
   val=$(grep -oE 'translation [0-9.]+ m \([0-9.]+ %' "$dir/summary.txt" | sed -E 's/translation ([0-9.]+) m \(([0-9.]+) %/\1 (\2 %)/')
   : >"$TMP/rows"
   for fps in $RATES; do

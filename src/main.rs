@@ -96,6 +96,9 @@ struct TrainArgs {
     /// The final weights are the mean of the last this many checkpoints.
     #[arg(long)]
     average_last: Option<usize>,
+    /// Seed of the initialisation, the batch sampler and the augmentation (default 7).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Instead of training: average these checkpoints of the run into OUT/model-averaged.bpk.
     #[arg(long, num_args = 1..)]
     average: Vec<PathBuf>,
@@ -509,6 +512,9 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(v) = args.average_last {
         config.average_last = v;
+    }
+    if let Some(v) = args.seed {
+        config.seed = v;
     }
     config.init_from = args.init.map(|p| p.display().to_string());
     config.max_dt_s = args.max_dt;

@@ -20,6 +20,7 @@
     path_max_length: 10000
     diagnostics_period_s: 1.0
     camera:
+      mount_source: parameters  # parameters (below) | tf (base_frame -> the images' frame, e.g. from robot_state_publisher)
       height: 1.65              # metres above the ground: the metric-scale prior
       x: 0.0
       y: 0.0

@@ -318,18 +318,22 @@ struct RunArgs {
     /// Use every k-th frame (a lower frame rate).
     #[arg(long, default_value_t = 1)]
     stride: usize,
-    /// Camera height above the ground, metres.
-    #[arg(long, default_value_t = 1.65)]
-    camera_height: f64,
+    /// Camera height above the ground, metres (default: a bag's TF, else 1.65).
+    #[arg(long)]
+    camera_height: Option<f64>,
     /// Motion estimator: geometric (weight-free) or network (the OpenVO network, shipped weights).
     #[arg(long, default_value = "geometric")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
     #[arg(long, default_value = "")]
     weights: String,
-    /// Camera pitch, degrees, positive looking down.
-    #[arg(long, default_value_t = 0.0)]
-    camera_pitch_deg: f64,
+    /// Camera pitch, degrees, positive looking down (default: a bag's TF, else 0).
+    #[arg(long)]
+    camera_pitch_deg: Option<f64>,
+    /// Bags without --camera-height / --camera-pitch-deg: the mount is the bag's transform
+    /// (/tf_static, /tf) from this frame, whose origin is on the ground, to the images' frame.
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
     /// Horizontal field of view, degrees.
     #[arg(long, conflicts_with_all = ["fx", "calib"])]
     hfov: Option<f64>,
@@ -664,8 +668,9 @@ fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
 
 fn run_offline(args: RunArgs) -> Result<()> {
     use openvo::runner::{run_input, CameraPriors, RunOptions};
-    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height);
-    mount.pitch = args.camera_pitch_deg.to_radians();
+    let mount_given = args.camera_height.is_some() || args.camera_pitch_deg.is_some();
+    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height.unwrap_or(1.65));
+    mount.pitch = args.camera_pitch_deg.unwrap_or(0.0).to_radians();
     let options = RunOptions {
         mount,
         camera: CameraPriors { hfov_deg: args.hfov, fx: args.fx, calib: args.calib.clone() },
@@ -680,6 +685,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
         keyframe_interval_s: args.keyframe_interval,
+        tf_base_frame: (!mount_given).then(|| args.base_frame.clone()),
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -705,6 +711,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
     );
     if let Some(calibration) = &result.self_calibration {
         eprintln!("{calibration}");
+    }
+    if let Some(mount) = &result.mount {
+        eprintln!("camera mount: {mount}");
     }
     if let Some(distortion) = &result.distortion {
         eprintln!("lens distortion: {distortion}");
@@ -806,10 +815,11 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         mcap: None,
         fps: None,
         stride: 1,
-        camera_height: args.common.camera_height,
+        camera_height: Some(args.common.camera_height),
         estimator: args.estimator,
         weights: args.weights,
-        camera_pitch_deg: args.common.camera_pitch_deg,
+        camera_pitch_deg: Some(args.common.camera_pitch_deg),
+        base_frame: "base_link".into(),
         hfov: None,
         fx: None,
         calib: None,

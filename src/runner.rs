@@ -7,6 +7,7 @@ use std::time::Instant;
 use crate::bag::{BagError, BagReader};
 use crate::convert::camera_info::{pinhole_from_camera_info, UndistortCache};
 use crate::convert::image::{decode_compressed, decode_image};
+use crate::convert::tf::add_tf_message;
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
 use crate::core::distortion::Undistorter;
@@ -14,12 +15,14 @@ use crate::core::estimator::BoxedEstimator;
 use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
+use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::estimators::EstimatorChoice;
 use crate::io::calib::{read_distortion, read_projection};
 use crate::io::image_folder::{FolderError, ImageFolder};
 use crate::io::video::{Video, VideoError, VideoFrame};
 use crate::msgs::cdr::from_payload;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
+use crate::msgs::tf2_msgs::TFMessage;
 use crate::priors::intrinsics::{FocalCalibration, FocalEstimate};
 
 /// Camera and mount priors, named as the node's parameters.
@@ -56,6 +59,10 @@ pub struct RunOptions {
     pub self_calibration_frames: usize,
     /// Time between keyframes, seconds (`None`: the estimator's own; 0: every frame).
     pub keyframe_interval_s: Option<f64>,
+    /// Bags: look the camera mount up in the bag's `/tf_static` and `/tf`, from this frame (its
+    /// origin on the ground) to the images' frame_id; when found it replaces `mount`. `None`:
+    /// `mount` as given.
+    pub tf_base_frame: Option<String>,
 }
 
 impl Default for RunOptions {
@@ -73,6 +80,7 @@ impl Default for RunOptions {
             estimator: EstimatorChoice::Geometric,
             self_calibration_frames: crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
             keyframe_interval_s: None,
+            tf_base_frame: Some("base_link".into()),
         }
     }
 }
@@ -112,6 +120,9 @@ pub struct RunResult {
     pub distortion: Option<String>,
     /// The estimator's priors at the end of the run ([`MotionEstimator::prior_diagnostics`]).
     pub priors: Vec<(String, String)>,
+    /// Where the camera mount came from, when a bag's transforms were looked at: the mount
+    /// found, or why the given one was kept.
+    pub mount: Option<String>,
 }
 
 /// Why a run could not happen.
@@ -242,6 +253,7 @@ impl Session {
                 self_calibration: None,
                 distortion: None,
                 priors: Vec::new(),
+                mount: None,
             },
             bar,
             start: Instant::now(),
@@ -392,6 +404,46 @@ pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunErro
 const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED_TYPE: &str = "sensor_msgs/msg/CompressedImage";
 const CAMERA_INFO_TYPE: &str = "sensor_msgs/msg/CameraInfo";
+const TF_TYPE: &str = "tf2_msgs/msg/TFMessage";
+
+/// The camera mount a bag's transforms give, from `base` to the frame of the first image on
+/// `image_topic`: the mount, or why there is none (`None`: the bag has no transforms).
+fn mount_from_bag_tf(
+    bag: &BagReader,
+    topics: &[(String, String)],
+    image_topic: &str,
+    base: &str,
+) -> Option<Result<(CameraMount, String), String>> {
+    let tf_topics: Vec<&String> = topics.iter().filter(|(_, ty)| ty == TF_TYPE).map(|(t, _)| t).collect();
+    if tf_topics.is_empty() {
+        return None;
+    }
+    let mut tree = TransformTree::new();
+    let mut refused = 0usize;
+    for m in bag.messages.iter().filter(|m| tf_topics.contains(&&m.topic)) {
+        match from_payload::<TFMessage>(&m.data) {
+            Ok(msg) => refused += add_tf_message(&mut tree, &msg).len(),
+            Err(_) => refused += 1,
+        }
+    }
+    let first_image = bag.messages.iter().find(|m| m.topic == image_topic)?;
+    let frame = from_payload::<Image>(&first_image.data)
+        .map(|i| i.header.frame_id)
+        .or_else(|_| from_payload::<CompressedImage>(&first_image.data).map(|i| i.header.frame_id))
+        .unwrap_or_default();
+    if frame.is_empty() {
+        return Some(Err("the images carry no frame_id".into()));
+    }
+    let refused = if refused > 0 { format!("; {refused} transforms refused") } else { String::new() };
+    Some(match MountFromTree::lookup(&tree, base, &frame) {
+        Ok(found) => {
+            let axes = if found.converted_from_body_axes { " (body axes turned to optical)" } else { "" };
+            let mount = found.mount();
+            Ok((mount, format!("tf {base} -> {frame} from the bag: {mount}{axes}{refused}")))
+        }
+        Err(e) => Err(format!("the bag's tf has no {base} -> {frame} ({e}){refused}")),
+    })
+}
 
 /// Runs the pipeline over the images of a rosbag2 MCAP bag (header stamps give Δt; a CameraInfo
 /// topic next to the image topic gives the intrinsics unless the priors do).
@@ -417,7 +469,19 @@ pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError>
         topics.iter().find(|(t, ty)| ty == CAMERA_INFO_TYPE && t.starts_with(&image_ns)).map(|(t, _)| t.clone());
     let use_info = options.camera == CameraPriors::default();
     let count = bag.messages.iter().filter(|m| m.topic == image_topic).count();
+    let mut options = options.clone();
+    let mount_note = options.tf_base_frame.as_deref().and_then(|base| {
+        mount_from_bag_tf(&bag, &topics, &image_topic, base).map(|found| match found {
+            Ok((mount, note)) => {
+                options.mount = mount;
+                note
+            }
+            Err(why) => format!("{why}: the given mount is used ({})", options.mount),
+        })
+    });
+    let options = &options;
     let mut session = Session::new(options, count.div_ceil(options.stride.max(1)))?;
+    session.result.mount = mount_note;
     let mut info: Option<CameraInfo> = None;
     // CameraInfo with lens distortion: images are undistorted to the pinhole camera of its K.
     let mut undistort = UndistortCache::default();

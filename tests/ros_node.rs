@@ -301,3 +301,93 @@ fn a_burst_of_a_thousand_frames_leaves_the_node_up_and_every_frame_accounted_for
     eprintln!("burst: {} sent, {frames_in} reached the node, {} odometry", sent.len(), odom.len());
     check_accounting(&report);
 }
+
+/// `/tf_static` as tf2 publishes it (latched), before the node starts: the node, with
+/// `camera.mount_source` 'tf', must still get it and take the camera mount from it (a camera
+/// link 1.25 m up, pitched 2°, under base_link, the optical frame under the link). The
+/// transform is played by `openvo bag play` from a bag (the Jazzy wheels have no tf2_msgs for
+/// rclpy); the images, and the diagnostics read back, are rclpy's.
+#[test]
+fn the_camera_mount_comes_from_a_latched_tf_static_published_before_the_node() {
+    use openvo::bag::dds::{play, PlayOptions};
+    use openvo::convert::outputs::transform_msg;
+    use openvo::core::geometry::CameraMount;
+    use openvo::msgs::geometry_msgs::TransformStamped;
+    use openvo::msgs::tf2_msgs::TFMessage;
+    use openvo::msgs::{Header, Time};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+
+    let Some(python) = ros_python() else { return };
+    let domain = 48;
+    let dir = tempfile::tempdir().unwrap();
+    let bag_path = dir.path().join("tf.mcap");
+    let stamped = |parent: &str, child: &str, pose: Pose3, t: i64| TransformStamped {
+        header: Header { stamp: Time::from_nanos(t), frame_id: parent.into() },
+        child_frame_id: child.into(),
+        transform: transform_msg(&pose),
+    };
+    let base_from_link = Pose3::from_parts(
+        Translation3::new(0.5, 0.0, 1.25),
+        UnitQuaternion::from_euler_angles(0.0, 2f64.to_radians(), 0.0),
+    );
+    let link_from_optical = CameraMount::forward_at_height(0.0).base_from_camera();
+    {
+        let mut bag = openvo::bag::BagWriter::create(bag_path.to_str().unwrap()).unwrap();
+        let t0 = 1_000_000_000_000i64;
+        let tf = TFMessage {
+            transforms: vec![
+                stamped("base_link", "camera_link", base_from_link, t0),
+                stamped("camera_link", "camera_optical_frame", link_from_optical, t0),
+            ],
+        };
+        bag.write("/tf_static", t0 as u64, &tf).unwrap();
+        // A later unrelated transform keeps the player (and its latched writer) alive meanwhile.
+        let later = TFMessage { transforms: vec![stamped("map", "elsewhere", Pose3::identity(), t0)] };
+        bag.write("/tf_static", (t0 + 120_000_000_000) as u64, &later).unwrap();
+        bag.finish().unwrap();
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let player = {
+        let (stop, path) = (stop.clone(), bag_path.clone());
+        std::thread::spawn(move || {
+            let options = PlayOptions {
+                rate: 1.0,
+                looped: false,
+                clock: false,
+                topics: Vec::new(),
+                settle: Duration::from_millis(100),
+                domain_id: domain,
+            };
+            play(&path, &options, &|| stop.load(Ordering::Relaxed))
+        })
+    };
+    // The transform is published before the node exists.
+    std::thread::sleep(Duration::from_secs(2));
+    let report = run_with_peer(
+        &python,
+        domain,
+        &["--ros-args", "-p", "camera.mount_source:=tf", "-p", "diagnostics_period_s:=0.2"],
+        &["--frames", "20"],
+    );
+    stop.store(true, Ordering::Relaxed);
+    let played = player.join().unwrap().expect("the player ran");
+    assert_eq!(played, 1, "only the first transform is due while the test runs");
+    // The test double moves 1 m/s along the optical axis, which is pitched 2 deg down: base x
+    // advances cos(2 deg) m/s once the mount is the transform's (1 m/s with the parameters').
+    let odom = report["odom"].as_array().unwrap();
+    assert!(odom.len() >= 18, "only {} odometry messages for 20 images", odom.len());
+    let (first, last) = (&odom[0], odom.last().unwrap());
+    let dt = (last["stamp_ns"].as_i64().unwrap() - first["stamp_ns"].as_i64().unwrap()) as f64 * 1e-9;
+    let (p0, p1) = (f64s(&first["position"]), f64s(&last["position"]));
+    let pitch = 2f64.to_radians();
+    assert!(((p1[0] - p0[0]) - dt * pitch.cos()).abs() < 1e-6, "x moved {} m in {dt} s", p1[0] - p0[0]);
+    assert!(((p1[2] - p0[2]) + dt * pitch.sin()).abs() < 1e-6, "z moved {} m in {dt} s", p1[2] - p0[2]);
+    let last = report["diagnostics"].as_array().unwrap().last().cloned().expect("diagnostics");
+    let mount = last["values"]["mount"].as_str().unwrap_or_default().to_string();
+    assert!(
+        mount.starts_with("tf base_link -> camera_optical_frame: height 1.250 m, pitch 2.00 deg, roll 0.00 deg, yaw 0.00 deg, x 0.500 m"),
+        "{mount}"
+    );
+    assert_eq!(last["values"]["transforms_refused"], "0");
+}

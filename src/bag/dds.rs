@@ -62,11 +62,21 @@ fn ros_topic(
     node.create_topic(&n, MessageTypeName::new(package, name), qos).map_err(dds(topic.to_string()))
 }
 
+/// The QoS a topic is played and recorded with: `/tf_static` is latched (transient local) by
+/// tf2's convention, so that late joiners get the static transforms; everything else reliable.
+fn topic_qos(topic: &str) -> ros2_client::QosProfile {
+    if topic == "/tf_static" {
+        qos::latched(100)
+    } else {
+        qos::reliable(100)
+    }
+}
+
 fn typed_publisher<M: RosMessage + 'static>(
     node: &mut Node,
     topic: &str,
 ) -> Result<Box<dyn PayloadPublisher>, DdsBagError> {
-    let q = qos::reliable(100);
+    let q = topic_qos(topic);
     let t = ros_topic(node, topic, M::PACKAGE, M::NAME, &q)?;
     let p = node.create_publisher::<M>(&t, Some(q)).map_err(dds(topic.to_string()))?;
     Ok(Box::new(Typed(p)))
@@ -154,8 +164,12 @@ pub fn play(path: &std::path::Path, options: &PlayOptions, stop: &dyn Fn() -> bo
                 return Ok(published);
             }
             let due = Duration::from_secs_f64((m.log_time_ns - first) as f64 * 1e-9 / rate);
-            if let Some(wait) = due.checked_sub(start.elapsed()) {
-                std::thread::sleep(wait);
+            // Wait in short slices, so that a stop during a long pause in the bag is prompt.
+            while let Some(wait) = due.checked_sub(start.elapsed()).filter(|w| !w.is_zero()) {
+                if stop() {
+                    return Ok(published);
+                }
+                std::thread::sleep(wait.min(Duration::from_millis(50)));
             }
             if let Some(c) = &clock_pub {
                 let _ = c.publish(Clock { clock: Time::from_nanos(m.log_time_ns as i64) });
@@ -199,7 +213,7 @@ pub async fn record(
     let mut tasks = Vec::new();
     macro_rules! recorder {
         ($ty:ty, $topic:expr) => {{
-            let q = qos::reliable(100);
+            let q = topic_qos($topic);
             let t = ros_topic(&mut node, $topic, <$ty>::PACKAGE, <$ty>::NAME, &q)?;
             let sub = node.create_subscription::<$ty>(&t, Some(q)).map_err(dds($topic.to_string()))?;
             let (writer, count, topic) = (writer.clone(), count.clone(), $topic.to_string());

@@ -12,6 +12,9 @@ use crate::msgs::RosMessage;
 /// rosbag2's offered-QoS metadata for a reliable, volatile, keep-last topic.
 pub const QOS_RELIABLE: &str = "- history: 1\n  depth: 10\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false";
 
+/// rosbag2's offered-QoS metadata for a latched (reliable, transient local) topic: `/tf_static`.
+pub const QOS_LATCHED: &str = "- history: 1\n  depth: 10\n  reliability: 1\n  durability: 1\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false";
+
 /// An open bag being written.
 pub struct BagWriter {
     path: String,
@@ -42,7 +45,8 @@ impl BagWriter {
         let mcap_err = |e: mcap::McapError| BagError::Mcap { path: self.path.clone(), why: e.to_string() };
         let schema_id = self.writer.add_schema(&type_name, "ros2msg", schema.as_bytes()).map_err(mcap_err)?;
         let mut metadata = BTreeMap::new();
-        metadata.insert("offered_qos_profiles".to_string(), QOS_RELIABLE.to_string());
+        let qos = if topic == "/tf_static" { QOS_LATCHED } else { QOS_RELIABLE };
+        metadata.insert("offered_qos_profiles".to_string(), qos.to_string());
         let mcap_err = |e: mcap::McapError| BagError::Mcap { path: self.path.clone(), why: e.to_string() };
         let id = self.writer.add_channel(schema_id, topic, "cdr", &metadata).map_err(mcap_err)?;
         self.channels.insert(topic.to_string(), id);

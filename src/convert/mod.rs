@@ -4,3 +4,4 @@
 pub mod camera_info;
 pub mod image;
 pub mod outputs;
+pub mod tf;

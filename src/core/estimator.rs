@@ -54,6 +54,11 @@ pub trait MotionEstimator {
         0.0
     }
 
+    /// The camera is now known to be mounted at `base_from_camera` (optical frame; the base's
+    /// origin on the ground), for example from a TF lookup after start: estimators with a mount
+    /// prior (camera height, road plane) take it from here. Estimators without one ignore it.
+    fn set_mount(&mut self, _base_from_camera: &Pose3) {}
+
     /// The state of the estimator's priors as diagnostics key/value pairs (for example where its
     /// metric depth prior comes from and how confident it is).
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
@@ -76,6 +81,9 @@ impl MotionEstimator for BoxedEstimator {
     }
     fn preferred_keyframe_interval_s(&self) -> f64 {
         self.as_ref().preferred_keyframe_interval_s()
+    }
+    fn set_mount(&mut self, base_from_camera: &Pose3) {
+        self.as_mut().set_mount(base_from_camera)
     }
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         self.as_ref().prior_diagnostics()

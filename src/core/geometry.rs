@@ -39,12 +39,38 @@ impl CameraMount {
         CameraMount { translation: Vector3::new(0.0, 0.0, height), roll: 0.0, pitch: 0.0, yaw: 0.0 }
     }
 
+    /// The mount of a camera whose optical frame is at `base_from_camera` (the inverse of
+    /// [`CameraMount::base_from_camera`]).
+    pub fn from_base_from_camera(base_from_camera: &Pose3) -> Self {
+        let optical = UnitQuaternion::from_rotation_matrix(&base_from_optical_rotation());
+        let housing = base_from_camera.rotation * optical.inverse();
+        let (roll, pitch, yaw) = housing.euler_angles();
+        CameraMount { translation: base_from_camera.translation.vector, roll, pitch, yaw }
+    }
+
     /// `base_from_camera`, where `camera` is the optical frame.
     pub fn base_from_camera(&self) -> Pose3 {
         // Body-style rotation of the camera housing (x forward) then the optical axes.
         let housing = UnitQuaternion::from_euler_angles(self.roll, self.pitch, self.yaw);
         let optical = UnitQuaternion::from_rotation_matrix(&base_from_optical_rotation());
         Isometry3::from_parts(Translation3::from(self.translation), housing * optical)
+    }
+}
+
+impl std::fmt::Display for CameraMount {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // `+ 0.0` turns -0.0 (a round trip through a rotation) into 0.
+        let deg = |radians: f64| radians.to_degrees() + 0.0;
+        write!(
+            f,
+            "height {:.3} m, pitch {:.2} deg, roll {:.2} deg, yaw {:.2} deg, x {:.3} m, y {:.3} m",
+            self.translation.z + 0.0,
+            deg(self.pitch),
+            deg(self.roll),
+            deg(self.yaw),
+            self.translation.x + 0.0,
+            self.translation.y + 0.0
+        )
     }
 }
 

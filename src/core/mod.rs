@@ -10,3 +10,4 @@ pub mod frame;
 pub mod geometry;
 pub mod integrator;
 pub mod pipeline;
+pub mod transform_tree;

@@ -120,6 +120,19 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.requested_keyframe_interval_s = if seconds.is_finite() && seconds > 0.0 { seconds } else { 0.0 };
     }
 
+    /// The camera is mounted at `base_from_camera` from now on (a mount learnt after start, from
+    /// TF): later steps are turned into base motion with it, and the estimator's mount priors
+    /// follow ([`MotionEstimator::set_mount`]). Poses so far stay as they are.
+    pub fn set_mount(&mut self, base_from_camera: Pose3) {
+        self.base_from_camera = base_from_camera;
+        self.estimator.set_mount(&base_from_camera);
+    }
+
+    /// The camera mount in use (`base_from_camera`, optical frame).
+    pub fn base_from_camera(&self) -> &Pose3 {
+        &self.base_from_camera
+    }
+
     /// The time between keyframes in force, seconds.
     pub fn keyframe_interval_s(&self) -> f64 {
         self.requested_keyframe_interval_s.min(0.5 * self.clock.policy().max_gap_s)

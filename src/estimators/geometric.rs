@@ -331,6 +331,13 @@ impl MotionEstimator for GeometricEstimator {
         "geometric"
     }
 
+    /// The new camera height and road normal; the other settings stay.
+    fn set_mount(&mut self, base_from_camera: &Pose3) {
+        let mount = GeometricConfig::for_mount(base_from_camera);
+        self.config.camera_height = mount.camera_height;
+        self.config.ground_up_in_camera = mount.ground_up_in_camera;
+    }
+
     fn reset(&mut self) {
         self.last_speed = None;
         self.cache = None;

@@ -247,6 +247,15 @@ impl MotionEstimator for NetworkEstimator {
         NETWORK_KEYFRAME_INTERVAL_S
     }
 
+    /// The new height and road plane; the road tracker starts again from the new mount.
+    fn set_mount(&mut self, base_from_camera: &Pose3) {
+        self.priors = NetworkPriors {
+            track_road_normal: self.priors.track_road_normal,
+            ..NetworkPriors::for_mount(base_from_camera)
+        };
+        self.road = RoadNormalTracker::new(self.priors.ground_up_in_camera);
+    }
+
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         if let Some(ModelDepth { model, recent, last_error }) = &self.depth_model {
             let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);

@@ -10,12 +10,14 @@ use crate::convert::image::{decode_compressed, decode_depth, decode_image, Image
 use crate::convert::outputs::{
     odom_transform_msg, odometry_is_finite, odometry_msg, pose_stamped_msg, transform_msg, OutputFrames,
 };
+use crate::convert::tf::add_tf_message;
 use crate::core::camera::PinholeCamera;
 use crate::core::clock::{ClockEvent, ClockPolicy};
 use crate::core::estimator::MotionEstimator;
 use crate::core::frame::{DepthImage, Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, Tracking};
+use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use crate::msgs::geometry_msgs::{PoseStamped, TransformStamped};
 use crate::msgs::nav_msgs::{Odometry, Path};
@@ -55,6 +57,8 @@ pub struct NodeCounters {
     pub camera_info_rejected: u64,
     /// Depth images refused.
     pub depth_rejected: u64,
+    /// Transforms refused (not finite, a loop, ...), with `camera.mount_source` 'tf'.
+    pub transforms_refused: u64,
     /// Odometry messages published.
     pub odometry_out: u64,
 }
@@ -111,6 +115,22 @@ enum SelfCalibration {
     Finished(Option<FocalEstimate>, (u32, u32), bool),
 }
 
+/// Where the camera mount comes from (`camera.mount_source`) and how far its TF lookup got.
+struct MountState {
+    /// The mount is looked up in TF.
+    from_tf: bool,
+    /// The frame_id of the last image that carried one: the camera frame of the lookup.
+    image_frame: Option<String>,
+    /// What `/tf_static` and `/tf` said so far (only with `from_tf`).
+    transforms: TransformTree,
+    /// The lookup succeeded at least once.
+    found: bool,
+    /// Whether the node already warned that images arrive before the transform.
+    warned_waiting: bool,
+    /// For the diagnostics.
+    status: String,
+}
+
 /// The node's state machine.
 pub struct NodeCore {
     pipeline: Option<Pipeline<BoxedEstimator>>,
@@ -134,6 +154,7 @@ pub struct NodeCore {
     distortion_status: String,
     last_image_stamp: Option<Time>,
     last_event: Option<String>,
+    mount: MountState,
 }
 
 /// The camera mount described by the `camera.*` parameters.
@@ -156,7 +177,25 @@ impl NodeCore {
     /// diagnostics say so, but no motion is ever published.
     pub fn new(params: Arc<Mutex<NodeParams>>, estimator: Option<BoxedEstimator>) -> Self {
         let p = params.lock().map(|p| p.clone()).unwrap_or_default();
-        let base_from_camera = mount_from_params(&p).base_from_camera();
+        let configured_mount = mount_from_params(&p);
+        let base_from_camera = configured_mount.base_from_camera();
+        let from_tf = p.string("camera.mount_source") == "tf";
+        let mount = MountState {
+            from_tf,
+            image_frame: None,
+            transforms: TransformTree::new(),
+            found: false,
+            warned_waiting: false,
+            status: if from_tf {
+                format!(
+                    "waiting for tf {} -> the images' frame: camera.* parameters meanwhile ({})",
+                    p.string("base_frame"),
+                    configured_mount
+                )
+            } else {
+                format!("camera.* parameters: {}", configured_mount)
+            },
+        };
         let policy = ClockPolicy { max_gap_s: p.double("max_gap_s"), backward_reset_s: p.double("backward_reset_s") };
         let estimator_name = estimator.as_ref().map(|e| e.name().to_string()).unwrap_or_else(|| "none".into());
         NodeCore {
@@ -180,6 +219,7 @@ impl NodeCore {
             distortion_status: "none".into(),
             last_image_stamp: None,
             last_event: None,
+            mount,
         }
     }
 
@@ -203,9 +243,84 @@ impl NodeCore {
         }
     }
 
+    /// Handles a `/tf_static` or `/tf` message: with `camera.mount_source` 'tf', the camera mount
+    /// is looked up again (and applied when it changed).
+    pub fn on_tf(&mut self, msg: &TFMessage) {
+        if !self.mount.from_tf {
+            return;
+        }
+        for e in add_tf_message(&mut self.mount.transforms, msg) {
+            self.counters.transforms_refused += 1;
+            if should_log(self.counters.transforms_refused) {
+                warn!("{e}");
+            }
+        }
+        self.update_mount();
+    }
+
+    /// Looks the camera mount up in the transforms received (base_frame → the images' frame)
+    /// and applies it when it differs from the one in use.
+    fn update_mount(&mut self) {
+        let params = self.params();
+        let base = params.string("base_frame");
+        let camera = self.mount.image_frame.clone().unwrap_or_else(|| params.string("camera_frame"));
+        match MountFromTree::lookup(&self.mount.transforms, &base, &camera) {
+            Ok(found) => {
+                let current = &self.base_from_camera;
+                let moved = (found.base_from_camera.translation.vector - current.translation.vector).norm() > 1e-3
+                    || found.base_from_camera.rotation.angle_to(&current.rotation) > 1e-4;
+                if self.mount.found && !moved {
+                    return;
+                }
+                self.mount.found = true;
+                self.base_from_camera = found.base_from_camera;
+                if let Some(pipeline) = self.pipeline.as_mut() {
+                    pipeline.set_mount(found.base_from_camera);
+                }
+                let axes = if found.converted_from_body_axes {
+                    " (its z axis points up: taken as a camera link, x forward, and turned to optical axes)"
+                } else {
+                    ""
+                };
+                self.mount.status = format!("tf {base} -> {camera}: {}{axes}", found.mount());
+                info!("camera mount from {}", self.mount.status);
+                self.last_event = Some(format!("camera mount from {}", self.mount.status));
+            }
+            Err(e) if !self.mount.found => {
+                self.mount.status = format!(
+                    "waiting for tf {base} -> {camera} ({e}): camera.* parameters meanwhile ({})",
+                    CameraMount::from_base_from_camera(&self.base_from_camera)
+                );
+            }
+            Err(_) => {}
+        }
+    }
+
+    /// Notes an image's frame_id: the camera frame of the mount's TF lookup.
+    fn note_image_frame(&mut self, frame_id: &str) {
+        if !self.mount.from_tf {
+            return;
+        }
+        let frame = frame_id.trim_start_matches('/');
+        if !frame.is_empty() && self.mount.image_frame.as_deref() != Some(frame) {
+            self.mount.image_frame = Some(frame.to_string());
+            self.update_mount();
+        }
+        if !self.mount.found && !self.mount.warned_waiting {
+            self.mount.warned_waiting = true;
+            warn!("camera.mount_source is 'tf' but images arrive first: {}", self.mount.status);
+        }
+    }
+
+    /// The camera mount in use (`base_from_camera`, optical frame).
+    pub fn base_from_camera(&self) -> &Pose3 {
+        &self.base_from_camera
+    }
+
     /// Handles an uncompressed image.
     pub fn on_image(&mut self, msg: &Image) -> Option<Outgoing> {
         self.counters.images_in += 1;
+        self.note_image_frame(&msg.header.frame_id);
         let decoded = decode_image(msg);
         self.on_decoded(msg.header.stamp, decoded)
     }
@@ -213,6 +328,7 @@ impl NodeCore {
     /// Handles a compressed image.
     pub fn on_compressed(&mut self, msg: &CompressedImage) -> Option<Outgoing> {
         self.counters.images_in += 1;
+        self.note_image_frame(&msg.header.frame_id);
         let decoded = decode_compressed(msg);
         self.on_decoded(msg.header.stamp, decoded)
     }
@@ -541,6 +657,8 @@ impl NodeCore {
             kv("estimate_failures", pipeline.estimate_failures.to_string()),
             kv("camera_info_rejected", c.camera_info_rejected.to_string()),
             kv("depth_rejected", c.depth_rejected.to_string()),
+            kv("transforms_refused", c.transforms_refused.to_string()),
+            kv("mount", self.mount.status.clone()),
             kv("odometry_out", c.odometry_out.to_string()),
             kv("latency_p50_ms", fmt_ms(self.latencies.percentile_ms(0.5))),
             kv("latency_p99_ms", fmt_ms(self.latencies.percentile_ms(0.99))),

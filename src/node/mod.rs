@@ -3,7 +3,8 @@
 //!
 //! Topics (relative names, remappable with `-r`): subscribes `image` (default
 //! `/camera/image_raw`), `image/compressed` (next to the image topic), `camera_info` (next to the
-//! image topic), `depth` (with `use_depth`), `/clock`; publishes `~/odom`, `~/path` (latched),
+//! image topic), `depth` (with `use_depth`), `/clock`, `/tf_static` and `/tf` (with
+//! `camera.mount_source` 'tf'); publishes `~/odom`, `~/path` (latched),
 //! `/tf`, `/tf_static`, `/diagnostics`; serves `~/reset` (std_srvs/Trigger) and the parameter
 //! services.
 
@@ -251,6 +252,23 @@ pub async fn run(
     } else {
         None
     };
+    // The camera mount from TF (camera.mount_source 'tf'): /tf_static is latched, /tf is not.
+    let mount_from_tf = initial.string("camera.mount_source") == "tf";
+    let tf_subs = if mount_from_tf {
+        use crate::msgs::tf2_msgs::TFMessage;
+        let static_sub = node
+            .create_subscription::<TFMessage>(
+                &topic!("/tf_static", TFMessage, qos::latched(100)),
+                Some(qos::latched(100)),
+            )
+            .map_err(dds("tf_static subscription"))?;
+        let dynamic_sub = node
+            .create_subscription::<TFMessage>(&topic!("/tf", TFMessage, qos::reliable(100)), Some(qos::reliable(100)))
+            .map_err(dds("tf subscription"))?;
+        Some((static_sub, dynamic_sub))
+    } else {
+        None
+    };
     let clock_qos = qos::sensor_data();
     let clock_sub = node
         .create_subscription::<Clock>(&topic!("/clock", Clock, clock_qos), Some(clock_qos))
@@ -291,7 +309,12 @@ pub async fn run(
     let hardware_id = names.fully_qualified_node_name();
     let use_sim_time = initial.bool("use_sim_time");
     let mut sim_time: Option<Time> = None;
-    if initial.bool("publish_camera_tf") {
+    if mount_from_tf {
+        info!(
+            "camera mount from TF ({} -> the images' frame): not publishing it on /tf_static",
+            initial.string("base_frame")
+        );
+    } else if initial.bool("publish_camera_tf") {
         if let Err(e) = tf_static_pub.publish(core.camera_transform(now(None))) {
             warn!("could not publish /tf_static: {e:?}");
         }
@@ -307,6 +330,8 @@ pub async fn run(
     let mut clocks = std::pin::pin!(clock_sub.async_stream());
     let mut depths = depth_sub.as_ref().map(|s| Box::pin(s.async_stream()));
     let mut resets = std::pin::pin!(reset_server.receive_request_stream());
+    let mut tf_static_in = tf_subs.as_ref().map(|(s, _)| Box::pin(s.async_stream()));
+    let mut tf_in = tf_subs.as_ref().map(|(_, d)| Box::pin(d.async_stream()));
     let mut diag_timer = tokio::time::interval(Duration::from_secs_f64(initial.double("diagnostics_period_s")));
     let mut shutdown = std::pin::pin!(shutdown);
 
@@ -350,6 +375,14 @@ pub async fn run(
             Some(msg) = async { match depths.as_mut() { Some(s) => s.next().await, None => std::future::pending().await } } => match msg {
                 Ok((depth, _)) => core.on_depth(&depth),
                 Err(e) => core.on_malformed(&depth_topic, &format!("{e:?}")),
+            },
+            Some(msg) = async { match tf_static_in.as_mut() { Some(s) => s.next().await, None => std::future::pending().await } } => match msg {
+                Ok((tf, _)) => core.on_tf(&tf),
+                Err(e) => core.on_malformed("/tf_static", &format!("{e:?}")),
+            },
+            Some(msg) = async { match tf_in.as_mut() { Some(s) => s.next().await, None => std::future::pending().await } } => match msg {
+                Ok((tf, _)) => core.on_tf(&tf),
+                Err(e) => core.on_malformed("/tf", &format!("{e:?}")),
             },
             Some(msg) = clocks.next() => match msg {
                 Ok((clock, _)) => if use_sim_time { sim_time = Some(clock.clock) },

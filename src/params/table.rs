@@ -107,6 +107,12 @@ fn estimator_choice(v: &ParamValue) -> Result<(), String> {
         _ => Err("must be 'network' or 'geometric'".into()),
     }
 }
+fn mount_choice(v: &ParamValue) -> Result<(), String> {
+    match v {
+        ParamValue::String(s) if s == "parameters" || s == "tf" => Ok(()),
+        _ => Err("must be 'parameters' or 'tf'".into()),
+    }
+}
 fn qos_choice(v: &ParamValue) -> Result<(), String> {
     match v {
         ParamValue::String(s) if s == "sensor_data" || s == "reliable" => Ok(()),
@@ -127,7 +133,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("camera_frame", ParamValue::String("camera_optical_frame".into()), false, frame_name, "Optical frame of the camera, child of base_frame in the static transform."),
     spec!("publish_tf", ParamValue::Bool(true), true, any, "Publish odom -> base on /tf."),
     spec!("invert_tf", ParamValue::Bool(false), true, any, "Publish base -> odom instead (when base already has a parent)."),
-    spec!("publish_camera_tf", ParamValue::Bool(true), false, any, "Publish base -> camera on /tf_static from the camera.* mount."),
+    spec!("publish_camera_tf", ParamValue::Bool(true), false, any, "Publish base -> camera on /tf_static from the camera.* mount (never with camera.mount_source 'tf': the robot publishes it)."),
     spec!("input_qos", ParamValue::String("sensor_data".into()), false, qos_choice, "QoS of the image subscriptions: 'sensor_data' (best effort, keep last 5) or 'reliable' (keep last 100; for bags)."),
     spec!("estimator", ParamValue::String("geometric".into()), false, estimator_choice, "Motion estimator: 'geometric' (weight-free essential matrix + road-plane scale; the more accurate on real cameras today) or 'network' (the OpenVO network, shipped weights; better at low frame rates on synthetic drives, see BENCHMARKS.md)."),
     spec!("weights", ParamValue::String(String::new()), false, any, "Network weights (burnpack, its .json configuration beside it); empty: the weights shipped in the binary."),
@@ -139,6 +145,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("backward_reset_s", ParamValue::Double(1.0), true, positive, "A stamp jumping back by more than this restarts the trajectory (bag loop, clock reset)."),
     spec!("path_max_length", ParamValue::Integer(10_000), true, positive, "Most poses kept in the published path (oldest dropped first)."),
     spec!("diagnostics_period_s", ParamValue::Double(1.0), false, positive, "Period of /diagnostics."),
+    spec!("camera.mount_source", ParamValue::String("parameters".into()), false, mount_choice, "Where the camera mount (height, pitch, roll, yaw, offsets) comes from: 'parameters' (camera.*) or 'tf' (the transform base_frame -> the images' frame_id, or camera_frame when they carry none, from /tf_static and /tf, e.g. a robot_state_publisher; base_frame's origin must be on the ground, as base_footprint is; the camera.* values are used until it arrives)."),
     spec!("camera.height", ParamValue::Double(1.65), false, positive, "Height of the camera above the base origin (the ground for a car), metres; the metric-scale prior."),
     spec!("camera.x", ParamValue::Double(0.0), false, finite, "Forward offset of the camera from the base origin, metres."),
     spec!("camera.y", ParamValue::Double(0.0), false, finite, "Left offset of the camera from the base origin, metres."),

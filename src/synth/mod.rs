@@ -394,7 +394,8 @@ impl Sequence {
 }
 
 impl Sequence {
-    /// Writes the sequence as a rosbag2 MCAP bag: `/camera/image_raw` (mono8 Image),
+    /// Writes the sequence as a rosbag2 MCAP bag: `/tf_static` (the mount, `base_link →
+    /// camera_optical_frame`, once at the start), `/camera/image_raw` (mono8 Image),
     /// `/camera/camera_info`, `/camera/depth/image_raw` (16UC1 millimetres, 0 = sky) and the
     /// ground truth as `nav_msgs/Odometry` on `/ground_truth/odom` (`odom_from_base`, the first
     /// frame at the origin). Log times equal the header stamps.
@@ -415,6 +416,14 @@ impl Sequence {
             if progress { indicatif::ProgressBar::new(self.len() as u64) } else { indicatif::ProgressBar::hidden() };
         // Stamps start at a realistic epoch, as a recording would.
         let epoch_ns: i64 = 1_700_000_000_000_000_000;
+        let mount = crate::msgs::tf2_msgs::TFMessage {
+            transforms: vec![crate::msgs::geometry_msgs::TransformStamped {
+                header: Header { stamp: Time::from_nanos(epoch_ns), frame_id: "base_link".into() },
+                child_frame_id: "camera_optical_frame".into(),
+                transform: crate::convert::outputs::transform_msg(&base_from_camera),
+            }],
+        };
+        bag.write("/tf_static", epoch_ns as u64, &mount).map_err(werr)?;
         for k in 0..self.len() {
             let view = self.render(k);
             let stamp_ns = epoch_ns + (self.stamps[k] * 1e9).round() as i64;

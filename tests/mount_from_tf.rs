@@ -158,6 +158,9 @@ fn the_node_core_takes_the_mount_from_tf_and_says_so() {
         mount.starts_with("tf base_link -> camera_optical_frame: height 1.250 m, pitch 2.00 deg, roll 0.00 deg, yaw 0.00 deg, x 0.800 m"),
         "{mount}"
     );
+    // The flow prior's confidence reaches the diagnostics too.
+    let flow: f64 = diagnostic(&core, "flow_confidence").parse().unwrap();
+    assert!(flow > 0.3 && flow <= 1.0, "flow_confidence {flow}");
     let expected = sequence().config.mount.base_from_camera();
     assert!(core.base_from_camera().rotation.angle_to(&expected.rotation) < 1e-9);
     assert!((travelled / true_length - 1.0).abs() < 0.08, "{travelled} m vs {true_length} m");

@@ -109,6 +109,28 @@ fn a_camera_pitched_more_than_configured_is_measured_from_the_road() {
     assert!(road.confidence() > 0.3, "{road}");
     let diagnostics = estimator.prior_diagnostics();
     assert!(diagnostics.iter().any(|(k, v)| k == "depth_prior" && v.contains("measured")), "{diagnostics:?}");
+    // The flow prior's confidence: most pixels explained on a clean synthetic drive.
+    let flow: f64 = diagnostics.iter().find(|(k, _)| k == "flow_confidence").unwrap().1.parse().unwrap();
+    assert!(flow > 0.7 && flow <= 1.0, "{diagnostics:?}");
+}
+
+/// At 2.5 Hz the road near the car moves metres and grows between two frames; the road tracker's
+/// flow starts from the motion the network measured last, and still finds the pitch.
+#[test]
+fn the_road_pitch_is_measured_at_2_5_hz() {
+    let mut config = SynthConfig::default_with_seed(101);
+    config.fps = 2.5;
+    config.frames = 60;
+    config.hfov_deg = 60.0;
+    let configured = config.mount.base_from_camera();
+    config.mount.pitch += 2f64.to_radians();
+    let seq = Sequence::new(config).unwrap();
+    let (report, estimator) = drive(&seq, NetworkPriors::for_mount(&configured), None);
+    let road = estimator.road_estimate();
+    eprintln!("2.5 Hz: {road}; ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+    assert!(road.is_measured(), "{road}");
+    assert!((road.pitch_offset_deg - 2.0).abs() < 0.4, "{road}");
+    assert!(road.roll_offset_deg.abs() < 0.5, "{road}");
 }
 
 #[test]

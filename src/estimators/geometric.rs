@@ -15,7 +15,9 @@ use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::geometry::plane::fit_plane;
 use crate::geometry::two_view::{relative_pose, RansacParams};
-use crate::priors::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
+use crate::priors::flow::{
+    consistent_matches, dense_flow_between, flow_pyramid, grid_samples, resize_to_width, FlowParams,
+};
 use crate::priors::pyramid::ImageF32;
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -78,12 +80,21 @@ pub struct GeometricEstimator {
     cache: Option<(i64, Vec<ImageF32>)>,
     /// The last raw speed measurements, m/s.
     speed_history: std::collections::VecDeque<f64>,
+    /// The last pair's flow confidence: the share of flow samples that pass the
+    /// forward–backward check.
+    flow_confidence: Option<f64>,
 }
 
 impl GeometricEstimator {
     /// A new estimator.
     pub fn new(config: GeometricConfig) -> Self {
-        GeometricEstimator { config, last_speed: None, cache: None, speed_history: std::collections::VecDeque::new() }
+        GeometricEstimator {
+            config,
+            last_speed: None,
+            cache: None,
+            speed_history: std::collections::VecDeque::new(),
+            flow_confidence: None,
+        }
     }
 
     /// The step between the frames of pyramids `p0` and `p1` (`original_width`: the frames'
@@ -106,6 +117,8 @@ impl GeometricEstimator {
         };
         let (fwd, bwd) = (flow(p0, p1)?, flow(p1, p0)?);
         let matches = consistent_matches(&fwd, &bwd, self.config.grid_step, self.config.fb_threshold);
+        let samples = grid_samples(fwd.width, fwd.height, self.config.grid_step);
+        self.flow_confidence = Some(matches.len() as f64 / samples.max(1) as f64);
         if matches.len() < 30 {
             return Err(EstimateError::TrackingFailed(format!("only {} consistent flow samples", matches.len())));
         }
@@ -329,6 +342,13 @@ fn refine_scale_on_road(
 impl MotionEstimator for GeometricEstimator {
     fn name(&self) -> &str {
         "geometric"
+    }
+
+    fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        super::flow_diagnostics(
+            "DIS medium at 640 px: share of flow samples passing the forward-backward check",
+            self.flow_confidence,
+        )
     }
 
     /// The new camera height and road normal; the other settings stay.

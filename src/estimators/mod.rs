@@ -103,3 +103,12 @@ impl EstimatorChoice {
         })
     }
 }
+
+/// The flow prior's diagnostics: what `confidence` measures, and its last value in `[0, 1]`
+/// (`n/a` before the first pair).
+pub(crate) fn flow_diagnostics(measure: &str, confidence: Option<f64>) -> Vec<(String, String)> {
+    vec![
+        ("flow_prior".into(), measure.into()),
+        ("flow_confidence".into(), confidence.map(|c| format!("{c:.3}")).unwrap_or_else(|| "n/a".into())),
+    ]
+}

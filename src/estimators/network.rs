@@ -15,11 +15,12 @@ use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::model::fisher;
 use crate::model::input::{
-    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
+    batch, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
 };
 use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
 use crate::priors::depth_model::OnnxDepthModel;
+use crate::priors::flow::{dense_flow_between, photometric_consistency};
 use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
@@ -83,6 +84,10 @@ struct ModelDepth {
     last_error: Option<String>,
 }
 
+/// Grey levels within which a flowed pixel counts as explained (the flow confidence): sensor
+/// noise and exposure changes stay well inside it.
+const FLOW_TOLERANCE: f32 = 12.0;
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -97,6 +102,8 @@ pub struct NetworkEstimator {
     /// The flow pyramids of the last pair's two frames (the next pair starts from one of them:
     /// the keyframe or the last frame): (stamp, size, pyramid).
     cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
+    /// The last pair's flow confidence ([`photometric_consistency`]).
+    flow_confidence: Option<f32>,
 }
 
 impl NetworkEstimator {
@@ -136,7 +143,15 @@ impl NetworkEstimator {
 
     fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
         let road = RoadNormalTracker::new(priors.ground_up_in_camera);
-        NetworkEstimator { net: net.valid(), device, priors, road, depth_model: None, cache: Vec::new() }
+        NetworkEstimator {
+            net: net.valid(),
+            device,
+            priors,
+            road,
+            depth_model: None,
+            cache: Vec::new(),
+            flow_confidence: None,
+        }
     }
 
     /// Takes the depth prior from `model` instead of the road plane.
@@ -198,9 +213,11 @@ impl MotionEstimator for NetworkEstimator {
         let grid_camera = crop.camera_on(&camera, GRID_WIDTH, GRID_HEIGHT);
         let p0 = self.pyramid(previous, &crop);
         let p1 = flow_input_pyramid(&current.image, &crop);
-        let flow = grid_flow(&p0, &p1).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
+        let dense =
+            dense_flow_between(&p0, &p1, &NETWORK_FLOW).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
+        self.flow_confidence = dense.as_ref().ok().map(|d| photometric_consistency(&p0[0], &p1[0], d, FLOW_TOLERANCE));
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
-        let flow = flow?;
+        let flow = flow_to_grid(&dense?);
         let up = if self.priors.track_road_normal && self.depth_model.is_none() {
             self.road.observe(current.stamp_ns, &current.image, &camera);
             self.road.estimate().up_in_camera
@@ -230,15 +247,14 @@ impl MotionEstimator for NetworkEstimator {
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
         let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).sqrt();
         let scale_confidence = (1.0 / (1.0 + sigma_t / t.norm().max(0.1))).clamp(0.0, 1.0);
-        Ok(MotionStep {
-            previous_from_current: Pose3::from_parts(Translation3::from(t), rotation),
-            covariance,
-            scale_confidence,
-        })
+        let previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
+        self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
+        Ok(MotionStep { previous_from_current, covariance, scale_confidence })
     }
 
     fn reset(&mut self) {
         self.cache.clear();
+        self.road.forget_motion();
     }
 
     /// The network is most accurate on pairs about 0.2 s apart (BENCHMARKS.md: 5 Hz against
@@ -257,6 +273,17 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        let mut out = super::flow_diagnostics(
+            "DIS at 320x192: share of pixels the flow explains within 12 grey levels",
+            self.flow_confidence.map(f64::from),
+        );
+        out.extend(self.depth_diagnostics());
+        out
+    }
+}
+
+impl NetworkEstimator {
+    fn depth_diagnostics(&self) -> Vec<(String, String)> {
         if let Some(ModelDepth { model, recent, last_error }) = &self.depth_model {
             let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
             return vec![

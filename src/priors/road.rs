@@ -12,13 +12,14 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 use super::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
 use super::intrinsics::{angles_of, down_of, fit_road_pair};
 use super::pyramid::ImageF32;
 use crate::core::camera::PinholeCamera;
 use crate::core::frame::GrayImage;
+use crate::core::geometry::Pose3;
 
 /// Yaw above which a pair is a turn, radians (a free fit in a turn trades yaw for roll).
 pub const MAX_YAW: f64 = 0.01;
@@ -35,6 +36,12 @@ pub const WINDOW: usize = 60;
 /// The median replaces the mount's plane only when its standard error is at most this, degrees
 /// (the synthetic drives give 0.07–0.3°; a 1° error costs about 6 % of the prior's depth).
 pub const MAX_SIGMA_DEG: f64 = 0.5;
+/// The flow starts from the predicted road motion only when the pair's predicted forward motion
+/// is at least this many camera heights (2 m at 1.65 m: 2.5 Hz from 5 m/s, 5 Hz from 10 m/s, 10 Hz
+/// from 20 m/s): below,
+/// the flow finds the road unaided, and the prediction's own errors (the network's step) would
+/// tilt the fit (+0.5–0.75° at 20 Hz, where steps are underestimated).
+pub const PREWARP_MIN_HEIGHTS: f64 = 1.2;
 /// A fitted road normal this far from the mount's is not the road, degrees.
 pub const MAX_DEVIATION_DEG: f64 = 10.0;
 
@@ -102,13 +109,50 @@ pub struct RoadNormalTracker {
     armed: Option<(i64, (u32, u32), Vec<ImageF32>)>,
     /// Stamp of the last measurement.
     last_sample_ns: Option<i64>,
+    /// The camera's last measured motion per second ([`Self::set_motion`]): rotation vector and
+    /// translation in camera heights, `previous_from_current`.
+    velocity: Option<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl RoadNormalTracker {
     /// A tracker for a camera whose road-up direction as mounted is `mount_up_in_camera`.
     pub fn new(mount_up_in_camera: Vector3<f64>) -> Self {
         let mount_down = -mount_up_in_camera.try_normalize(1e-9).unwrap_or_else(|| -Vector3::y());
-        RoadNormalTracker { mount_down, samples: VecDeque::new(), armed: None, last_sample_ns: None }
+        RoadNormalTracker { mount_down, samples: VecDeque::new(), armed: None, last_sample_ns: None, velocity: None }
+    }
+
+    /// The camera's last measured step (`previous_from_current`, metres), `dt_s` long, and its
+    /// height above the road. When a pair's predicted motion is long ([`PREWARP_MIN_HEIGHTS`]),
+    /// its flow starts from the road motion this predicts: at low frame rates the road near the
+    /// car moves and grows too much between two frames for the flow to find it unaided (2.5 Hz:
+    /// a few metres per frame).
+    pub fn set_motion(&mut self, previous_from_current: &Pose3, dt_s: f64, camera_height: f64) {
+        let ok = dt_s > 0.0 && camera_height > 0.0 && crate::core::geometry::is_finite(previous_from_current);
+        self.velocity = ok.then(|| {
+            (
+                previous_from_current.rotation.scaled_axis() / dt_s,
+                previous_from_current.translation.vector / (camera_height * dt_s),
+            )
+        });
+    }
+
+    /// Forgets the last motion (the trajectory restarted): the next pairs' flow starts from zero.
+    pub fn forget_motion(&mut self) {
+        self.velocity = None;
+    }
+
+    /// The road homography (`X₂ ∝ H X₁` on normalised coordinates) the last motion predicts over
+    /// `dt_s`, on the mount's road plane.
+    /// `None` without a measured motion or below [`PREWARP_MIN_HEIGHTS`].
+    fn predicted_homography(&self, dt_s: f64) -> Option<Matrix3<f64>> {
+        let (omega, v) = self.velocity?;
+        let r = Rotation3::new(omega * dt_s);
+        let t = v * dt_s;
+        if t.norm() < PREWARP_MIN_HEIGHTS {
+            return None;
+        }
+        // A road point X₁ has downᵀX₁ = 1 (unit height); X₂ = Rᵀ (X₁ − t) = Rᵀ (I − t downᵀ) X₁.
+        Some(r.inverse().into_inner() * (Matrix3::identity() - t * self.mount_down.transpose()))
     }
 
     /// Adds one pair's correspondences `(p_previous, p_current)` in pixels from the principal
@@ -147,27 +191,52 @@ impl RoadNormalTracker {
             self.armed = None;
             return false;
         }
-        let pyramid = flow_pyramid(resize_to_width(image, FLOW_WIDTH), &FlowParams::MEDIUM);
+        let base = resize_to_width(image, FLOW_WIDTH);
         // The first frame of a due pair is kept; the next one completes it.
-        let Some((_, _, p0)) = self.armed.take().filter(|(t, s, _)| *t < stamp_ns && *s == size) else {
-            self.armed = Some((stamp_ns, size, pyramid));
+        let Some((armed_ns, _, p0)) = self.armed.take().filter(|(t, s, _)| *t < stamp_ns && *s == size) else {
+            self.armed = Some((stamp_ns, size, flow_pyramid(base, &FlowParams::MEDIUM)));
             return false;
         };
         self.last_sample_ns = Some(stamp_ns);
-        let p1 = pyramid;
-        let (Ok(fwd), Ok(bwd)) =
-            (dense_flow_between(&p0, &p1, &FlowParams::MEDIUM), dense_flow_between(&p1, &p0, &FlowParams::MEDIUM))
-        else {
-            return false;
-        };
         let s = image.width as f64 / p0[0].width as f64;
         let (cx, cy, aspect) = (camera.cx, camera.cy, camera.fx / camera.fy);
         let to_camera = |p: Vector2<f64>| {
             let q = (p.add_scalar(0.5) * s).add_scalar(-0.5);
             Vector2::new(q.x - cx, (q.y - cy) * aspect)
         };
-        let matches: Vec<(Vector2<f64>, Vector2<f64>)> =
-            consistent_matches(&fwd, &bwd, 6, 0.75).into_iter().map(|(a, b)| (to_camera(a), to_camera(b))).collect();
+        let from_camera = |c: Vector2<f64>| {
+            let q = Vector2::new(c.x + cx, c.y / aspect + cy);
+            (q.add_scalar(0.5) / s).add_scalar(-0.5)
+        };
+        // Through H (on "pixels at focal fx from the principal point"); None behind the camera.
+        let f = camera.fx;
+        let apply = |h: &Matrix3<f64>, c: Vector2<f64>| {
+            let y = h * Vector3::new(c.x / f, c.y / f, 1.0);
+            (y.z > 1e-6).then(|| Vector2::new(f * y.x / y.z, f * y.y / y.z))
+        };
+        // With a predicted road motion, the current frame is warped onto the previous one along
+        // it, and the flow only has to find what the prediction missed.
+        let homography = self.predicted_homography((stamp_ns - armed_ns) as f64 * 1e-9);
+        let p1 = match &homography {
+            Some(h) => flow_pyramid(warp(&base, |p| apply(h, to_camera(p)).map(from_camera)), &FlowParams::MEDIUM),
+            None => flow_pyramid(base, &FlowParams::MEDIUM),
+        };
+        let (Ok(fwd), Ok(bwd)) =
+            (dense_flow_between(&p0, &p1, &FlowParams::MEDIUM), dense_flow_between(&p1, &p0, &FlowParams::MEDIUM))
+        else {
+            return false;
+        };
+        let matches: Vec<(Vector2<f64>, Vector2<f64>)> = consistent_matches(&fwd, &bwd, 6, 0.75)
+            .into_iter()
+            .filter_map(|(a, b)| {
+                let b = to_camera(b);
+                let b = match &homography {
+                    Some(h) => apply(h, b)?,
+                    None => b,
+                };
+                Some((to_camera(a), b))
+            })
+            .collect();
         let huber = (image.width as f64 / FLOW_WIDTH as f64).max(1.0);
         self.add_matches(&matches, camera.fx, huber, (image.width as f64, image.height as f64 * aspect))
     }
@@ -205,6 +274,23 @@ impl RoadNormalTracker {
             sigma_deg: sigma.to_degrees(),
         }
     }
+}
+
+/// `image` resampled at `source_of(pixel)` (bilinear; 0 where there is none).
+fn warp(image: &ImageF32, source_of: impl Fn(Vector2<f64>) -> Option<Vector2<f64>> + Sync) -> ImageF32 {
+    use rayon::prelude::*;
+    let (w, h) = (image.width, image.height);
+    let mut data = vec![0.0f32; w * h];
+    data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            if let Some(p) = source_of(Vector2::new(x as f64, y as f64)) {
+                if p.x >= 0.0 && p.y >= 0.0 && p.x <= (w - 1) as f64 && p.y <= (h - 1) as f64 {
+                    *out = image.sample(p.x as f32, p.y as f32);
+                }
+            }
+        }
+    });
+    ImageF32 { width: w, height: h, data }
 }
 
 #[cfg(test)]
@@ -254,6 +340,30 @@ mod tests {
         assert!(e.confidence() > 0.5, "{e}");
         let expected_up = -down_of(2.5f64.to_radians(), 0.0);
         assert!(e.up_in_camera.angle(&expected_up) < 0.1f64.to_radians());
+    }
+
+    #[test]
+    fn the_last_motion_predicts_the_road_homography() {
+        let f = 400.0;
+        let pitch = 3f64.to_radians();
+        let mut tracker = RoadNormalTracker::new(-down_of(pitch, 0.0));
+        assert!(tracker.predicted_homography(0.4).is_none(), "no motion measured yet");
+        // 10 m/s along the road, measured over a 0.1 s step; the pair is 0.4 s long: 4 m.
+        let down = down_of(pitch, 0.0);
+        let along = (Vector3::z() - down * down.z).normalize();
+        let step = Pose3::from_parts(nalgebra::Translation3::from(along * 1.0), nalgebra::UnitQuaternion::identity());
+        tracker.set_motion(&step, 0.1, 1.5);
+        let h = tracker.predicted_homography(0.4).unwrap();
+        let pairs = road_pair(f, pitch, 4.0, 0.0);
+        assert!(pairs.len() > 100);
+        for (a, b) in pairs {
+            let y = h * Vector3::new(a.x / f, a.y / f, 1.0);
+            let predicted = Vector2::new(f * y.x / y.z, f * y.y / y.z);
+            assert!((predicted - b).norm() < 1e-6, "{a} -> {predicted} vs {b}");
+        }
+        assert!(tracker.predicted_homography(0.15).is_none(), "1.5 m: the flow needs no help");
+        tracker.forget_motion();
+        assert!(tracker.predicted_homography(0.4).is_none());
     }
 
     #[test]

@@ -4,6 +4,7 @@
 sequences (`openvo synth --flow`) and time per pair. Prints a markdown table.
 
 Usage: benches/flow_vs_opencv.py OPENVO_BINARY [SEED ...]
+Env OPENVO_FLOW_FPS (default 10): the frame rate of the pairs (2.5: flows of 100-200+ px).
 Needs numpy and opencv-python-headless (pip install numpy opencv-python-headless).
 """
 import os
@@ -38,12 +39,13 @@ def epe(est, gt):
 def main():
     binary = sys.argv[1]
     seeds = [int(s) for s in sys.argv[2:]] or [301, 302]
+    fps = os.environ.get("OPENVO_FLOW_FPS", "10")
     cv2.setNumThreads(2)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             seq = os.path.join(tmp, f"s{seed}")
-            subprocess.run([binary, "synth", "--out", seq, "--seed", str(seed), "--frames", "12", "--fps", "10", "--flow"],
+            subprocess.run([binary, "synth", "--out", seq, "--seed", str(seed), "--frames", "12", "--fps", fps, "--flow"],
                            check=True, capture_output=True)
             for k in range(0, 11, 2):
                 a = os.path.join(seq, "image_0", f"{k:06}.png")

@@ -62,6 +62,10 @@ OUT=$(mktemp)
   echo
   .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
   echo
+  echo "At 2.5 Hz (flows of 100-200+ px):"
+  echo
+  OPENVO_FLOW_FPS=2.5 .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
+  echo
   echo "## Metric depth prior (\`cargo bench --bench depth_prior\`)"
   echo
   echo "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers."

@@ -36,11 +36,10 @@ pub const WINDOW: usize = 60;
 /// The median replaces the mount's plane only when its standard error is at most this, degrees
 /// (the synthetic drives give 0.07–0.3°; a 1° error costs about 6 % of the prior's depth).
 pub const MAX_SIGMA_DEG: f64 = 0.5;
-/// The flow starts from the predicted road motion only when the pair's predicted forward motion
-/// is at least this many camera heights (2 m at 1.65 m: 2.5 Hz from 5 m/s, 5 Hz from 10 m/s, 10 Hz
-/// from 20 m/s): below,
-/// the flow finds the road unaided, and the prediction's own errors (the network's step) would
-/// tilt the fit (+0.5–0.75° at 20 Hz, where steps are underestimated).
+/// The flow starts from the predicted road motion only when the pair's predicted motion is at
+/// least this many camera heights (2 m at 1.65 m: 2.5 Hz from 5 m/s, 5 Hz from 10 m/s, 10 Hz from
+/// 20 m/s). Below, the flow finds the road unaided, and the prediction's own errors (the
+/// network's step) would tilt the fit (+0.5–0.75° at 20 Hz, where steps are underestimated).
 pub const PREWARP_MIN_HEIGHTS: f64 = 1.2;
 /// A fitted road normal this far from the mount's is not the road, degrees.
 pub const MAX_DEVIATION_DEG: f64 = 10.0;
@@ -142,8 +141,8 @@ impl RoadNormalTracker {
     }
 
     /// The road homography (`X₂ ∝ H X₁` on normalised coordinates) the last motion predicts over
-    /// `dt_s`, on the mount's road plane.
-    /// `None` without a measured motion or below [`PREWARP_MIN_HEIGHTS`].
+    /// `dt_s`, on the mount's road plane; `None` without a measured motion or below
+    /// [`PREWARP_MIN_HEIGHTS`].
     fn predicted_homography(&self, dt_s: f64) -> Option<Matrix3<f64>> {
         let (omega, v) = self.velocity?;
         let r = Rotation3::new(omega * dt_s);

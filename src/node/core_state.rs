@@ -261,9 +261,9 @@ impl NodeCore {
     /// Looks the camera mount up in the transforms received (base_frame → the images' frame)
     /// and applies it when it differs from the one in use.
     fn update_mount(&mut self) {
-        let params = self.params();
-        let base = params.string("base_frame");
-        let camera = self.mount.image_frame.clone().unwrap_or_else(|| params.string("camera_frame"));
+        // Both frame parameters are fixed at start (not dynamic): no parameter lookup per message.
+        let base = self.frames.base.clone();
+        let camera = self.mount.image_frame.clone().unwrap_or_else(|| self.camera_frame.clone());
         match MountFromTree::lookup(&self.mount.transforms, &base, &camera) {
             Ok(found) => {
                 let current = &self.base_from_camera;

@@ -86,9 +86,14 @@ impl PoseIntegrator {
     /// the pose is left as it was.
     pub fn apply(&mut self, step: &Pose3, step_covariance: &Matrix6<f64>, dt_s: f64) -> Option<BodyTwist> {
         let preview = self.preview(step, step_covariance, dt_s)?;
-        self.odom_from_base = preview.odom_from_base;
-        self.covariance = preview.covariance;
+        self.accept(&preview);
         Some(preview.twist)
+    }
+
+    /// Moves the pose to a step [`preview`](Self::preview) gave (from the current pose).
+    pub fn accept(&mut self, step: &IntegratedStep) {
+        self.odom_from_base = step.odom_from_base;
+        self.covariance = step.covariance;
     }
 
     /// What [`apply`](Self::apply) would give, without moving the pose: the pose and covariance

@@ -243,13 +243,13 @@ impl<E: MotionEstimator> Pipeline<E> {
             let (base_step, base_covariance) = self.to_base(&step);
             self.integrator
                 .preview(&base_step, &base_covariance, since_keyframe_s)
-                .map(|integrated| (integrated, base_step, base_covariance, step.scale_confidence))
+                .map(|integrated| (integrated, step.scale_confidence))
                 .ok_or_else(|| "estimator returned a non-finite step".to_string())
         });
         match applied {
-            Ok((integrated, base_step, base_covariance, scale_confidence)) => {
+            Ok((integrated, scale_confidence)) => {
                 if becomes_keyframe {
-                    self.integrator.apply(&base_step, &base_covariance, since_keyframe_s);
+                    self.integrator.accept(&integrated);
                     self.keyframe = Some(frame);
                 }
                 PoseOutput {

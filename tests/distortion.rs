@@ -66,7 +66,8 @@ fn distorted_images_are_undistorted_with_the_camera_info_coefficients() {
 
 #[test]
 fn the_node_core_undistorts_and_reports_what_it_did_with_the_distortion() {
-    use openvo::msgs::sensor_msgs::{CameraInfo, Image};
+    use openvo::convert::image::mono8_image;
+    use openvo::msgs::sensor_msgs::CameraInfo;
     use openvo::msgs::{Header, Time};
     use std::sync::{Arc, Mutex};
     let mut config = SynthConfig::default_with_seed(6);
@@ -93,15 +94,8 @@ fn the_node_core_undistorts_and_reports_what_it_did_with_the_distortion() {
         // Halfway, a camera driver switches to a model openvo does not know.
         core.on_camera_info(info(if k < 2 { "plumb_bob" } else { "kannala_brandt" }));
         let view = seq.render(k);
-        let msg = Image {
-            header: Header { stamp: Time::from_secs_f64(10.0 + seq.stamps[k]), frame_id: "camera".into() },
-            height: c.height,
-            width: c.width,
-            encoding: "mono8".into(),
-            is_bigendian: 0,
-            step: c.width,
-            data: view.image.pixels,
-        };
+        let header = Header { stamp: Time::from_secs_f64(10.0 + seq.stamps[k]), frame_id: "camera".into() };
+        let msg = mono8_image(header, view.image);
         let out = core.on_image(&msg);
         if k == 1 {
             assert!(out.is_some());

@@ -6,12 +6,12 @@
 use std::sync::{Arc, Mutex};
 
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use openvo::convert::image::mono8_image;
 use openvo::convert::outputs::transform_msg;
 use openvo::core::geometry::{CameraMount, Pose3};
 use openvo::estimators::EstimatorChoice;
 use openvo::eval::{evaluate, EvalOptions, Trajectory};
 use openvo::msgs::geometry_msgs::TransformStamped;
-use openvo::msgs::sensor_msgs::Image;
 use openvo::msgs::tf2_msgs::TFMessage;
 use openvo::msgs::{Header, Time};
 use openvo::node::NodeCore;
@@ -128,15 +128,9 @@ fn run_core(seq: &Sequence, mount_source: &str, tf_at: usize) -> (NodeCore, f64)
             core.on_tf(&urdf_tf());
         }
         let view = seq.render(k);
-        let msg = Image {
-            header: Header { stamp: Time::from_secs_f64(5.0 + seq.stamps[k]), frame_id: "camera_optical_frame".into() },
-            height: view.image.height,
-            width: view.image.width,
-            encoding: "mono8".into(),
-            is_bigendian: 0,
-            step: view.image.width,
-            data: view.image.pixels.clone(),
-        };
+        let header =
+            Header { stamp: Time::from_secs_f64(5.0 + seq.stamps[k]), frame_id: "camera_optical_frame".into() };
+        let msg = mono8_image(header, view.image);
         if let Some(out) = core.on_image(&msg) {
             let p = out.odom.pose.pose.position;
             positions.push(Vector3::new(p.x, p.y, p.z));

@@ -8,10 +8,10 @@ mod common;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
+use openvo::convert::image::mono8_image;
 use openvo::core::geometry::CameraMount;
 use openvo::estimators::EstimatorChoice;
 use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory, TrajectoryFormat};
-use openvo::msgs::sensor_msgs::Image;
 use openvo::msgs::{Header, Time};
 use openvo::node::NodeCore;
 use openvo::params::NodeParams;
@@ -87,15 +87,7 @@ fn the_node_core_switches_to_the_estimated_focal_length_and_says_so() {
     for k in 0..seq.len() {
         let view = seq.render(k);
         let stamp = Time::from_secs_f64(10.0 + seq.stamps[k]);
-        let msg = Image {
-            header: Header { stamp, frame_id: "camera".into() },
-            height: view.image.height,
-            width: view.image.width,
-            encoding: "mono8".into(),
-            is_bigendian: 0,
-            step: view.image.width,
-            data: view.image.pixels.clone(),
-        };
+        let msg = mono8_image(Header { stamp, frame_id: "camera".into() }, view.image);
         let out = core.on_image(&msg);
         if k > 0 {
             let out = out.expect("odometry for every frame");

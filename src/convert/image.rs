@@ -2,6 +2,7 @@
 
 use crate::core::frame::{DepthImage, GrayImage};
 use crate::msgs::sensor_msgs::{CompressedImage, Image};
+use crate::msgs::Header;
 
 /// Images with more pixels than this are refused before any allocation (64 Mpx).
 pub const MAX_PIXELS: u64 = 64 * 1024 * 1024;
@@ -123,6 +124,19 @@ fn rows<'a>(msg: &'a Image, bytes_per_pixel: u32) -> Result<impl Iterator<Item =
     let step = msg.step as usize;
     let row_bytes = row_bytes as usize;
     Ok((0..height as usize).map(move |y| &msg.data[y * step..y * step + row_bytes]))
+}
+
+/// A `mono8` Image message of `image` (the inverse of [`decode_image`] for grey frames).
+pub fn mono8_image(header: Header, image: GrayImage) -> Image {
+    Image {
+        header,
+        height: image.height,
+        width: image.width,
+        encoding: "mono8".into(),
+        is_bigendian: 0,
+        step: image.width,
+        data: image.pixels,
+    }
 }
 
 /// Decodes an uncompressed image to grey.

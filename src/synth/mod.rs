@@ -441,15 +441,7 @@ impl Sequence {
                 ..Default::default()
             };
             bag.write("/camera/camera_info", t, &info).map_err(werr)?;
-            let image = Image {
-                header: header.clone(),
-                height: c.height,
-                width: c.width,
-                encoding: "mono8".into(),
-                is_bigendian: 0,
-                step: c.width,
-                data: view.image.pixels,
-            };
+            let image = crate::convert::image::mono8_image(header.clone(), view.image);
             bag.write("/camera/image_raw", t, &image).map_err(werr)?;
             let mut depth_bytes = Vec::with_capacity(view.depth.metres.len() * 2);
             for d in &view.depth.metres {

@@ -436,11 +436,7 @@ fn mount_from_bag_tf(
     }
     let refused = if refused > 0 { format!("; {refused} transforms refused") } else { String::new() };
     Some(match MountFromTree::lookup(&tree, base, &frame) {
-        Ok(found) => {
-            let axes = if found.converted_from_body_axes { " (body axes turned to optical)" } else { "" };
-            let mount = found.mount();
-            Ok((mount, format!("tf {base} -> {frame} from the bag: {mount}{axes}{refused}")))
-        }
+        Ok(found) => Ok((found.mount(), format!("tf {base} -> {frame} from the bag: {}{refused}", found.describe()))),
         Err(e) => Err(format!("the bag's tf has no {base} -> {frame} ({e}){refused}")),
     })
 }

@@ -155,6 +155,17 @@ impl MountFromTree {
     pub fn mount(&self) -> CameraMount {
         CameraMount::from_base_from_camera(&self.base_from_camera)
     }
+
+    /// The mount, and how the camera frame was read when it had body axes: the description the
+    /// node's diagnostics and the runner give.
+    pub fn describe(&self) -> String {
+        let axes = if self.converted_from_body_axes {
+            " (its z axis points up: taken as a camera link, x forward, and turned to optical axes)"
+        } else {
+            ""
+        };
+        format!("{}{axes}", self.mount())
+    }
 }
 
 #[cfg(test)]

@@ -182,6 +182,25 @@ impl NetworkEstimator {
         Some((d0, d1))
     }
 
+    /// The depth prior's diagnostics: the depth model's, or the road plane's tilt.
+    fn depth_diagnostics(&self) -> Vec<(String, String)> {
+        if let Some(ModelDepth { model, recent, last_error }) = &self.depth_model {
+            let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
+            return vec![
+                ("depth_prior".into(), format!("depth model {}", model.describe())),
+                ("depth_prior_coverage".into(), coverage.map(|c| format!("{c:.3}")).unwrap_or_else(|| "n/a".into())),
+                ("depth_prior_last_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
+            ];
+        }
+        let (text, confidence) = if self.priors.track_road_normal {
+            let e = self.road.estimate();
+            (e.to_string(), e.confidence())
+        } else {
+            ("road plane from the mount as configured (tracking off)".to_string(), 0.0)
+        };
+        vec![("depth_prior".into(), text), ("depth_prior_tilt_confidence".into(), format!("{confidence:.3}"))]
+    }
+
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
         let size = (frame.image.width, frame.image.height);
         match self.cache.iter().position(|(stamp, s, _)| *stamp == frame.stamp_ns && *s == size) {
@@ -273,31 +292,9 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
-        let mut out = super::flow_diagnostics(
-            "DIS at 320x192: share of pixels the flow explains within 12 grey levels",
-            self.flow_confidence.map(f64::from),
-        );
+        let measure = format!("DIS at 320x192: share of pixels the flow explains within {FLOW_TOLERANCE} grey levels");
+        let mut out = super::flow_diagnostics(&measure, self.flow_confidence.map(f64::from));
         out.extend(self.depth_diagnostics());
         out
-    }
-}
-
-impl NetworkEstimator {
-    fn depth_diagnostics(&self) -> Vec<(String, String)> {
-        if let Some(ModelDepth { model, recent, last_error }) = &self.depth_model {
-            let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
-            return vec![
-                ("depth_prior".into(), format!("depth model {}", model.describe())),
-                ("depth_prior_coverage".into(), coverage.map(|c| format!("{c:.3}")).unwrap_or_else(|| "n/a".into())),
-                ("depth_prior_last_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
-            ];
-        }
-        let (text, confidence) = if self.priors.track_road_normal {
-            let e = self.road.estimate();
-            (e.to_string(), e.confidence())
-        } else {
-            ("road plane from the mount as configured (tracking off)".to_string(), 0.0)
-        };
-        vec![("depth_prior".into(), text), ("depth_prior_tilt_confidence".into(), format!("{confidence:.3}"))]
     }
 }

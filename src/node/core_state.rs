@@ -277,12 +277,7 @@ impl NodeCore {
                 if let Some(pipeline) = self.pipeline.as_mut() {
                     pipeline.set_mount(found.base_from_camera);
                 }
-                let axes = if found.converted_from_body_axes {
-                    " (its z axis points up: taken as a camera link, x forward, and turned to optical axes)"
-                } else {
-                    ""
-                };
-                self.mount.status = format!("tf {base} -> {camera}: {}{axes}", found.mount());
+                self.mount.status = format!("tf {base} -> {camera}: {}", found.describe());
                 info!("camera mount from {}", self.mount.status);
                 self.last_event = Some(format!("camera mount from {}", self.mount.status));
             }

@@ -99,6 +99,11 @@ struct TrainArgs {
     /// Seed of the initialisation, the batch sampler and the augmentation (default 7).
     #[arg(long)]
     seed: Option<u64>,
+    /// Augmentation: rescale the depth of off-road structure (everything not on the road plane)
+    /// by up to this factor either way in half of the pairs, so that its flow does not set the
+    /// scale (1 = off).
+    #[arg(long)]
+    structure_depth_factor: Option<f32>,
     /// Instead of training: average these checkpoints of the run into OUT/model-averaged.bpk.
     #[arg(long, num_args = 1..)]
     average: Vec<PathBuf>,
@@ -519,6 +524,10 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(v) = args.seed {
         config.seed = v;
+    }
+    if let Some(v) = args.structure_depth_factor {
+        anyhow::ensure!(v.is_finite() && v >= 1.0, "--structure-depth-factor must be at least 1, got {v}");
+        config.structure_depth_factor = v;
     }
     config.init_from = args.init.map(|p| p.display().to_string());
     config.max_dt_s = args.max_dt;

@@ -87,6 +87,10 @@ pub struct TrainConfig {
     /// single-time-scale ablation. `None`: every stride.
     #[config(default = "None")]
     pub max_dt_s: Option<f32>,
+    /// Augmentation: the depth of off-road structure is rescaled by up to this factor either way
+    /// in half of the pairs (`augment::rescale_structure_depth`); 1 = off.
+    #[config(default = 1.0)]
+    pub structure_depth_factor: f32,
 }
 
 impl TrainConfig {
@@ -429,12 +433,13 @@ pub fn train(
     let seconds_before = state.seconds;
     let mut step = state.step;
     let last = pause_at.unwrap_or(config.steps).min(config.steps);
+    let augmentation = Augmentation { structure_depth_factor: config.structure_depth_factor, ..Augmentation::TRAIN };
     while step < last {
         let mut rng = SplitMix64::new(config.seed.wrapping_mul(0x9e37_79b9).wrapping_add(step as u64));
         let prepared: Vec<_> = (0..config.batch)
             .map(|_| {
                 let record = &pairs[(rng.next_u64() % pairs.len() as u64) as usize];
-                prepare(record, &Augmentation::TRAIN, &mut rng)
+                prepare(record, &augmentation, &mut rng)
             })
             .collect();
         let inputs: Vec<PairInput> = prepared.iter().map(|(i, _, _)| i.clone()).collect();

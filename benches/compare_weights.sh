@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Network weights side by side, same frames, as the network runs by default (0.2 s keyframes,
+# measured road plane): the real KITTI 06 clip at strides 1/2/3 with no intrinsics given and
+# held-out synthetic drives (seeds no training or test uses, 30 s each, 640x384, FoV given).
+# Cells: t_err % / r_err deg/100m / ATE m / s_err (KITTI: ATE m / s_err; the clip is under 100 m).
+# Usage: benches/compare_weights.sh WEIGHTS... (a burnpack with its .json; "shipped" for the
+# built-in weights). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
+# ("seed fps hfov;...").
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=${OPENVO_BINARY:-target/release/openvo}
+[ -x "$BIN" ] || cargo build --release
+[ $# -ge 1 ] || { echo "usage: $0 WEIGHTS..." >&2; exit 2; }
+KITTI=../shared/data/kitti/06_f0000-0050
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+CASES=${OPENVO_CASES:-"101 10 60;102 10 90;104 10 60;105 10 90;101 2.5 60;102 2.5 90;106 5 60;103 20 60"}
+weights_args() { [ "$1" = shipped ] && return 0; echo "--weights $1"; }
+cells() {
+  python3 -c "
+import json,sys
+d=json.load(sys.stdin)
+if d['t_err_percent'] is None: print('%.2f / %.3f' % (d['ate_m'], d['s_err']))
+else: print('%.2f / %.2f / %.2f / %.3f' % (d['t_err_percent'], d['r_err_deg_per_100m'], d['ate_m'], d['s_err']))"
+}
+header="| drive | rate"
+rule="|---|---"
+for w in "$@"; do header="$header | $w"; rule="$rule|---"; done
+echo "$header |"
+echo "$rule|"
+if [ -d "$KITTI" ]; then
+  for stride in 1 2 3; do
+    row="| KITTI 06 clip (real), no intrinsics | $(python3 -c "print(f'{10/$stride:.1f} Hz')")"
+    for w in "$@"; do
+      # shellcheck disable=SC2046
+      row="$row | $("$BIN" run "$KITTI" --estimator network $(weights_args "$w") --stride "$stride" --gt "$KITTI/poses.txt" 2>/dev/null | cells)"
+    done
+    echo "$row |"
+  done
+fi
+IFS=';' read -ra list <<<"$CASES"
+for c in "${list[@]}"; do
+  read -r seed fps hfov <<<"$c"
+  rm -rf "$TMP/s"
+  "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" --hfov "$hfov" 2>/dev/null
+  row="| synthetic seed $seed, $hfov deg | $fps Hz"
+  for w in "$@"; do
+    # shellcheck disable=SC2046
+    row="$row | $("$BIN" run "$TMP/s" --estimator network $(weights_args "$w") --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>/dev/null | cells)"
+  done
+  echo "$row |"
+done

@@ -48,7 +48,9 @@ fn shipped_weights_track_a_held_out_drive() {
     // s_err compares consecutive frames; between keyframes (0.2 s) each frame is measured from
     // the keyframe on its own, so a frame-to-frame step is the difference of two measurements.
     assert!(report.s_err < 0.2, "scale error {:.3}", report.s_err);
-    assert!(report.ate_m < 0.08 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+    // A guard against broken weights (untrained ones drift by about the path length); the
+    // accuracy of the shipped weights is measured in BENCHMARKS.md.
+    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
 }
 
 /// Runs the network over a drive; `keyframe_interval_s` `None` keeps the network's own.

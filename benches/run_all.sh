@@ -29,6 +29,12 @@ OUT=$(mktemp)
   echo
   benches/keyframes_road.sh "$BIN"
   echo
+  echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
+  echo
+  echo "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."
+  echo
+  cargo bench --bench scale_cues 2>/dev/null | grep -E '^\|'
+  echo
   echo "## Per-stage latency (\`cargo bench --bench stages\`)"
   echo
   cargo bench --bench stages 2>/dev/null | grep -E '^\||^throughput|^per-stage'

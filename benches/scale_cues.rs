@@ -28,7 +28,8 @@ use openvo::model::input::{
 use openvo::model::{OpenVoConfig, OpenVoNet};
 use openvo::synth::{Sequence, SynthConfig};
 
-/// A drive: frames, `world_from_camera` rotations and positions, intrinsics, camera height.
+/// A drive: frames, `world_from_camera` rotations and positions, intrinsics (camera 1.65 m up,
+/// level).
 struct Drive {
     name: String,
     frames: Vec<GrayImage>,

@@ -19,21 +19,24 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use openvo::core::camera::PinholeCamera;
 use openvo::core::frame::GrayImage;
+use openvo::core::geometry::Pose3;
+use openvo::eval::read_trajectory;
+use openvo::io::calib::read_projection;
+use openvo::io::image_folder::ImageFolder;
 use openvo::model::input::{
     batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
 };
 use openvo::model::{OpenVoConfig, OpenVoNet};
 use openvo::synth::{Sequence, SynthConfig};
 
-/// A drive: frames, `world_from_camera` rotations and positions, intrinsics (camera 1.65 m up,
-/// level).
+/// A drive: frames, their `world_from_camera` poses and the intrinsics (camera 1.65 m up, level).
 struct Drive {
     name: String,
     frames: Vec<GrayImage>,
-    poses: Vec<(Matrix3<f64>, Vector3<f64>)>,
+    poses: Vec<Pose3>,
     camera: PinholeCamera,
     /// Frames per 0.2 s.
     stride: usize,
@@ -52,23 +55,11 @@ fn load_net(weights: &Path) -> OpenVoNet {
 
 fn kitti_drive() -> Option<Drive> {
     let dir = Path::new("../shared/data/kitti/06_f0000-0050");
-    let poses = std::fs::read_to_string(dir.join("poses.txt")).ok()?;
-    let poses: Vec<_> = poses
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().expect("pose number")).collect();
-            (Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]), Vector3::new(v[3], v[7], v[11]))
-        })
-        .collect();
-    let frames: Vec<GrayImage> = (0..poses.len())
-        .map(|k| {
-            let image = image::open(dir.join(format!("image_0/{k:06}.png"))).expect("KITTI frame").to_luma8();
-            GrayImage::new(image.width(), image.height(), image.into_raw()).expect("frame size")
-        })
-        .collect();
-    // K of the clip's calibration (README of the clip).
-    let camera = PinholeCamera::new(707.0912, 707.0912, 601.8873, 183.1104, frames[0].width, frames[0].height).ok()?;
+    let folder = ImageFolder::open(dir, None).ok()?;
+    let frames: Vec<GrayImage> = (0..folder.files.len()).map(|k| folder.load(k).expect("KITTI frame")).collect();
+    let poses = read_trajectory(&dir.join("poses.txt").display().to_string(), None).expect("KITTI poses").poses;
+    let calib = dir.join("calib_P0P1_rows.txt").display().to_string();
+    let camera = read_projection(&calib, frames[0].width, frames[0].height).expect("KITTI calibration");
     Some(Drive { name: "KITTI 06 clip (real), 10 Hz".into(), frames, poses, camera, stride: 2 })
 }
 
@@ -79,12 +70,8 @@ fn synthetic_drive(seed: u64, hfov: f64) -> Drive {
     config.hfov_deg = hfov;
     let seq = Sequence::new(config).expect("synthetic drive");
     let frames = (0..seq.len()).map(|k| seq.render(k).image).collect();
-    let poses = seq
-        .world_from_camera
-        .iter()
-        .map(|p| (*p.rotation.to_rotation_matrix().matrix(), p.translation.vector))
-        .collect();
-    Drive { name: format!("synthetic seed {seed}, {hfov} deg, 10 Hz"), frames, poses, camera: seq.camera, stride: 2 }
+    let name = format!("synthetic seed {seed}, {hfov} deg, 10 Hz");
+    Drive { name, frames, poses: seq.world_from_camera.clone(), camera: seq.camera, stride: 2 }
 }
 
 /// Predicted over true path length for each region (above the horizon, everywhere) and scale.
@@ -102,8 +89,9 @@ fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 2] {
     for i in (0..drive.frames.len() - drive.stride).step_by(drive.stride) {
         let j = i + drive.stride;
         let flow = grid_flow(&pyramids[i], &pyramids[j]).expect("flow");
-        let rotation = (drive.poses[i].0.transpose() * drive.poses[j].0).cast::<f32>();
-        truth += (drive.poses[i].0.transpose() * (drive.poses[j].1 - drive.poses[i].1)).norm();
+        let step = drive.poses[i].inverse() * drive.poses[j];
+        let rotation = step.rotation.to_rotation_matrix().matrix().cast::<f32>();
+        truth += step.translation.vector.norm();
         for (region, sums) in predicted.iter_mut().enumerate() {
             for (k, scale) in SCALES.iter().enumerate() {
                 let mut f = flow.clone();

@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::dataset::PairRecord;
 use crate::geometry::rng::SplitMix64;
-use crate::model::input::{road_plane_depth, GridCamera, PairInput, GRID_HEIGHT, GRID_WIDTH, MAX_PRIOR_DEPTH};
+use crate::model::input::{road_plane_depth, GridCamera, PairInput, GRID_HEIGHT, GRID_WIDTH};
 
 /// What augmentation does.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,6 +135,7 @@ pub fn rescale_structure_depth(flow: &mut [f32], record: &PairRecord, factor: f3
     // X_current = Rᵀ (X_previous − t).
     let rt = record.rotation.transpose();
     let b = rt * record.translation;
+    let plane = road_plane_depth(&camera, &record.up, record.height);
     for y in 0..GRID_HEIGHT {
         for x in 0..GRID_WIDTH {
             let i = y * GRID_WIDTH + x;
@@ -152,12 +153,8 @@ pub fn rescale_structure_depth(flow: &mut [f32], record: &PairRecord, factor: f3
             if !(depth.is_finite() && depth > 0.3) {
                 continue;
             }
-            let down = -record.up.dot(&ray);
-            if down > 1e-6 {
-                let plane = record.height / down;
-                if plane <= MAX_PRIOR_DEPTH && (depth - plane).abs() <= ROAD_DEPTH_TOLERANCE * plane {
-                    continue;
-                }
+            if plane[i] > 0.0 && (depth - plane[i]).abs() <= ROAD_DEPTH_TOLERANCE * plane[i] {
+                continue;
             }
             let project = |z: f32| {
                 let q = a * z - b;

@@ -73,7 +73,12 @@ fn main() {
         }
         ms
     };
-    let mut network = step(EstimatorChoice::Network { weights: None, track_road_normal: true, depth_model: None });
+    let mut network = step(EstimatorChoice::Network {
+        weights: None,
+        track_road_normal: true,
+        measure_road_scale: true,
+        depth_model: None,
+    });
     let mut geometric = step(EstimatorChoice::Geometric);
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
     println!("| stage | p50 | p99 |");

@@ -362,6 +362,11 @@ struct RunArgs {
     /// instead of measuring its tilt from the flow.
     #[arg(long)]
     fixed_road_plane: bool,
+    /// Network: keep the network's own step lengths instead of measuring each on the road
+    /// (the road correspondences fitted at the camera height, the network's rotation and
+    /// direction kept) and weighing the two.
+    #[arg(long)]
+    no_road_scale: bool,
     /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
     /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
     #[arg(long)]
@@ -690,6 +695,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
         estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
             .map_err(anyhow::Error::msg)?
             .with_road_tracking(!args.fixed_road_plane)
+            .with_road_scale(!args.no_road_scale)
             .with_depth_model(args.depth_model.clone())
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
@@ -835,6 +841,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         self_calibration_frames: openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
         keyframe_interval: None,
         fixed_road_plane: false,
+        no_road_scale: false,
         depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),

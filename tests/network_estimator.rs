@@ -170,6 +170,7 @@ fn weights_from_a_missing_file_are_a_clear_error() {
             camera_height: 1.65,
             ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0),
             track_road_normal: true,
+            measure_road_scale: true,
         },
     )
     .err()

@@ -2,6 +2,7 @@
 
 pub mod geometric;
 pub mod network;
+pub mod road_scale;
 
 use std::path::PathBuf;
 
@@ -32,6 +33,9 @@ pub enum EstimatorChoice {
         /// Tilt the depth prior to the road measured from the flow (else: the mount as
         /// configured); see [`NetworkPriors::track_road_normal`].
         track_road_normal: bool,
+        /// Measure each step's length on the road and weigh it against the network's own; see
+        /// [`NetworkPriors::measure_road_scale`].
+        measure_road_scale: bool,
         /// A user's ONNX depth model for the depth prior instead of the road plane.
         depth_model: Option<PathBuf>,
     },
@@ -47,6 +51,7 @@ impl EstimatorChoice {
             "network" => Ok(EstimatorChoice::Network {
                 weights: (!weights.is_empty()).then(|| PathBuf::from(weights)),
                 track_road_normal: true,
+                measure_road_scale: true,
                 depth_model: None,
             }),
             "geometric" => Ok(EstimatorChoice::Geometric),
@@ -58,8 +63,19 @@ impl EstimatorChoice {
     /// estimator, which fits the road in every frame).
     pub fn with_road_tracking(self, on: bool) -> Self {
         match self {
-            EstimatorChoice::Network { weights, depth_model, .. } => {
-                EstimatorChoice::Network { weights, track_road_normal: on, depth_model }
+            EstimatorChoice::Network { weights, measure_road_scale, depth_model, .. } => {
+                EstimatorChoice::Network { weights, track_road_normal: on, measure_road_scale, depth_model }
+            }
+            other => other,
+        }
+    }
+
+    /// The same choice, with the network's step lengths measured on the road or not (no effect
+    /// on the geometric estimator, whose lengths are the road's alone).
+    pub fn with_road_scale(self, on: bool) -> Self {
+        match self {
+            EstimatorChoice::Network { weights, track_road_normal, depth_model, .. } => {
+                EstimatorChoice::Network { weights, track_road_normal, measure_road_scale: on, depth_model }
             }
             other => other,
         }
@@ -70,8 +86,8 @@ impl EstimatorChoice {
     pub fn with_depth_model(self, model: Option<PathBuf>) -> Result<Self, String> {
         let model = model.filter(|p| !p.as_os_str().is_empty());
         match (self, model) {
-            (EstimatorChoice::Network { weights, track_road_normal, .. }, model) => {
-                Ok(EstimatorChoice::Network { weights, track_road_normal, depth_model: model })
+            (EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, .. }, model) => {
+                Ok(EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, depth_model: model })
             }
             (choice, None) => Ok(choice),
             (_, Some(path)) => {
@@ -83,9 +99,10 @@ impl EstimatorChoice {
     /// Builds the estimator for a camera mounted at `base_from_camera`.
     pub fn build(&self, base_from_camera: &Pose3) -> Result<BoxedEstimator, BuildError> {
         Ok(match self {
-            EstimatorChoice::Network { weights, track_road_normal, depth_model } => {
+            EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, depth_model } => {
                 let priors = NetworkPriors {
                     track_road_normal: *track_road_normal,
+                    measure_road_scale: *measure_road_scale,
                     ..NetworkPriors::for_mount(base_from_camera)
                 };
                 let mut estimator = match weights {

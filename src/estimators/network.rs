@@ -15,7 +15,8 @@ use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::model::fisher;
 use crate::model::input::{
-    batch, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
+    batch, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
+    GRID_WIDTH, NETWORK_FLOW,
 };
 use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
@@ -25,6 +26,7 @@ use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
 use super::geometric::intrinsics;
+use super::road_scale::{measure_step, LengthFusion, LengthSource, RoadView};
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -63,6 +65,9 @@ pub struct NetworkPriors {
     /// Measure the road's orientation from the flow and tilt the depth prior to it
     /// ([`RoadNormalTracker`]) instead of trusting `ground_up_in_camera`.
     pub track_road_normal: bool,
+    /// Measure each step's length on the road ([`measure_step`]) and weigh it against the
+    /// network's own.
+    pub measure_road_scale: bool,
 }
 
 impl NetworkPriors {
@@ -72,6 +77,7 @@ impl NetworkPriors {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: base_from_camera.rotation.inverse() * Vector3::z(),
             track_road_normal: true,
+            measure_road_scale: true,
         }
     }
 }
@@ -104,6 +110,10 @@ pub struct NetworkEstimator {
     cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
     /// The last pair's flow confidence ([`photometric_consistency`]).
     flow_confidence: Option<f32>,
+    /// The road's measurements of the steps' length, weighed against the network's.
+    length: LengthFusion,
+    /// Where the last step's length came from.
+    last_length: Option<LengthSource>,
 }
 
 impl NetworkEstimator {
@@ -151,6 +161,8 @@ impl NetworkEstimator {
             depth_model: None,
             cache: Vec::new(),
             flow_confidence: None,
+            length: LengthFusion::new(),
+            last_length: None,
         }
     }
 
@@ -235,6 +247,7 @@ impl MotionEstimator for NetworkEstimator {
         let dense =
             dense_flow_between(&p0, &p1, &NETWORK_FLOW).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
         self.flow_confidence = dense.as_ref().ok().map(|d| photometric_consistency(&p0[0], &p1[0], d, FLOW_TOLERANCE));
+        let road_images = (p0[0].clone(), p1[0].clone());
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let flow = flow_to_grid(&dense?);
         let up = if self.priors.track_road_normal && self.depth_model.is_none() {
@@ -250,7 +263,7 @@ impl MotionEstimator for NetworkEstimator {
             None => (plane.clone(), plane),
         };
         let input = PairInput { flow, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
-        let out = self.net.forward(batch(&[input], &self.device));
+        let out = self.net.forward(batch(std::slice::from_ref(&input), &self.device));
         let a: Matrix3<f64> = matrices(&out.fisher)[0];
         let t = out.translation.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
         let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
@@ -264,9 +277,32 @@ impl MotionEstimator for NetworkEstimator {
             covariance[(i, i)] = (*v as f64).exp().max(1e-6);
         }
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
+        let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
+        if self.priors.measure_road_scale && self.depth_model.is_none() {
+            let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
+            let view = RoadView {
+                fx: c.fx as f64,
+                fy: c.fy as f64,
+                cx: c.cx as f64,
+                cy: c.cy as f64,
+                up: self.priors.ground_up_in_camera,
+                height: self.priors.camera_height,
+            };
+            let road = measure_step(&road_images.0, &road_images.1, &view, &previous_from_current).ok().flatten();
+            let along = t / t.norm();
+            let along_variance = (along.transpose() * covariance.fixed_view::<3, 3>(0, 0) * along)[(0, 0)];
+            let correction = self.length.correct(road, along_variance.sqrt() / t.norm());
+            previous_from_current.translation.vector *= correction.factor;
+            // The along-track variance shrinks by the weight; all of it scales with the length.
+            let mut translation_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+            translation_covariance -= along * along.transpose() * (correction.weight * along_variance);
+            translation_covariance *= correction.factor * correction.factor;
+            covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
+            self.last_length = Some(correction.source);
+        }
+        let t = previous_from_current.translation.vector;
         let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).sqrt();
         let scale_confidence = (1.0 / (1.0 + sigma_t / t.norm().max(0.1))).clamp(0.0, 1.0);
-        let previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
         self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
         Ok(MotionStep { previous_from_current, covariance, scale_confidence })
     }
@@ -286,15 +322,23 @@ impl MotionEstimator for NetworkEstimator {
     fn set_mount(&mut self, base_from_camera: &Pose3) {
         self.priors = NetworkPriors {
             track_road_normal: self.priors.track_road_normal,
+            measure_road_scale: self.priors.measure_road_scale,
             ..NetworkPriors::for_mount(base_from_camera)
         };
         self.road = RoadNormalTracker::new(self.priors.ground_up_in_camera);
+        self.length.clear();
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         let measure = format!("DIS at 320x192: share of pixels the flow explains within {FLOW_TOLERANCE} grey levels");
         let mut out = super::flow_diagnostics(&measure, self.flow_confidence.map(f64::from));
         out.extend(self.depth_diagnostics());
+        let length = match (&self.last_length, self.priors.measure_road_scale && self.depth_model.is_none()) {
+            (_, false) => "the network's own (road measurement off)".to_string(),
+            (None, true) => "n/a".to_string(),
+            (Some(source), true) => source.to_string(),
+        };
+        out.push(("step_length".into(), length));
         out
     }
 }

@@ -83,6 +83,7 @@ fn configured_estimator(config: &NodeConfig) -> Result<Option<BoxedEstimator>, N
     let choice = EstimatorChoice::from_names(&config.params.string("estimator"), &config.params.string("weights"))
         .map_err(NodeError::Estimator)?
         .with_road_tracking(config.params.bool("track_road_plane"))
+        .with_road_scale(config.params.bool("road_scale"))
         .with_depth_model(Some(std::path::PathBuf::from(config.params.string("depth_model"))))
         .map_err(NodeError::Estimator)?;
     let estimator = choice.build(&mount.base_from_camera()).map_err(|e| NodeError::Estimator(e.to_string()))?;

@@ -1,0 +1,518 @@
+//! The length of a step measured on the road: the network's rotation and direction of travel
+//! kept, the one number left (how far) read from how the road in front of the car moved.
+//!
+//! The road plane is the only structure whose distance is known (camera height and the road's
+//! tilt, [`crate::model::input::road_plane_depth`]). For a road pixel `p` of the first frame at
+//! plane depth `d`, the point `X = d·K⁻¹p` seen after the step (`R`, `s·t`) lands at
+//! `π(K·Rᵀ(X − s·t))`. The second frame is first warped back along the road motion the step
+//! predicts (`s = 1`), so the flow only has to find what the prediction missed: unaided, the
+//! flow of the near road, tens of pixels per frame and weakly textured, comes out short
+//! (the network's coarse input flow, on a rendered drive, by a third at the bottom rows).
+//! Each road pixel on its own then gives the length factor `s` that best explains where it
+//! went (Gauss–Newton along the 1-D family) and what no length explains (a car, a kerb, a
+//! shadow's edge: not road). The explained pixels' factors are combined by a weighted median in
+//! log space, weighted by how much the step's length moves them; their spread gives the
+//! factor's standard error.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+
+use crate::core::geometry::Pose3;
+use crate::priors::flow::{dense_flow_between, flow_pyramid, FlowError, FlowParams};
+use crate::priors::pyramid::ImageF32;
+
+/// Road pixels farther than this are not used, metres (their flow barely depends on the length).
+pub const MAX_ROAD_DEPTH: f64 = 25.0;
+/// Road pixels more than this far to the side of the camera are not used, metres (parked cars,
+/// kerbs and walls stand there).
+pub const MAX_LATERAL: f64 = 4.0;
+/// A pixel whose position the step's length moves by less than this is not used, pixels of
+/// the 320-wide flow image.
+pub const MIN_SENSITIVITY: f64 = 0.6;
+/// A pixel further than this from the best length's prediction is not road, pixels of the
+/// 320-wide flow image.
+pub const MAX_RESIDUAL: f64 = 0.7;
+/// Spacing of the road samples, pixels.
+const SAMPLE_STEP: usize = 2;
+/// Pixels at the image border are not used (the flow there is extrapolated).
+const BORDER: usize = 4;
+/// Gauss–Newton iterations of the fit.
+const FIT_ITERATIONS: usize = 8;
+/// Finite-difference step of the fit's Jacobian.
+const FIT_STEP: f64 = 1e-5;
+/// The fitted tilt is kept within this of the view's road, radians (5°).
+pub const MAX_TILT: f64 = 0.087;
+/// A fitted length factor beyond e^±this is not a measurement of this step.
+const MAX_LOG_FACTOR: f64 = 1.0;
+/// Neighbouring samples' flow is correlated (the flow is smooth over about a patch); the
+/// standard error counts one independent measurement per this many inliers.
+const CORRELATED_SAMPLES: f64 = 16.0;
+/// The standard error is at least this (in `ln`): the road plane's own error (a tilt 0.15° off
+/// is 1 % of its depth) and the network's rotation error are not in the samples' spread.
+pub const MIN_SIGMA_LOG: f64 = 0.02;
+/// Fewest inliers for a measurement.
+pub const MIN_INLIERS: usize = 40;
+/// The flow on the warped road: the medium preset down to full resolution, without the coarse
+/// search (what is left to find is small, and the road's repeating marks would lure it).
+const ROAD_FLOW: FlowParams = FlowParams { finest_level: 0, coarse_search: 0, ..FlowParams::MEDIUM };
+/// Pyramid levels of that flow (it reaches about a patch at the coarsest: ±16 pixels).
+const ROAD_FLOW_LEVELS: usize = 3;
+/// A first measurement further than this from the step (in `ln`) is measured again, warped
+/// along it.
+const REWARP_LOG_FACTOR: f64 = 0.1;
+
+/// A road correspondence: a pixel of the first frame and where it is seen in the second.
+pub type RoadMatch = (Vector2<f64>, Vector2<f64>);
+
+/// The road as one camera sees it: intrinsics in the pixels of the images measured, and the
+/// road plane below it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadView {
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Up direction of the road in the optical frame (unit).
+    pub up: Vector3<f64>,
+    /// Camera height above the road, metres.
+    pub height: f64,
+}
+
+impl RoadView {
+    /// The road point seen at pixel `p`, in the camera frame; `None` above the horizon or beyond
+    /// [`MAX_ROAD_DEPTH`].
+    pub fn point(&self, p: &Vector2<f64>) -> Option<Vector3<f64>> {
+        let ray = Vector3::new((p.x - self.cx) / self.fx, (p.y - self.cy) / self.fy, 1.0);
+        let down = -self.up.dot(&ray);
+        let depth = self.height / down;
+        (down > 1e-6 && depth <= MAX_ROAD_DEPTH).then(|| ray * depth)
+    }
+
+    /// How far the position of the point `x` (camera frame) moves per unit of the step's
+    /// length factor, the step's translation in that frame being `b`, pixels.
+    fn sensitivity(&self, x: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+        let z2 = x.z * x.z;
+        Vector2::new(self.fx * (x.x * b.z - b.x * x.z) / z2, self.fy * (x.y * b.z - b.y * x.z) / z2).norm()
+    }
+
+    fn project(&self, x: &Vector3<f64>) -> Vector2<f64> {
+        Vector2::new(self.fx * x.x / x.z + self.cx, self.fy * x.y / x.z + self.cy)
+    }
+
+    /// Where road pixel `p` of the first frame is seen after `step` (`previous_from_current`).
+    fn moved(&self, p: &Vector2<f64>, step: &Pose3) -> Option<Vector2<f64>> {
+        let x = step.inverse_transform_point(&self.point(p)?.into());
+        (x.z > 1e-3).then(|| self.project(&x.coords))
+    }
+}
+
+/// The road's measurement of a step's length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoadScale {
+    /// The factor the step's translation is to be multiplied by.
+    pub factor: f64,
+    /// Standard error of `ln(factor)`.
+    pub sigma_log: f64,
+    /// Pitch of the road fitted with it, relative to the view's, degrees.
+    pub pitch_deg: f64,
+    /// Roll of the road fitted with it, relative to the view's, degrees.
+    pub roll_deg: f64,
+    /// Road samples whose motion the factor explains.
+    pub inliers: usize,
+    /// Road samples the step's length moves enough to be measured.
+    pub candidates: usize,
+}
+
+/// Measures the length of `step` (`previous_from_current`, the rotation and direction
+/// trusted) on the road between `previous` and `current` (images of the same camera, `view`),
+/// the road's tilt fitted with it. When the measurement is far from the step, the road is
+/// warped again along the measured length and measured once more. `Ok(None)` when too little
+/// road is seen or explained.
+pub fn measure_step(
+    previous: &ImageF32,
+    current: &ImageF32,
+    view: &RoadView,
+    step: &Pose3,
+) -> Result<Option<RoadScale>, FlowError> {
+    let (w, h) = (previous.width, previous.height);
+    if (current.width, current.height) != (w, h) {
+        return Err(FlowError::SizeMismatch((w, h), (current.width, current.height)));
+    }
+    let Some(first) = measure(&road_matches(previous, current, view, step)?, view, step) else { return Ok(None) };
+    if first.factor.ln().abs() <= REWARP_LOG_FACTOR {
+        return Ok(Some(first));
+    }
+    let mut again = *step;
+    again.translation.vector *= first.factor;
+    let matches = road_matches(previous, current, view, &again)?;
+    Ok(measure(&matches, view, &again).map(|r| RoadScale { factor: r.factor * first.factor, ..r }))
+}
+
+/// The road correspondences (first frame's pixel, second frame's pixel) of a pair: the current
+/// frame warped back along the road motion `step` predicts, and the flow between the first frame
+/// and it over the road rows. Empty when the step leaves too few road rows in view.
+fn road_matches(
+    previous: &ImageF32,
+    current: &ImageF32,
+    view: &RoadView,
+    step: &Pose3,
+) -> Result<Vec<RoadMatch>, FlowError> {
+    let (w, h) = (previous.width, previous.height);
+    let centre = w as f64 / 2.0;
+    let inside = |q: &Vector2<f64>| q.x >= 0.0 && q.y >= 0.0 && q.x <= (w - 1) as f64 && q.y <= (h - 1) as f64;
+    // The road rows: from a few rows above the farthest road pixel used (so that the flow's
+    // patches there have context) down to the last row the step keeps in view.
+    let first_row = (0..h)
+        .find(|&y| (0..w).step_by(8).any(|x| view.point(&Vector2::new(x as f64, y as f64)).is_some()))
+        .map(|y| y.saturating_sub(8))
+        .unwrap_or(h);
+    let end_row = (first_row..h)
+        .rev()
+        .find(|&y| view.moved(&Vector2::new(centre, y as f64), step).is_some_and(|q| inside(&q)))
+        .map_or(first_row, |y| y + 1);
+    if end_row - first_row < 6 * BORDER {
+        return Ok(Vec::new());
+    }
+    let rows = first_row..end_row;
+    let band = |image: &ImageF32| ImageF32 {
+        width: w,
+        height: rows.len(),
+        data: image.data[rows.start * w..rows.end * w].to_vec(),
+    };
+    // The current frame warped back along the predicted road motion (the first frame's own
+    // value where it predicts none, so that nothing there looks like motion).
+    let mut warped = band(previous);
+    for y in rows.clone() {
+        for x in 0..w {
+            if let Some(q) = view.moved(&Vector2::new(x as f64, y as f64), step).filter(|q| inside(q)) {
+                warped.data[(y - rows.start) * w + x] = current.sample(q.x as f32, q.y as f32);
+            }
+        }
+    }
+    let pyramid = |image: ImageF32| {
+        let mut p = flow_pyramid(image, &ROAD_FLOW);
+        p.truncate(ROAD_FLOW_LEVELS);
+        p
+    };
+    let residual = dense_flow_between(&pyramid(band(previous)), &pyramid(warped), &ROAD_FLOW)?;
+    let mut matches = Vec::new();
+    for y in (first_row + BORDER..end_row - BORDER).step_by(SAMPLE_STEP) {
+        for x in (BORDER..w - BORDER).step_by(SAMPLE_STEP) {
+            let p = Vector2::new(x as f64, y as f64);
+            let (du, dv) = residual.at(x, y - first_row);
+            // Pixel p matches p + residual in the warped frame, which shows the current frame
+            // where the prediction moves that pixel.
+            if let Some(q) = view.moved(&(p + Vector2::new(du as f64, dv as f64)), step).filter(|q| inside(q)) {
+                matches.push((p, q));
+            }
+        }
+    }
+    Ok(matches)
+}
+
+/// The factor `s` by which the translation of `step` (`previous_from_current`) best explains
+/// the road correspondences `matches` (first frame's pixel, second frame's pixel), fitted
+/// together with the road's tilt (pitch and roll from `view.up`): a tilt of the plane changes
+/// every road depth, and left out it goes into the length (2° is 12–19 %); the pair's own tilt
+/// follows the car's pitching, which a tilt tracked over seconds does not (fixing it at the
+/// median of the last 30 pairs' fits made the held-out drives' s_err 0.06–0.09 → 0.10–0.15).
+/// Robust Gauss–Newton (Cauchy weights), the tilt kept within [`MAX_TILT`] (a fit at that bound
+/// still measures the length better than none: rejecting those made the real clip's s_err
+/// 0.12 → 0.15); `None` when too few are road the step's length moves.
+pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<RoadScale> {
+    let t = step.translation.vector;
+    if !(t.norm() > 1e-6 && t.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let r_t = step.rotation.inverse().to_rotation_matrix();
+    let b = r_t * t;
+    // The samples the length moves enough: (first-frame ray, observed pixel).
+    let samples: Vec<(Vector3<f64>, Vector2<f64>)> = matches
+        .iter()
+        .filter_map(|(p, observed)| {
+            let x = view.point(p)?;
+            let a = r_t * x;
+            let moved = a - b;
+            (x.x.abs() <= MAX_LATERAL && moved.z > 1e-3 && view.sensitivity(&moved, &b) >= MIN_SENSITIVITY)
+                .then(|| (x / x.z, *observed))
+        })
+        .collect();
+    if samples.len() < MIN_INLIERS {
+        return None;
+    }
+    // Parameters: ln s, pitch and roll of the plane (radians, about the camera's x and z axes).
+    let residual = |theta: &Vector3<f64>, ray: &Vector3<f64>, observed: &Vector2<f64>| -> Option<Vector2<f64>> {
+        let up = Rotation3::from_axis_angle(&Vector3::x_axis(), theta.y)
+            * Rotation3::from_axis_angle(&Vector3::z_axis(), theta.z)
+            * view.up;
+        let down = -up.dot(ray);
+        if down <= 1e-6 {
+            return None;
+        }
+        let x = r_t * (ray * (view.height / down)) - b * theta.x.exp();
+        (x.z > 1e-3).then(|| view.project(&x) - observed)
+    };
+    let mut theta = Vector3::zeros();
+    let mut normal = Matrix3::zeros();
+    for iteration in 0..FIT_ITERATIONS {
+        let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+        for (ray, observed) in &samples {
+            let Some(r) = residual(&theta, ray, observed) else { continue };
+            // Cauchy weight; the first pass with a wide scale, then the flow's accuracy.
+            let c = if iteration == 0 { 4.0 * MAX_RESIDUAL } else { 0.5 * MAX_RESIDUAL };
+            let weight = 1.0 / (1.0 + r.norm_squared() / (c * c));
+            let mut j = nalgebra::Matrix2x3::<f64>::zeros();
+            for k in 0..3 {
+                let mut shifted = theta;
+                shifted[k] += FIT_STEP;
+                let Some(rk) = residual(&shifted, ray, observed) else { continue };
+                j.set_column(k, &((rk - r) / FIT_STEP));
+            }
+            jtj += j.transpose() * j * weight;
+            jtr += j.transpose() * r * weight;
+        }
+        let delta = -(jtj.try_inverse()? * jtr);
+        theta += delta;
+        theta.y = theta.y.clamp(-MAX_TILT, MAX_TILT);
+        theta.z = theta.z.clamp(-MAX_TILT, MAX_TILT);
+        normal = jtj;
+        if delta.norm() < 1e-6 {
+            break;
+        }
+    }
+    let residuals: Vec<f64> =
+        samples.iter().filter_map(|(ray, o)| residual(&theta, ray, o)).map(|r| r.norm()).collect();
+    let inliers: Vec<f64> = residuals.iter().copied().filter(|r| *r <= MAX_RESIDUAL).collect();
+    if inliers.len() < MIN_INLIERS || !theta.iter().all(|v| v.is_finite()) || theta.x.abs() > MAX_LOG_FACTOR {
+        return None;
+    }
+    // The fit's covariance from the inliers' spread, counting one independent sample per
+    // CORRELATED_SAMPLES.
+    let variance = inliers.iter().map(|r| r * r).sum::<f64>() / (inliers.len() as f64 - 3.0).max(1.0);
+    let covariance = normal.try_inverse()? * variance * CORRELATED_SAMPLES;
+    Some(RoadScale {
+        factor: theta.x.exp(),
+        sigma_log: covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG),
+        pitch_deg: theta.y.to_degrees(),
+        roll_deg: theta.z.to_degrees(),
+        inliers: inliers.len(),
+        candidates: samples.len(),
+    })
+}
+
+/// Where a step's length came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LengthSource {
+    /// Measured on this pair's road (and weighed against the network's own).
+    Road(RoadScale),
+    /// The road was not measured in this pair: the median of the recent pairs' road factors
+    /// (the network's bias on this camera and scene, which changes slowly).
+    RecentRoad {
+        /// The median factor.
+        factor: f64,
+        /// Recent factors it is the median of.
+        pairs: usize,
+    },
+    /// The network's own length (no road measured yet).
+    Network,
+}
+
+/// A step's length correction: multiply the translation by `factor`; the variance along it
+/// keeps `1 − weight` of the network's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LengthCorrection {
+    /// The factor applied to the network's translation.
+    pub factor: f64,
+    /// The share of the along-track variance the correction removes, `[0, 1]`.
+    pub weight: f64,
+    /// Where it came from.
+    pub source: LengthSource,
+}
+
+/// Recent road factors kept for the pairs without road.
+pub const RECENT_FACTORS: usize = 10;
+/// Road factors needed before their median corrects pairs without road.
+pub const MIN_RECENT_FACTORS: usize = 3;
+
+/// Weighs each step's road measurement against the network's own length (inverse variance, in
+/// `ln`), and carries the recent road factors over to the pairs where the road is hidden.
+#[derive(Debug, Clone, Default)]
+pub struct LengthFusion {
+    /// `ln` of the recent road factors.
+    recent: VecDeque<f64>,
+}
+
+impl LengthFusion {
+    /// No road seen yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The correction of a network step whose length has relative standard error
+    /// `network_sigma` (σ along the step / its length), with this pair's road measurement.
+    pub fn correct(&mut self, road: Option<RoadScale>, network_sigma: f64) -> LengthCorrection {
+        let network_variance = network_sigma * network_sigma;
+        let weigh = |sigma_log: f64| network_variance / (network_variance + sigma_log * sigma_log);
+        if let Some(r) = road {
+            if self.recent.len() == RECENT_FACTORS {
+                self.recent.pop_front();
+            }
+            self.recent.push_back(r.factor.ln());
+            let weight = weigh(r.sigma_log);
+            return LengthCorrection { factor: (weight * r.factor.ln()).exp(), weight, source: LengthSource::Road(r) };
+        }
+        if self.recent.len() < MIN_RECENT_FACTORS {
+            return LengthCorrection { factor: 1.0, weight: 0.0, source: LengthSource::Network };
+        }
+        let mut logs: Vec<f64> = self.recent.iter().copied().collect();
+        logs.sort_by(f64::total_cmp);
+        let median = logs[logs.len() / 2];
+        let mut deviations: Vec<f64> = logs.iter().map(|l| (l - median).abs()).collect();
+        deviations.sort_by(f64::total_cmp);
+        // The spread of the recent factors is how far this pair's may be from their median.
+        let sigma = (1.4826 * deviations[deviations.len() / 2]).max(MIN_SIGMA_LOG);
+        let weight = weigh(sigma);
+        LengthCorrection {
+            factor: (weight * median).exp(),
+            weight,
+            source: LengthSource::RecentRoad { factor: median.exp(), pairs: logs.len() },
+        }
+    }
+
+    /// Forgets the recent factors (a new camera or mount).
+    pub fn clear(&mut self) {
+        self.recent.clear();
+    }
+}
+
+impl std::fmt::Display for LengthSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LengthSource::Road(r) => write!(
+                f,
+                "measured on the road: x{:.3} (sigma {:.1} %), {} of {} road samples explained, road tilt {:+.2} / {:+.2} deg (pitch / roll)",
+                r.factor,
+                100.0 * r.sigma_log,
+                r.inliers,
+                r.candidates,
+                r.pitch_deg,
+                r.roll_deg
+            ),
+            LengthSource::RecentRoad { factor, pairs } => {
+                write!(f, "road not measured in this pair: the median of the last {pairs} road factors, x{factor:.3}")
+            }
+            LengthSource::Network => write!(f, "the network's own (no road measured yet)"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::input::{flow_input_pyramid, Crop, FLOW_HEIGHT, FLOW_WIDTH};
+    use crate::synth::{Sequence, SynthConfig};
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn level_view(fx: f64, w: f64, h: f64) -> RoadView {
+        RoadView { fx, fy: fx, cx: (w - 1.0) / 2.0, cy: (h - 1.0) / 2.0, up: -Vector3::y(), height: 1.65 }
+    }
+
+    #[test]
+    fn exact_road_matches_give_the_steps_length() {
+        let view = level_view(277.0, 320.0, 192.0);
+        let truth =
+            Pose3::from_parts(Translation3::new(0.05, 0.0, 2.0), UnitQuaternion::from_euler_angles(0.0, 0.02, 0.0));
+        let matches: Vec<_> = (96..192)
+            .flat_map(|y| (0..320).map(move |x| Vector2::new(x as f64, y as f64)))
+            .filter_map(|p| Some((p, view.moved(&p, &truth)?)))
+            .collect();
+        // The network said 1.4 m along the same direction: the road says ×2/1.4.
+        let guess = Pose3::from_parts(Translation3::from(truth.translation.vector * 0.7), truth.rotation);
+        let r = measure(&matches, &view, &guess).expect("road measured");
+        assert!((r.factor - 1.0 / 0.7).abs() < 1e-3, "{r:?}");
+        assert!(r.pitch_deg.abs() < 0.01 && r.roll_deg.abs() < 0.01, "{r:?}");
+        assert_eq!(r.inliers, r.candidates);
+        assert!(r.inliers > 1000, "{r:?}");
+        // Matches that are not road at all (no motion) are not explained by any length.
+        let still: Vec<_> = matches.iter().map(|(p, _)| (*p, *p)).collect();
+        assert!(measure(&still, &view, &guess).is_none());
+    }
+
+    #[test]
+    fn a_tilted_road_is_fitted_with_the_length() {
+        let view = level_view(277.0, 320.0, 192.0);
+        // The road seen 1.5° more from above than the view says.
+        let pitch = 1.5f64.to_radians();
+        let tilted = RoadView { up: Rotation3::from_axis_angle(&Vector3::x_axis(), pitch) * view.up, ..view };
+        let truth = Pose3::from_parts(Translation3::new(0.0, 0.0, 1.5), UnitQuaternion::identity());
+        let matches: Vec<_> = (96..192)
+            .flat_map(|y| (0..320).map(move |x| Vector2::new(x as f64, y as f64)))
+            .filter_map(|p| Some((p, tilted.moved(&p, &truth)?)))
+            .collect();
+        let r = measure(&matches, &view, &truth).expect("road measured");
+        assert!((r.factor - 1.0).abs() < 2e-3, "{r:?}");
+        assert!((r.pitch_deg - 1.5).abs() < 0.02 && r.roll_deg.abs() < 0.02, "{r:?}");
+        assert!(r.inliers > 1000, "{r:?}");
+    }
+
+    #[test]
+    fn a_rendered_drive_gives_the_steps_length_from_a_wrong_guess() {
+        let mut config = SynthConfig::default_with_seed(101);
+        config.frames = 60;
+        config.width = FLOW_WIDTH as u32;
+        config.height = FLOW_HEIGHT as u32;
+        config.hfov_deg = 60.0;
+        let seq = Sequence::new(config).unwrap();
+        let crop = Crop::centred(FLOW_WIDTH as u32, FLOW_HEIGHT as u32);
+        let c = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
+        let view = RoadView {
+            fx: c.fx as f64,
+            fy: c.fy as f64,
+            cx: c.cx as f64,
+            cy: c.cy as f64,
+            up: -Vector3::y(),
+            height: 1.65,
+        };
+        for (i, j, guess) in [(40, 42, 0.7), (50, 52, 1.3), (30, 34, 0.8), (30, 31, 1.2), (44, 48, 0.75)] {
+            let p0 = flow_input_pyramid(&seq.render(i).image, &crop);
+            let p1 = flow_input_pyramid(&seq.render(j).image, &crop);
+            let truth = seq.world_from_camera[i].inverse() * seq.world_from_camera[j];
+            let step = Pose3::from_parts(Translation3::from(truth.translation.vector * guess), truth.rotation);
+            let r = measure_step(&p0[0], &p1[0], &view, &step).unwrap().expect("road measured");
+            let length = r.factor * guess;
+            assert!((length - 1.0).abs() < 0.03, "pair {i}-{j}: {r:?}, length ×{length}");
+            assert!(r.sigma_log < 0.03, "{r:?}");
+            assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
+        }
+    }
+
+    fn road(factor: f64, sigma_log: f64) -> RoadScale {
+        RoadScale { factor, sigma_log, pitch_deg: 0.0, roll_deg: 0.0, inliers: 500, candidates: 600 }
+    }
+
+    #[test]
+    fn the_road_outweighs_an_uncertain_network_and_covers_for_pairs_without_road() {
+        let mut fusion = LengthFusion::new();
+        // No road yet: the network's own length.
+        let c = fusion.correct(None, 0.2);
+        assert_eq!((c.factor, c.weight, c.source), (1.0, 0.0, LengthSource::Network));
+        // A sharp road measurement against a 20 % network: almost all the road's.
+        let c = fusion.correct(Some(road(0.8, 0.02)), 0.2);
+        assert!((c.weight - 0.04 / 0.0404).abs() < 1e-9 && (c.factor.ln() - c.weight * 0.8f64.ln()).abs() < 1e-12);
+        // Equal uncertainties: halfway in ln.
+        let c = fusion.correct(Some(road(0.8, 0.2)), 0.2);
+        assert!((c.factor - 0.8f64.sqrt()).abs() < 1e-9, "{c:?}");
+        fusion.correct(Some(road(0.9, 0.02)), 0.2);
+        // Hidden road: the recent factors' median (0.8, 0.8, 0.9).
+        let c = fusion.correct(None, 0.2);
+        assert!(matches!(c.source, LengthSource::RecentRoad { pairs: 3, .. }), "{c:?}");
+        assert!((c.factor.ln() - c.weight * 0.8f64.ln()).abs() < 1e-12 && c.weight > 0.9, "{c:?}");
+        fusion.clear();
+        assert_eq!(fusion.correct(None, 0.2).source, LengthSource::Network);
+    }
+}

@@ -1,7 +1,8 @@
 //! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
-//! the network forward pass alone (batch 1, CPU configuration), and the whole estimator step of
-//! each estimator.
+//! the network forward pass alone (batch 1, CPU configuration), the step's length measured on
+//! the road alone, and the whole estimator step of each estimator (the network's with and
+//! without the road-measured length).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -9,9 +10,11 @@ use std::time::Instant;
 
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
+use openvo::estimators::road_scale::{measure_step, RoadView};
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{
-    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
+    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
+    GRID_WIDTH,
 };
 use openvo::model::OpenVoConfig;
 use openvo::synth::{Sequence, SynthConfig};
@@ -63,6 +66,26 @@ fn main() {
         forward_ms.push(t1.elapsed().as_secs_f64() * 1e3);
     }
 
+    // The road-measured length alone, from a step 20 % short (the true rotation).
+    let flow_camera = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
+    let view = RoadView {
+        fx: flow_camera.fx as f64,
+        fy: flow_camera.fy as f64,
+        cx: flow_camera.cx as f64,
+        cy: flow_camera.cy as f64,
+        up: nalgebra::Vector3::new(0.0, -1.0, 0.0),
+        height: base_from_camera.translation.vector.z,
+    };
+    let images: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop).swap_remove(0)).collect();
+    let mut road_ms = Vec::new();
+    for k in 1..images.len() {
+        let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
+        guess.translation.vector *= 0.8;
+        let t = Instant::now();
+        let _ = std::hint::black_box(measure_step(&images[k - 1], &images[k], &view, &guess));
+        road_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+
     let step = |choice: EstimatorChoice| {
         let mut estimator = choice.build(&base_from_camera).expect("estimator");
         let mut ms = Vec::new();
@@ -79,6 +102,12 @@ fn main() {
         measure_road_scale: true,
         depth_model: None,
     });
+    let mut network_own_length = step(EstimatorChoice::Network {
+        weights: None,
+        track_road_normal: true,
+        measure_road_scale: false,
+        depth_model: None,
+    });
     let mut geometric = step(EstimatorChoice::Geometric);
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
     println!("| stage | p50 | p99 |");
@@ -86,7 +115,9 @@ fn main() {
     for (name, v) in [
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("network forward (CPU config, batch 1)", &mut forward_ms),
-        ("network estimator step (all of the above)", &mut network),
+        ("step length on the road (warp, residual flow, fit; from a step 20 % short)", &mut road_ms),
+        ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
+        ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
         ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),
     ] {
         println!("| {name} | {:.2} | {:.2} |", percentile(v, 0.5), percentile(v, 0.99));

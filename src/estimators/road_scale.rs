@@ -6,13 +6,11 @@
 //! plane depth `d`, the point `X = d·K⁻¹p` seen after the step (`R`, `s·t`) lands at
 //! `π(K·Rᵀ(X − s·t))`. The second frame is first warped back along the road motion the step
 //! predicts (`s = 1`), so the flow only has to find what the prediction missed: unaided, the
-//! flow of the near road, tens of pixels per frame and weakly textured, comes out short
-//! (the network's coarse input flow, on a rendered drive, by a third at the bottom rows).
-//! Each road pixel on its own then gives the length factor `s` that best explains where it
-//! went (Gauss–Newton along the 1-D family) and what no length explains (a car, a kerb, a
-//! shadow's edge: not road). The explained pixels' factors are combined by a weighted median in
-//! log space, weighted by how much the step's length moves them; their spread gives the
-//! factor's standard error.
+//! flow of the near road, tens of pixels per frame and weakly textured, comes out short (the
+//! network's input flow, on a rendered drive, by a third at the bottom rows). The
+//! correspondences are then fitted with the length factor `s` and the road's tilt (robust
+//! Gauss–Newton); what the fit cannot explain (a car, a kerb, a shadow's edge) is not road.
+//! [`LengthFusion`] weighs the factor against the network's own length.
 
 use std::collections::VecDeque;
 
@@ -53,14 +51,16 @@ const CORRELATED_SAMPLES: f64 = 16.0;
 pub const MIN_SIGMA_LOG: f64 = 0.02;
 /// Fewest inliers for a measurement.
 pub const MIN_INLIERS: usize = 40;
-/// The flow on the warped road: the medium preset down to full resolution, without the coarse
+/// The flow on the warped road: the fast preset (no variational refinement: a quarter of the
+/// time, and after the second warp as accurate) down to full resolution, without the coarse
 /// search (what is left to find is small, and the road's repeating marks would lure it).
-const ROAD_FLOW: FlowParams = FlowParams { finest_level: 0, coarse_search: 0, ..FlowParams::MEDIUM };
+const ROAD_FLOW: FlowParams = FlowParams { finest_level: 0, coarse_search: 0, ..FlowParams::FAST };
 /// Pyramid levels of that flow (it reaches about a patch at the coarsest: ±16 pixels).
 const ROAD_FLOW_LEVELS: usize = 3;
 /// A first measurement further than this from the step (in `ln`) is measured again, warped
-/// along it.
-const REWARP_LOG_FACTOR: f64 = 0.1;
+/// along it (the flow of what the warp missed comes out short: on rendered pairs a single pass
+/// is 1.4 % off on average and up to 14 %, two 0.8 % and 2.4 %).
+const REWARP_LOG_FACTOR: f64 = 0.03;
 
 /// A road correspondence: a pixel of the first frame and where it is seen in the second.
 pub type RoadMatch = (Vector2<f64>, Vector2<f64>);
@@ -246,31 +246,39 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
         return None;
     }
     // Parameters: ln s, pitch and roll of the plane (radians, about the camera's x and z axes).
-    let residual = |theta: &Vector3<f64>, ray: &Vector3<f64>, observed: &Vector2<f64>| -> Option<Vector2<f64>> {
+    // The plane's up direction and the step's translation under parameters theta; a sample's
+    // residual under them (its ray also rotated into the second camera, Rᵀ·ray).
+    let model = |theta: &Vector3<f64>| {
         let up = Rotation3::from_axis_angle(&Vector3::x_axis(), theta.y)
             * Rotation3::from_axis_angle(&Vector3::z_axis(), theta.z)
             * view.up;
-        let down = -up.dot(ray);
-        if down <= 1e-6 {
-            return None;
-        }
-        let x = r_t * (ray * (view.height / down)) - b * theta.x.exp();
-        (x.z > 1e-3).then(|| view.project(&x) - observed)
+        (up, b * theta.x.exp())
     };
+    let residual = |(up, shift): &(Vector3<f64>, Vector3<f64>),
+                    (ray, rotated, observed): &(Vector3<f64>, Vector3<f64>, Vector2<f64>)| {
+        let down = -up.dot(ray);
+        let x = rotated * (view.height / down) - shift;
+        (down > 1e-6 && x.z > 1e-3).then(|| view.project(&x) - observed)
+    };
+    let samples: Vec<_> = samples.into_iter().map(|(ray, observed)| (ray, r_t * ray, observed)).collect();
     let mut theta = Vector3::zeros();
     let mut normal = Matrix3::zeros();
     for iteration in 0..FIT_ITERATIONS {
+        let at = model(&theta);
+        let shifted: [_; 3] = std::array::from_fn(|k| {
+            let mut t = theta;
+            t[k] += FIT_STEP;
+            model(&t)
+        });
         let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
-        for (ray, observed) in &samples {
-            let Some(r) = residual(&theta, ray, observed) else { continue };
-            // Cauchy weight; the first pass with a wide scale, then the flow's accuracy.
-            let c = if iteration == 0 { 4.0 * MAX_RESIDUAL } else { 0.5 * MAX_RESIDUAL };
+        // Cauchy weight; the first pass with a wide scale, then the flow's accuracy.
+        let c = if iteration == 0 { 4.0 * MAX_RESIDUAL } else { 0.5 * MAX_RESIDUAL };
+        for sample in &samples {
+            let Some(r) = residual(&at, sample) else { continue };
             let weight = 1.0 / (1.0 + r.norm_squared() / (c * c));
             let mut j = nalgebra::Matrix2x3::<f64>::zeros();
-            for k in 0..3 {
-                let mut shifted = theta;
-                shifted[k] += FIT_STEP;
-                let Some(rk) = residual(&shifted, ray, observed) else { continue };
+            for (k, m) in shifted.iter().enumerate() {
+                let Some(rk) = residual(m, sample) else { continue };
                 j.set_column(k, &((rk - r) / FIT_STEP));
             }
             jtj += j.transpose() * j * weight;
@@ -285,8 +293,8 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
             break;
         }
     }
-    let residuals: Vec<f64> =
-        samples.iter().filter_map(|(ray, o)| residual(&theta, ray, o)).map(|r| r.norm()).collect();
+    let at = model(&theta);
+    let residuals: Vec<f64> = samples.iter().filter_map(|sample| residual(&at, sample)).map(|r| r.norm()).collect();
     let inliers: Vec<f64> = residuals.iter().copied().filter(|r| *r <= MAX_RESIDUAL).collect();
     if inliers.len() < MIN_INLIERS || !theta.iter().all(|v| v.is_finite()) || theta.x.abs() > MAX_LOG_FACTOR {
         return None;

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Accuracy of the OpenVO network (shipped weights) and the geometric baseline, side by side in
-# one run, as markdown table rows for BENCHMARKS.md:
+# Accuracy of the OpenVO network (shipped weights; "network": each step's length measured on
+# the road, the default; "network-own": the network's own lengths, --no-road-scale) and the
+# geometric baseline, side by side in one run, as markdown table rows for BENCHMARKS.md:
 #  - the real KITTI 06 clip (../shared/data/kitti/06_f0000-0050) at strides 1/2/3, no intrinsics
 #    given (default 80 deg FoV) and with its calibration;
 #  - held-out synthetic drives (seeds the tests do not use) at several frame rates and FoVs.
@@ -15,14 +16,17 @@ trap 'rm -rf "$TMP"' EXIT
 
 metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"; }
 
-ESTIMATORS=${OPENVO_ESTIMATORS:-network geometric}
+ESTIMATORS=${OPENVO_ESTIMATORS:-network network-own geometric}
+# The openvo arguments of an estimator name.
+estimator_args() { [ "$1" = network-own ] && echo "--estimator network --no-road-scale" || echo "--estimator $1"; }
 echo "| input | rate | intrinsics | estimator | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 if [ -d "$KITTI" ]; then
   for stride in 1 2 3; do
     for calib in "" "--calib $KITTI/calib_P0P1_rows.txt"; do
      for est in $ESTIMATORS; do
-      out=$("$BIN" run "$KITTI" --estimator "$est" --stride "$stride" $calib --gt "$KITTI/poses.txt" 2>"$TMP/err")
+      # shellcheck disable=SC2046
+      out=$("$BIN" run "$KITTI" $(estimator_args "$est") --stride "$stride" $calib --gt "$KITTI/poses.txt" 2>"$TMP/err")
       fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
       rate=$(python3 -c "print(f'{10/$stride:.1f} Hz')")
       label=$([ -n "$calib" ] && echo "calibration" || echo "none (self-calibration; the clip does not turn: 80 deg default)")
@@ -38,7 +42,8 @@ for seed in 101 102; do
       frames=$(python3 -c "print(int(30*$fps))")
       "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$frames" --hfov "$hfov" 2>/dev/null
       for est in $ESTIMATORS; do
-        out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>"$TMP/err")
+        # shellcheck disable=SC2046
+        out=$("$BIN" run "$TMP/s" $(estimator_args "$est") --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>"$TMP/err")
         fpsr=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
         m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
         echo "| synthetic seed $seed, ${hfov} deg | $fps Hz | hfov given | $est | $m | $fpsr |"

@@ -43,6 +43,10 @@ OUT=$(mktemp)
   echo
   cargo bench --bench network 2>/dev/null | grep -E '^\||^latency'
   echo
+  echo "## Step covariance against the truth (\`cargo bench --bench step_covariance\`)"
+  echo
+  cargo bench --bench step_covariance 2>/dev/null | grep -E '^\||^step'
+  echo
   echo "## CPU backend (\`cargo bench --bench backends --features bench-ndarray\`)"
   echo
   cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'

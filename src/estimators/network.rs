@@ -293,10 +293,8 @@ impl MotionEstimator for NetworkEstimator {
             let along_variance = (along.transpose() * covariance.fixed_view::<3, 3>(0, 0) * along)[(0, 0)];
             let correction = self.length.correct(road, along_variance.sqrt() / t.norm());
             previous_from_current.translation.vector *= correction.factor;
-            // The along-track variance shrinks by the weight; all of it scales with the length.
-            let mut translation_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
-            translation_covariance -= along * along.transpose() * (correction.weight * along_variance);
-            translation_covariance *= correction.factor * correction.factor;
+            let translation_covariance =
+                correction.corrected_covariance(&covariance.fixed_view::<3, 3>(0, 0).into_owned(), &along, t.norm());
             covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
             self.last_length = Some(correction.source);
         }

@@ -116,7 +116,11 @@ impl RoadView {
 pub struct RoadScale {
     /// The factor the step's translation is to be multiplied by.
     pub factor: f64,
-    /// Standard error of `ln(factor)`.
+    /// Standard error of `ln(factor)` from the fit's residuals alone (at least
+    /// [`MIN_SIGMA_LOG`]): what the factor is weighed with.
+    pub fit_sigma_log: f64,
+    /// Standard error of `ln(factor)` as reported in the step's covariance: the fit's, divided
+    /// by the square root of the share of road samples explained.
     pub sigma_log: f64,
     /// Pitch of the road fitted with it, relative to the view's, degrees.
     pub pitch_deg: f64,
@@ -303,9 +307,12 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
     // CORRELATED_SAMPLES.
     let variance = inliers.iter().map(|r| r * r).sum::<f64>() / (inliers.len() as f64 - 3.0).max(1.0);
     let covariance = normal.try_inverse()? * variance * CORRELATED_SAMPLES;
+    let explained = inliers.len() as f64 / samples.len() as f64;
+    let fit_sigma = covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG);
     Some(RoadScale {
         factor: theta.x.exp(),
-        sigma_log: covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG),
+        fit_sigma_log: fit_sigma,
+        sigma_log: fit_sigma / explained.sqrt(),
         pitch_deg: theta.y.to_degrees(),
         roll_deg: theta.z.to_degrees(),
         inliers: inliers.len(),
@@ -330,16 +337,39 @@ pub enum LengthSource {
     Network,
 }
 
-/// A step's length correction: multiply the translation by `factor`; the variance along it
-/// keeps `1 − weight` of the network's.
+/// A step's length correction: multiply the translation by `factor`, `ln factor` = `weight` ×
+/// `ln` of the measured factor; its relative variance along the step is `(1 − weight)²` × the
+/// network's + `weight²` × `sigma_log²`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LengthCorrection {
     /// The factor applied to the network's translation.
     pub factor: f64,
-    /// The share of the along-track variance the correction removes, `[0, 1]`.
+    /// The measured factor's weight against the network's length (inverse variance), `[0, 1]`.
     pub weight: f64,
+    /// The standard error of the measured factor's `ln` as reported (0 without one).
+    pub sigma_log: f64,
     /// Where it came from.
     pub source: LengthSource,
+}
+
+impl LengthCorrection {
+    /// The translation covariance of the corrected step, from the network's `covariance` of a
+    /// step `length` metres long along unit `along`: the along-track variance becomes `(1 − w)²`
+    /// of the network's + `w²` of the measurement's, by the update `C − k·(Ca)(Ca)ᵀ / aᵀCa`
+    /// (0 ≤ k ≤ 1, which keeps it positive definite and lowers the variance correlated with the
+    /// along-track part as a Kalman update would); then all of it scales with the length.
+    pub fn corrected_covariance(&self, covariance: &Matrix3<f64>, along: &Vector3<f64>, length: f64) -> Matrix3<f64> {
+        let ca = covariance * along;
+        let along_variance = along.dot(&ca);
+        if along_variance <= 0.0 {
+            return covariance * (self.factor * self.factor);
+        }
+        let w = self.weight;
+        let measured_variance = (self.sigma_log * length).powi(2);
+        let corrected = (1.0 - w).powi(2) * along_variance + w * w * measured_variance;
+        let k = (1.0 - corrected / along_variance).clamp(0.0, 1.0);
+        (covariance - ca * ca.transpose() * (k / along_variance)) * (self.factor * self.factor)
+    }
 }
 
 /// Recent road factors kept for the pairs without road.
@@ -371,11 +401,15 @@ impl LengthFusion {
                 self.recent.pop_front();
             }
             self.recent.push_back(r.factor.ln());
-            let weight = weigh(r.sigma_log);
-            return LengthCorrection { factor: (weight * r.factor.ln()).exp(), weight, source: LengthSource::Road(r) };
+            // Weighed by the fit's own error: the reported one is inflated where the road region
+            // fits poorly (real frames), and the road's length is still far better there than
+            // the network's (weighing by the inflated error: the real clip's ATE 1.8 → 2.3 m).
+            let weight = weigh(r.fit_sigma_log);
+            let factor = (weight * r.factor.ln()).exp();
+            return LengthCorrection { factor, weight, sigma_log: r.sigma_log, source: LengthSource::Road(r) };
         }
         if self.recent.len() < MIN_RECENT_FACTORS {
-            return LengthCorrection { factor: 1.0, weight: 0.0, source: LengthSource::Network };
+            return LengthCorrection { factor: 1.0, weight: 0.0, sigma_log: 0.0, source: LengthSource::Network };
         }
         let mut logs: Vec<f64> = self.recent.iter().copied().collect();
         logs.sort_by(f64::total_cmp);
@@ -388,6 +422,7 @@ impl LengthFusion {
         LengthCorrection {
             factor: (weight * median).exp(),
             weight,
+            sigma_log: sigma,
             source: LengthSource::RecentRoad { factor: median.exp(), pairs: logs.len() },
         }
     }
@@ -403,9 +438,10 @@ impl std::fmt::Display for LengthSource {
         match self {
             LengthSource::Road(r) => write!(
                 f,
-                "measured on the road: x{:.3} (sigma {:.1} %), {} of {} road samples explained, road tilt {:+.2} / {:+.2} deg (pitch / roll)",
+                "measured on the road: x{:.3} (sigma {:.1} %, {:.1} % from the fit alone), {} of {} road samples explained, road tilt {:+.2} / {:+.2} deg (pitch / roll)",
                 r.factor,
                 100.0 * r.sigma_log,
+                100.0 * r.fit_sigma_log,
                 r.inliers,
                 r.candidates,
                 r.pitch_deg,
@@ -470,37 +506,48 @@ mod tests {
 
     #[test]
     fn a_rendered_drive_gives_the_steps_length_from_a_wrong_guess() {
-        let mut config = SynthConfig::default_with_seed(101);
-        config.frames = 60;
-        config.width = FLOW_WIDTH as u32;
-        config.height = FLOW_HEIGHT as u32;
-        config.hfov_deg = 60.0;
-        let seq = Sequence::new(config).unwrap();
-        let crop = Crop::centred(FLOW_WIDTH as u32, FLOW_HEIGHT as u32);
-        let c = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
-        let view = RoadView {
-            fx: c.fx as f64,
-            fy: c.fy as f64,
-            cx: c.cx as f64,
-            cy: c.cy as f64,
-            up: -Vector3::y(),
-            height: 1.65,
-        };
-        for (i, j, guess) in [(40, 42, 0.7), (50, 52, 1.3), (30, 34, 0.8), (30, 31, 1.2), (44, 48, 0.75)] {
-            let p0 = flow_input_pyramid(&seq.render(i).image, &crop);
-            let p1 = flow_input_pyramid(&seq.render(j).image, &crop);
-            let truth = seq.world_from_camera[i].inverse() * seq.world_from_camera[j];
-            let step = Pose3::from_parts(Translation3::from(truth.translation.vector * guess), truth.rotation);
-            let r = measure_step(&p0[0], &p1[0], &view, &step).unwrap().expect("road measured");
-            let length = r.factor * guess;
-            assert!((length - 1.0).abs() < 0.03, "pair {i}-{j}: {r:?}, length ×{length}");
-            assert!(r.sigma_log < 0.03, "{r:?}");
-            assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
+        // Rendered at the flow size, and at twice it (the window resampled, as at inference).
+        for (width, height) in [(FLOW_WIDTH as u32, FLOW_HEIGHT as u32), (640, 384)] {
+            let mut config = SynthConfig::default_with_seed(101);
+            config.frames = 60;
+            config.width = width;
+            config.height = height;
+            config.hfov_deg = 60.0;
+            let seq = Sequence::new(config).unwrap();
+            let crop = Crop::centred(width, height);
+            let c = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
+            let view = RoadView {
+                fx: c.fx as f64,
+                fy: c.fy as f64,
+                cx: c.cx as f64,
+                cy: c.cy as f64,
+                up: -Vector3::y(),
+                height: 1.65,
+            };
+            for (i, j, guess) in [(40, 42, 0.7), (50, 52, 1.3), (30, 34, 0.8), (30, 31, 1.2), (44, 48, 0.75)] {
+                let p0 = flow_input_pyramid(&seq.render(i).image, &crop);
+                let p1 = flow_input_pyramid(&seq.render(j).image, &crop);
+                let truth = seq.world_from_camera[i].inverse() * seq.world_from_camera[j];
+                let step = Pose3::from_parts(Translation3::from(truth.translation.vector * guess), truth.rotation);
+                let r = measure_step(&p0[0], &p1[0], &view, &step).unwrap().expect("road measured");
+                let length = r.factor * guess;
+                assert!((length - 1.0).abs() < 0.03, "{width}: pair {i}-{j}: {r:?}, length ×{length}");
+                assert!(r.sigma_log < 0.03, "{r:?}");
+                assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
+            }
         }
     }
 
     fn road(factor: f64, sigma_log: f64) -> RoadScale {
-        RoadScale { factor, sigma_log, pitch_deg: 0.0, roll_deg: 0.0, inliers: 500, candidates: 600 }
+        RoadScale {
+            factor,
+            fit_sigma_log: sigma_log,
+            sigma_log,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+            inliers: 500,
+            candidates: 600,
+        }
     }
 
     #[test]
@@ -508,7 +555,7 @@ mod tests {
         let mut fusion = LengthFusion::new();
         // No road yet: the network's own length.
         let c = fusion.correct(None, 0.2);
-        assert_eq!((c.factor, c.weight, c.source), (1.0, 0.0, LengthSource::Network));
+        assert_eq!((c.factor, c.weight, c.sigma_log, c.source), (1.0, 0.0, 0.0, LengthSource::Network));
         // A sharp road measurement against a 20 % network: almost all the road's.
         let c = fusion.correct(Some(road(0.8, 0.02)), 0.2);
         assert!((c.weight - 0.04 / 0.0404).abs() < 1e-9 && (c.factor.ln() - c.weight * 0.8f64.ln()).abs() < 1e-12);
@@ -522,5 +569,23 @@ mod tests {
         assert!((c.factor.ln() - c.weight * 0.8f64.ln()).abs() < 1e-12 && c.weight > 0.9, "{c:?}");
         fusion.clear();
         assert_eq!(fusion.correct(None, 0.2).source, LengthSource::Network);
+    }
+
+    #[test]
+    fn the_corrected_covariance_takes_the_measured_along_track_variance_and_stays_positive() {
+        // A diagonal network covariance and a step not along an axis (the case a plain
+        // subtraction of the along-track variance makes indefinite).
+        let covariance = Matrix3::from_diagonal(&Vector3::new(0.01, 0.0004, 0.09));
+        let along = Vector3::new(0.3, 0.05, 1.0).normalize();
+        let c = LengthCorrection { factor: 0.9, weight: 0.95, sigma_log: 0.03, source: LengthSource::Network };
+        let corrected = c.corrected_covariance(&covariance, &along, 2.0);
+        let along_variance = along.dot(&(covariance * along));
+        let expected = (0.05f64.powi(2) * along_variance + 0.95f64.powi(2) * (0.03f64 * 2.0).powi(2)) * 0.81;
+        assert!((along.dot(&(corrected * along)) - expected).abs() < 1e-12);
+        let eigenvalues = corrected.symmetric_eigenvalues();
+        assert!(eigenvalues.iter().all(|e| *e > 0.0), "{eigenvalues:?}");
+        // No weight: the network's covariance, scaled with the length.
+        let none = LengthCorrection { factor: 1.1, weight: 0.0, sigma_log: 0.0, source: LengthSource::Network };
+        assert!((none.corrected_covariance(&covariance, &along, 2.0) - covariance * 1.21).norm() < 1e-12);
     }
 }

@@ -177,3 +177,21 @@ fn weights_from_a_missing_file_are_a_clear_error() {
     .expect("an error");
     assert!(err.to_string().contains("/nonexistent/model"), "{err}");
 }
+
+#[test]
+fn a_standing_camera_gives_a_finite_short_step_with_the_road_measurement_on() {
+    let mut config = SynthConfig::default_with_seed(106);
+    config.frames = 2;
+    let seq = Sequence::new(config).unwrap();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    assert!(priors.measure_road_scale, "on by default");
+    let mut estimator = NetworkEstimator::shipped(priors).unwrap();
+    let frame = frames(&seq).remove(0);
+    let later = Frame { stamp_ns: frame.stamp_ns + 200_000_000, ..frame.clone() };
+    let step = estimator.estimate(&frame, &later, 0.2).unwrap();
+    let t = step.previous_from_current.translation.vector;
+    assert!(t.iter().all(|v| v.is_finite()) && t.norm() < 0.5, "standing still: {t:?}");
+    assert!(step.covariance.iter().all(|v| v.is_finite()), "{:?}", step.covariance);
+    let diagnostics = estimator.prior_diagnostics();
+    assert!(diagnostics.iter().any(|(k, _)| k == "step_length"), "{diagnostics:?}");
+}

@@ -94,6 +94,14 @@ struct ModelDepth {
 /// noise and exposure changes stay well inside it.
 const FLOW_TOLERANCE: f32 = 12.0;
 
+/// Network steps shorter than this keep their own length, metres (their direction, along which
+/// the road measures the length, is not defined).
+const MIN_ROAD_STEP_M: f64 = 0.01;
+
+/// The network's relative length error is taken as at most this when weighing the road's
+/// length against it (a variance head at its bounds must not make the weights non-finite).
+const MAX_NETWORK_SIGMA: f64 = 10.0;
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -278,7 +286,8 @@ impl MotionEstimator for NetworkEstimator {
         }
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
-        if self.priors.measure_road_scale && self.depth_model.is_none() {
+        // A step too short to have a direction (standing still) keeps the network's length.
+        if self.priors.measure_road_scale && self.depth_model.is_none() && t.norm() > MIN_ROAD_STEP_M {
             let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
             let view = RoadView {
                 fx: c.fx as f64,
@@ -291,7 +300,9 @@ impl MotionEstimator for NetworkEstimator {
             let road = measure_step(&road_images.0, &road_images.1, &view, &previous_from_current).ok().flatten();
             let along = t / t.norm();
             let along_variance = (along.transpose() * covariance.fixed_view::<3, 3>(0, 0) * along)[(0, 0)];
-            let correction = self.length.correct(road, along_variance.sqrt() / t.norm());
+            // An unbounded variance head (not seen, but not excluded) leaves the road's length.
+            let network_sigma = (along_variance.sqrt() / t.norm()).min(MAX_NETWORK_SIGMA);
+            let correction = self.length.correct(road, network_sigma);
             previous_from_current.translation.vector *= correction.factor;
             let translation_covariance =
                 correction.corrected_covariance(&covariance.fixed_view::<3, 3>(0, 0).into_owned(), &along, t.norm());

@@ -361,7 +361,7 @@ impl LengthCorrection {
     pub fn corrected_covariance(&self, covariance: &Matrix3<f64>, along: &Vector3<f64>, length: f64) -> Matrix3<f64> {
         let ca = covariance * along;
         let along_variance = along.dot(&ca);
-        if along_variance <= 0.0 {
+        if !(along_variance > 0.0 && along_variance.is_finite()) {
             return covariance * (self.factor * self.factor);
         }
         let w = self.weight;

@@ -68,14 +68,8 @@ fn main() {
 
     // The road-measured length alone, from a step 20 % short (the true rotation).
     let flow_camera = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
-    let view = RoadView {
-        fx: flow_camera.fx as f64,
-        fy: flow_camera.fy as f64,
-        cx: flow_camera.cx as f64,
-        cy: flow_camera.cy as f64,
-        up: nalgebra::Vector3::new(0.0, -1.0, 0.0),
-        height: base_from_camera.translation.vector.z,
-    };
+    let view =
+        RoadView::new(&flow_camera, nalgebra::Vector3::new(0.0, -1.0, 0.0), base_from_camera.translation.vector.z);
     let images: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop).swap_remove(0)).collect();
     let mut road_ms = Vec::new();
     for k in 1..images.len() {

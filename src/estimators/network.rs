@@ -255,7 +255,9 @@ impl MotionEstimator for NetworkEstimator {
         let dense =
             dense_flow_between(&p0, &p1, &NETWORK_FLOW).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
         self.flow_confidence = dense.as_ref().ok().map(|d| photometric_consistency(&p0[0], &p1[0], d, FLOW_TOLERANCE));
-        let road_images = (p0[0].clone(), p1[0].clone());
+        // The road measurement needs both windows after the pyramids go to the cache.
+        let road_images =
+            (self.priors.measure_road_scale && self.depth_model.is_none()).then(|| (p0[0].clone(), p1[0].clone()));
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let flow = flow_to_grid(&dense?);
         let up = if self.priors.track_road_normal && self.depth_model.is_none() {
@@ -287,17 +289,10 @@ impl MotionEstimator for NetworkEstimator {
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
         // A step too short to have a direction (standing still) keeps the network's length.
-        if self.priors.measure_road_scale && self.depth_model.is_none() && t.norm() > MIN_ROAD_STEP_M {
+        if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
-            let view = RoadView {
-                fx: c.fx as f64,
-                fy: c.fy as f64,
-                cx: c.cx as f64,
-                cy: c.cy as f64,
-                up: self.priors.ground_up_in_camera,
-                height: self.priors.camera_height,
-            };
-            let road = measure_step(&road_images.0, &road_images.1, &view, &previous_from_current).ok().flatten();
+            let view = RoadView::new(&c, self.priors.ground_up_in_camera, self.priors.camera_height);
+            let road = measure_step(&previous_window, &current_window, &view, &previous_from_current).ok().flatten();
             let along = t / t.norm();
             let along_variance = (along.transpose() * covariance.fixed_view::<3, 3>(0, 0) * along)[(0, 0)];
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.

@@ -17,6 +17,7 @@ use std::collections::VecDeque;
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 use crate::core::geometry::Pose3;
+use crate::model::input::GridCamera;
 use crate::priors::flow::{dense_flow_between, flow_pyramid, FlowError, FlowParams};
 use crate::priors::pyramid::ImageF32;
 
@@ -84,6 +85,13 @@ pub struct RoadView {
 }
 
 impl RoadView {
+    /// The road under a camera whose intrinsics on the images measured are `camera`, the road's
+    /// up direction `up` (optical frame) and the camera `height` metres above it.
+    pub fn new(camera: &GridCamera, up: Vector3<f64>, height: f64) -> Self {
+        let (fx, fy, cx, cy) = (camera.fx as f64, camera.fy as f64, camera.cx as f64, camera.cy as f64);
+        RoadView { fx, fy, cx, cy, up, height }
+    }
+
     /// The road point seen at pixel `p`, in the camera frame; `None` above the horizon or beyond
     /// [`MAX_ROAD_DEPTH`].
     pub fn point(&self, p: &Vector2<f64>) -> Option<Vector3<f64>> {
@@ -516,14 +524,7 @@ mod tests {
             let seq = Sequence::new(config).unwrap();
             let crop = Crop::centred(width, height);
             let c = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
-            let view = RoadView {
-                fx: c.fx as f64,
-                fy: c.fy as f64,
-                cx: c.cx as f64,
-                cy: c.cy as f64,
-                up: -Vector3::y(),
-                height: 1.65,
-            };
+            let view = RoadView::new(&c, -Vector3::y(), 1.65);
             for (i, j, guess) in [(40, 42, 0.7), (50, 52, 1.3), (30, 34, 0.8), (30, 31, 1.2), (44, 48, 0.75)] {
                 let p0 = flow_input_pyramid(&seq.render(i).image, &crop);
                 let p1 = flow_input_pyramid(&seq.render(j).image, &crop);

@@ -66,7 +66,8 @@ fn main() {
         forward_ms.push(t1.elapsed().as_secs_f64() * 1e3);
     }
 
-    // The road-measured length alone, from a step 20 % short (the true rotation).
+    // The road-measured length and direction alone, from a step 20 % short and 2° off in
+    // direction (the true rotation; the direction's prior 3°).
     let flow_camera = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
     let view =
         RoadView::new(&flow_camera, nalgebra::Vector3::new(0.0, -1.0, 0.0), base_from_camera.translation.vector.z);
@@ -74,9 +75,11 @@ fn main() {
     let mut road_ms = Vec::new();
     for k in 1..images.len() {
         let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
-        guess.translation.vector *= 0.8;
+        guess.translation.vector =
+            nalgebra::Rotation3::from_euler_angles(0.0, 0.035, 0.0) * guess.translation.vector * 0.8;
         let t = Instant::now();
-        let _ = std::hint::black_box(measure_step(&images[k - 1], &images[k], &view, &guess));
+        let prior = nalgebra::Vector2::repeat(0.05);
+        let _ = std::hint::black_box(measure_step(&images[k - 1], &images[k], &view, &guess, prior));
         road_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
 
@@ -109,7 +112,10 @@ fn main() {
     for (name, v) in [
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("network forward (CPU config, batch 1)", &mut forward_ms),
-        ("step length on the road (warp, residual flow, fit; from a step 20 % short)", &mut road_ms),
+        (
+            "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
+            &mut road_ms,
+        ),
         ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
         ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
         ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),

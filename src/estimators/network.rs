@@ -26,7 +26,7 @@ use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
 use super::geometric::intrinsics;
-use super::road_scale::{measure_step, LengthFusion, LengthSource, RoadView};
+use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadView};
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -292,15 +292,26 @@ impl MotionEstimator for NetworkEstimator {
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
             let view = RoadView::new(&c, self.priors.ground_up_in_camera, self.priors.camera_height);
-            let road = measure_step(&previous_window, &current_window, &view, &previous_from_current).ok().flatten();
-            let along = t / t.norm();
-            let along_variance = (along.transpose() * covariance.fixed_view::<3, 3>(0, 0) * along)[(0, 0)];
+            let length = t.norm();
+            let along = t / length;
+            let network_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
+            let along_variance = along.dot(&(network_covariance * along));
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.
-            let network_sigma = (along_variance.sqrt() / t.norm()).min(MAX_NETWORK_SIGMA);
+            let network_sigma = (along_variance.sqrt() / length).min(MAX_NETWORK_SIGMA);
+            let turn_sigma = direction_sigma(&network_covariance, &along, length);
+            let road = measure_step(&previous_window, &current_window, &view, &previous_from_current, turn_sigma)
+                .ok()
+                .flatten();
             let correction = self.length.correct(road, network_sigma);
-            previous_from_current.translation.vector *= correction.factor;
-            let translation_covariance =
-                correction.corrected_covariance(&covariance.fixed_view::<3, 3>(0, 0).into_owned(), &along, t.norm());
+            let corrected_length = length * correction.factor;
+            let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);
+            let mut direction = along;
+            if let LengthSource::Road(r) = &correction.source {
+                // The direction measured with the length (the network's as its prior).
+                direction = r.direction;
+                translation_covariance = r.narrowed_across(&translation_covariance, corrected_length);
+            }
+            previous_from_current.translation.vector = direction * corrected_length;
             covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
             self.last_length = Some(correction.source);
         }

@@ -1,5 +1,5 @@
-//! The length of a step measured on the road: the network's rotation and direction of travel
-//! kept, the one number left (how far) read from how the road in front of the car moved.
+//! The length and direction of a step measured on the road: the network's rotation kept, how
+//! far and which way the camera went read from how the road in front of the car moved.
 //!
 //! The road plane is the only structure whose distance is known (camera height and the road's
 //! tilt, [`crate::model::input::road_plane_depth`]). For a road pixel `p` of the first frame at
@@ -8,13 +8,17 @@
 //! predicts (`s = 1`), so the flow only has to find what the prediction missed: unaided, the
 //! flow of the near road, tens of pixels per frame and weakly textured, comes out short (the
 //! network's input flow, on a rendered drive, by a third at the bottom rows). The
-//! correspondences are then fitted with the length factor `s` and the road's tilt (robust
-//! Gauss–Newton); what the fit cannot explain (a car, a kerb, a shadow's edge) is not road.
-//! [`LengthFusion`] weighs the factor against the network's own length.
+//! correspondences are then fitted with the length factor `s`, the direction of `t` (the
+//! network's as a prior, within its reported error) and the road's tilt (robust Gauss–Newton);
+//! what the fit cannot explain (a car, a kerb, a shadow's edge) is not road. The direction
+//! matters for the length: a few degrees wrong, the near road is warped pixels off and the fit
+//! explains little of it (real frames 0.3 s apart: 10 of 16 pairs unmeasured with the
+//! network's direction kept). [`LengthFusion`] weighs the factor against the network's own
+//! length.
 
 use std::collections::VecDeque;
 
-use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix3, Matrix5, Rotation3, Vector2, Vector3, Vector5};
 
 use crate::core::geometry::Pose3;
 use crate::model::input::GridCamera;
@@ -62,6 +66,12 @@ const ROAD_FLOW_LEVELS: usize = 3;
 /// along it (the flow of what the warp missed comes out short: on rendered pairs a single pass
 /// is 1.4 % off on average and up to 14 %, two 0.8 % and 2.4 %).
 const REWARP_LOG_FACTOR: f64 = 0.03;
+/// Warps (and measurements) of a pair at most.
+const MAX_WARPS: usize = 3;
+/// Likewise a measured direction further than this from the step's, radians.
+const REWARP_TURN: f64 = 0.01;
+/// The smallest standard error of the measured direction reported, radians.
+pub const MIN_TURN_SIGMA: f64 = 0.002;
 
 /// A road correspondence: a pixel of the first frame and where it is seen in the second.
 pub type RoadMatch = (Vector2<f64>, Vector2<f64>);
@@ -134,35 +144,69 @@ pub struct RoadScale {
     pub pitch_deg: f64,
     /// Roll of the road fitted with it, relative to the view's, degrees.
     pub roll_deg: f64,
+    /// The direction of travel measured with it, unit, in the first camera's frame.
+    pub direction: Vector3<f64>,
+    /// The turn from the step's direction to it, radians (about the second camera's y and x
+    /// axes: yaw, pitch).
+    pub turn: Vector2<f64>,
+    /// Standard error of the turn (yaw, pitch), radians, the prior counted.
+    pub turn_sigma: Vector2<f64>,
     /// Road samples whose motion the factor explains.
     pub inliers: usize,
     /// Road samples the step's length moves enough to be measured.
     pub candidates: usize,
 }
 
-/// Measures the length of `step` (`previous_from_current`, the rotation and direction
-/// trusted) on the road between `previous` and `current` (images of the same camera, `view`),
-/// the road's tilt fitted with it. When the measurement is far from the step, the road is
-/// warped again along the measured length and measured once more. `Ok(None)` when too little
-/// road is seen or explained.
+/// Measures the length and direction of `step` (`previous_from_current`, its rotation trusted;
+/// its direction within `direction_sigma`, radians, about the second camera's y and x axes) on
+/// the road between `previous` and `current` (images of the same camera, `view`), the road's
+/// tilt fitted with them. When the measurement is far from the step, the road is warped again
+/// along the measured step and measured once more. `Ok(None)` when too little road is seen or
+/// explained.
 pub fn measure_step(
     previous: &ImageF32,
     current: &ImageF32,
     view: &RoadView,
     step: &Pose3,
+    direction_sigma: Vector2<f64>,
 ) -> Result<Option<RoadScale>, FlowError> {
     let (w, h) = (previous.width, previous.height);
     if (current.width, current.height) != (w, h) {
         return Err(FlowError::SizeMismatch((w, h), (current.width, current.height)));
     }
-    let Some(first) = measure(&road_matches(previous, current, view, step)?, view, step) else { return Ok(None) };
-    if first.factor.ln().abs() <= REWARP_LOG_FACTOR {
-        return Ok(Some(first));
+    let prior = DirectionPrior { turn: Vector2::zeros(), sigma: direction_sigma };
+    let Some(mut total) = measure(&road_matches(previous, current, view, step)?, view, step, &prior) else {
+        return Ok(None);
+    };
+    let length = step.translation.vector.norm();
+    // What the last measurement changed.
+    let (mut factor_change, mut turn_change) = (total.factor, total.turn);
+    for _ in 1..MAX_WARPS {
+        if factor_change.ln().abs() <= REWARP_LOG_FACTOR && turn_change.norm() <= REWARP_TURN {
+            break;
+        }
+        let mut again = *step;
+        again.translation.vector = total.direction * (length * total.factor);
+        // The network's direction, seen from the measured one, is the prior's centre.
+        let prior = DirectionPrior { turn: -total.turn, ..prior };
+        let Some(r) = measure(&road_matches(previous, current, view, &again)?, view, &again, &prior) else {
+            break;
+        };
+        (factor_change, turn_change) = (r.factor, r.turn);
+        total = RoadScale { factor: r.factor * total.factor, turn: r.turn + total.turn, ..r };
     }
-    let mut again = *step;
-    again.translation.vector *= first.factor;
-    let matches = road_matches(previous, current, view, &again)?;
-    Ok(measure(&matches, view, &again).map(|r| RoadScale { factor: r.factor * first.factor, ..r }))
+    Ok(Some(total))
+}
+
+/// What is known of a step's direction before the road is measured: the turn (radians, about
+/// the second camera's y and x axes) that takes the step's direction to the prior's centre, and
+/// its standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DirectionPrior {
+    /// The prior's centre relative to the step measured, radians (yaw, pitch).
+    pub turn: Vector2<f64>,
+    /// Its standard deviation, radians (yaw, pitch).
+    pub sigma: Vector2<f64>,
 }
 
 /// The road correspondences (first frame's pixel, second frame's pixel) of a pair: the current
@@ -229,14 +273,14 @@ fn road_matches(
 
 /// The factor `s` by which the translation of `step` (`previous_from_current`) best explains
 /// the road correspondences `matches` (first frame's pixel, second frame's pixel), fitted
-/// together with the road's tilt (pitch and roll from `view.up`): a tilt of the plane changes
+/// together with the direction of travel (`prior` on it: the network's) and the road's tilt (pitch and roll from `view.up`): a tilt of the plane changes
 /// every road depth, and left out it goes into the length (2° is 12–19 %); the pair's own tilt
 /// follows the car's pitching, which a tilt tracked over seconds does not (fixing it at the
 /// median of the last 30 pairs' fits made the held-out drives' s_err 0.06–0.09 → 0.10–0.15).
 /// Robust Gauss–Newton (Cauchy weights), the tilt kept within [`MAX_TILT`] (a fit at that bound
 /// still measures the length better than none: rejecting those made the real clip's s_err
 /// 0.12 → 0.15); `None` when too few are road the step's length moves.
-pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<RoadScale> {
+pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &DirectionPrior) -> Option<RoadScale> {
     let t = step.translation.vector;
     if !(t.norm() > 1e-6 && t.iter().all(|v| v.is_finite())) {
         return None;
@@ -257,14 +301,17 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
     if samples.len() < MIN_INLIERS {
         return None;
     }
-    // Parameters: ln s, pitch and roll of the plane (radians, about the camera's x and z axes).
+    // Parameters: ln s, pitch and roll of the plane (radians, about the camera's x and z axes),
+    // and the direction of travel turned about the second camera's y and x axes (radians).
     // The plane's up direction and the step's translation under parameters theta; a sample's
     // residual under them (its ray also rotated into the second camera, Rᵀ·ray).
-    let model = |theta: &Vector3<f64>| {
-        let up = Rotation3::from_axis_angle(&Vector3::x_axis(), theta.y)
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), theta.z)
+    let model = |theta: &Vector5<f64>| {
+        let up = Rotation3::from_axis_angle(&Vector3::x_axis(), theta[1])
+            * Rotation3::from_axis_angle(&Vector3::z_axis(), theta[2])
             * view.up;
-        (up, b * theta.x.exp())
+        let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), theta[4])
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), theta[3]);
+        (up, turn * b * theta[0].exp())
     };
     let residual = |(up, shift): &(Vector3<f64>, Vector3<f64>),
                     (ray, rotated, observed): &(Vector3<f64>, Vector3<f64>, Vector2<f64>)| {
@@ -273,22 +320,30 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
         (down > 1e-6 && x.z > 1e-3).then(|| view.project(&x) - observed)
     };
     let samples: Vec<_> = samples.into_iter().map(|(ray, observed)| (ray, r_t * ray, observed)).collect();
-    let mut theta = Vector3::zeros();
-    let mut normal = Matrix3::zeros();
+    // The prior's information (per pixel² of the nominal residual, the samples' correlation
+    // counted), none on the length and the tilt; its centre.
+    let information = |sigma: f64| CORRELATED_SAMPLES * (0.5 * MAX_RESIDUAL).powi(2) / (sigma * sigma).max(1e-12);
+    let prior_information = Vector5::new(0.0, 0.0, 0.0, information(prior.sigma.x), information(prior.sigma.y));
+    let prior_centre = Vector5::new(0.0, 0.0, 0.0, prior.turn.x, prior.turn.y);
+    let mut theta = Vector5::zeros();
+    let mut normal = Matrix5::zeros();
     for iteration in 0..FIT_ITERATIONS {
         let at = model(&theta);
-        let shifted: [_; 3] = std::array::from_fn(|k| {
+        let shifted: [_; 5] = std::array::from_fn(|k| {
             let mut t = theta;
             t[k] += FIT_STEP;
             model(&t)
         });
-        let (mut jtj, mut jtr) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+        let (mut jtj, mut jtr) = (
+            Matrix5::<f64>::from_diagonal(&prior_information),
+            prior_information.component_mul(&(theta - prior_centre)),
+        );
         // Cauchy weight; the first pass with a wide scale, then the flow's accuracy.
         let c = if iteration == 0 { 4.0 * MAX_RESIDUAL } else { 0.5 * MAX_RESIDUAL };
         for sample in &samples {
             let Some(r) = residual(&at, sample) else { continue };
             let weight = 1.0 / (1.0 + r.norm_squared() / (c * c));
-            let mut j = nalgebra::Matrix2x3::<f64>::zeros();
+            let mut j = nalgebra::Matrix2x5::<f64>::zeros();
             for (k, m) in shifted.iter().enumerate() {
                 let Some(rk) = residual(m, sample) else { continue };
                 j.set_column(k, &((rk - r) / FIT_STEP));
@@ -298,8 +353,8 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
         }
         let delta = -(jtj.try_inverse()? * jtr);
         theta += delta;
-        theta.y = theta.y.clamp(-MAX_TILT, MAX_TILT);
-        theta.z = theta.z.clamp(-MAX_TILT, MAX_TILT);
+        theta[1] = theta[1].clamp(-MAX_TILT, MAX_TILT);
+        theta[2] = theta[2].clamp(-MAX_TILT, MAX_TILT);
         normal = jtj;
         if delta.norm() < 1e-6 {
             break;
@@ -308,7 +363,7 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
     let at = model(&theta);
     let residuals: Vec<f64> = samples.iter().filter_map(|sample| residual(&at, sample)).map(|r| r.norm()).collect();
     let inliers: Vec<f64> = residuals.iter().copied().filter(|r| *r <= MAX_RESIDUAL).collect();
-    if inliers.len() < MIN_INLIERS || !theta.iter().all(|v| v.is_finite()) || theta.x.abs() > MAX_LOG_FACTOR {
+    if inliers.len() < MIN_INLIERS || !theta.iter().all(|v| v.is_finite()) || theta[0].abs() > MAX_LOG_FACTOR {
         return None;
     }
     // The fit's covariance from the inliers' spread, counting one independent sample per
@@ -317,12 +372,18 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3) -> Option<R
     let covariance = normal.try_inverse()? * variance * CORRELATED_SAMPLES;
     let explained = inliers.len() as f64 / samples.len() as f64;
     let fit_sigma = covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG);
+    let turn_sigma =
+        Vector2::new(covariance[(3, 3)], covariance[(4, 4)]).map(|v| v.max(0.0).sqrt().max(MIN_TURN_SIGMA));
+    let (_, shift) = model(&theta);
     Some(RoadScale {
-        factor: theta.x.exp(),
+        direction: (step.rotation * shift).normalize(),
+        turn: Vector2::new(theta[3], theta[4]),
+        turn_sigma: turn_sigma.zip_map(&prior.sigma, f64::min),
+        factor: theta[0].exp(),
         fit_sigma_log: fit_sigma,
         sigma_log: fit_sigma / explained.sqrt(),
-        pitch_deg: theta.y.to_degrees(),
-        roll_deg: theta.z.to_degrees(),
+        pitch_deg: theta[1].to_degrees(),
+        roll_deg: theta[2].to_degrees(),
         inliers: inliers.len(),
         candidates: samples.len(),
     })
@@ -367,16 +428,67 @@ impl LengthCorrection {
     /// (0 ≤ k ≤ 1, which keeps it positive definite and lowers the variance correlated with the
     /// along-track part as a Kalman update would); then all of it scales with the length.
     pub fn corrected_covariance(&self, covariance: &Matrix3<f64>, along: &Vector3<f64>, length: f64) -> Matrix3<f64> {
-        let ca = covariance * along;
-        let along_variance = along.dot(&ca);
+        let along_variance = along.dot(&(covariance * along));
         if !(along_variance > 0.0 && along_variance.is_finite()) {
             return covariance * (self.factor * self.factor);
         }
         let w = self.weight;
         let measured_variance = (self.sigma_log * length).powi(2);
         let corrected = (1.0 - w).powi(2) * along_variance + w * w * measured_variance;
-        let k = (1.0 - corrected / along_variance).clamp(0.0, 1.0);
-        (covariance - ca * ca.transpose() * (k / along_variance)) * (self.factor * self.factor)
+        narrowed_along(covariance, along, corrected) * (self.factor * self.factor)
+    }
+}
+
+/// `covariance` with its variance along unit `u` lowered to `variance` (unchanged where it is
+/// already no more), by the update `C − k·(Cu)(Cu)ᵀ / uᵀCu` (0 ≤ k ≤ 1: positive definite kept,
+/// the variance correlated with `u` lowered with it, as a Kalman update would).
+pub fn narrowed_along(covariance: &Matrix3<f64>, u: &Vector3<f64>, variance: f64) -> Matrix3<f64> {
+    let cu = covariance * u;
+    let current = u.dot(&cu);
+    if !(current > 0.0 && current.is_finite() && variance.is_finite()) {
+        return *covariance;
+    }
+    let k = (1.0 - variance / current).clamp(0.0, 1.0);
+    covariance - cu * cu.transpose() * (k / current)
+}
+
+/// Two unit vectors across a step's direction `along` (unit, camera frame): the first about
+/// the camera's x axis (what a turn of the direction about y moves it along), the second about
+/// its y axis (a turn about x).
+pub fn across(along: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let x = Vector3::y().cross(along);
+    let x = if x.norm() > 1e-6 { x.normalize() } else { Vector3::x() };
+    (x, along.cross(&x))
+}
+
+/// The smallest and largest standard error of the network's direction given to the road fit,
+/// radians.
+pub const DIRECTION_SIGMA_RANGE: (f64, f64) = (0.002, 0.35);
+
+/// The standard error of a network step's direction (yaw, pitch: radians) from its translation
+/// `covariance`, the step `length` metres along unit `along`.
+pub fn direction_sigma(covariance: &Matrix3<f64>, along: &Vector3<f64>, length: f64) -> Vector2<f64> {
+    let (x, y) = across(along);
+    let (lo, hi) = DIRECTION_SIGMA_RANGE;
+    let sigma = |u: Vector3<f64>| {
+        let s = u.dot(&(covariance * u)).max(0.0).sqrt() / length;
+        if s.is_finite() {
+            s.clamp(lo, hi)
+        } else {
+            hi
+        }
+    };
+    Vector2::new(sigma(x), sigma(y))
+}
+
+impl RoadScale {
+    /// The translation `covariance` of a step `length` metres long (after its length is
+    /// corrected) along the measured direction, its variance across travel lowered to the
+    /// measured direction's.
+    pub fn narrowed_across(&self, covariance: &Matrix3<f64>, length: f64) -> Matrix3<f64> {
+        let (x, y) = across(&self.direction);
+        let c = narrowed_along(covariance, &x, (self.turn_sigma.x * length).powi(2));
+        narrowed_along(&c, &y, (self.turn_sigma.y * length).powi(2))
     }
 }
 
@@ -446,10 +558,12 @@ impl std::fmt::Display for LengthSource {
         match self {
             LengthSource::Road(r) => write!(
                 f,
-                "measured on the road: x{:.3} (sigma {:.1} %, {:.1} % from the fit alone), {} of {} road samples explained, road tilt {:+.2} / {:+.2} deg (pitch / roll)",
+                "measured on the road: x{:.3} (sigma {:.1} %, {:.1} % from the fit alone), direction turned {:+.2} / {:+.2} deg (yaw / pitch), {} of {} road samples explained, road tilt {:+.2} / {:+.2} deg (pitch / roll)",
                 r.factor,
                 100.0 * r.sigma_log,
                 100.0 * r.fit_sigma_log,
+                r.turn.x.to_degrees(),
+                r.turn.y.to_degrees(),
                 r.inliers,
                 r.candidates,
                 r.pitch_deg,
@@ -470,6 +584,9 @@ mod tests {
     use crate::synth::{Sequence, SynthConfig};
     use nalgebra::{Translation3, UnitQuaternion};
 
+    /// The step's direction within about 3°.
+    const LOOSE: DirectionPrior = DirectionPrior { turn: Vector2::new(0.0, 0.0), sigma: Vector2::new(0.05, 0.05) };
+
     fn level_view(fx: f64, w: f64, h: f64) -> RoadView {
         RoadView { fx, fy: fx, cx: (w - 1.0) / 2.0, cy: (h - 1.0) / 2.0, up: -Vector3::y(), height: 1.65 }
     }
@@ -485,14 +602,35 @@ mod tests {
             .collect();
         // The network said 1.4 m along the same direction: the road says ×2/1.4.
         let guess = Pose3::from_parts(Translation3::from(truth.translation.vector * 0.7), truth.rotation);
-        let r = measure(&matches, &view, &guess).expect("road measured");
+        let r = measure(&matches, &view, &guess, &LOOSE).expect("road measured");
         assert!((r.factor - 1.0 / 0.7).abs() < 1e-3, "{r:?}");
         assert!(r.pitch_deg.abs() < 0.01 && r.roll_deg.abs() < 0.01, "{r:?}");
         assert_eq!(r.inliers, r.candidates);
         assert!(r.inliers > 1000, "{r:?}");
         // Matches that are not road at all (no motion) are not explained by any length.
         let still: Vec<_> = matches.iter().map(|(p, _)| (*p, *p)).collect();
-        assert!(measure(&still, &view, &guess).is_none());
+        assert!(measure(&still, &view, &guess, &LOOSE).is_none());
+    }
+
+    #[test]
+    fn a_wrong_direction_is_measured_with_the_length() {
+        let view = level_view(277.0, 320.0, 192.0);
+        let truth = Pose3::from_parts(Translation3::new(0.0, -0.05, 3.6), UnitQuaternion::identity());
+        let matches: Vec<_> = (96..192)
+            .flat_map(|y| (0..320).map(move |x| Vector2::new(x as f64, y as f64)))
+            .filter_map(|p| Some((p, view.moved(&p, &truth)?)))
+            .collect();
+        // The network said 4.3 m, 4° to the left and 2° up of the truth.
+        let wrong = UnitQuaternion::from_euler_angles(0.035, -0.07, 0.0) * truth.translation.vector * 1.2;
+        let guess = Pose3::from_parts(Translation3::from(wrong), truth.rotation);
+        let r = measure(&matches, &view, &guess, &LOOSE).expect("road measured");
+        let direction_error = r.direction.angle(&truth.translation.vector).to_degrees();
+        assert!(direction_error < 0.05, "{direction_error} deg: {r:?}");
+        assert!((r.factor * 1.2 - 1.0).abs() < 1e-3, "{r:?}");
+        assert!(r.turn_sigma.max() < LOOSE.sigma.min(), "{r:?}");
+        // With the direction held (a tight prior) the same matches are not explained.
+        let held = DirectionPrior { sigma: Vector2::repeat(1e-6), ..LOOSE };
+        assert!(measure(&matches, &view, &guess, &held).is_none_or(|r| r.inliers < r.candidates / 2));
     }
 
     #[test]
@@ -506,7 +644,7 @@ mod tests {
             .flat_map(|y| (0..320).map(move |x| Vector2::new(x as f64, y as f64)))
             .filter_map(|p| Some((p, tilted.moved(&p, &truth)?)))
             .collect();
-        let r = measure(&matches, &view, &truth).expect("road measured");
+        let r = measure(&matches, &view, &truth, &LOOSE).expect("road measured");
         assert!((r.factor - 1.0).abs() < 2e-3, "{r:?}");
         assert!((r.pitch_deg - 1.5).abs() < 0.02 && r.roll_deg.abs() < 0.02, "{r:?}");
         assert!(r.inliers > 1000, "{r:?}");
@@ -529,10 +667,14 @@ mod tests {
                 let p0 = flow_input_pyramid(&seq.render(i).image, &crop);
                 let p1 = flow_input_pyramid(&seq.render(j).image, &crop);
                 let truth = seq.world_from_camera[i].inverse() * seq.world_from_camera[j];
-                let step = Pose3::from_parts(Translation3::from(truth.translation.vector * guess), truth.rotation);
-                let r = measure_step(&p0[0], &p1[0], &view, &step).unwrap().expect("road measured");
+                // The guess 2° off in direction, too.
+                let wrong = UnitQuaternion::from_euler_angles(0.0, 0.035, 0.0) * truth.translation.vector * guess;
+                let step = Pose3::from_parts(Translation3::from(wrong), truth.rotation);
+                let r = measure_step(&p0[0], &p1[0], &view, &step, LOOSE.sigma).unwrap().expect("road measured");
                 let length = r.factor * guess;
                 assert!((length - 1.0).abs() < 0.03, "{width}: pair {i}-{j}: {r:?}, length ×{length}");
+                let direction_error = r.direction.angle(&truth.translation.vector).to_degrees();
+                assert!(direction_error < 0.5, "{width}: pair {i}-{j}: direction {direction_error} deg off: {r:?}");
                 assert!(r.sigma_log < 0.03, "{r:?}");
                 assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
             }
@@ -546,6 +688,9 @@ mod tests {
             sigma_log,
             pitch_deg: 0.0,
             roll_deg: 0.0,
+            direction: Vector3::z(),
+            turn: Vector2::zeros(),
+            turn_sigma: Vector2::repeat(0.01),
             inliers: 500,
             candidates: 600,
         }

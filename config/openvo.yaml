@@ -10,11 +10,11 @@
     invert_tf: false
     publish_camera_tf: true
     input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
-    estimator: geometric        # geometric (weight-free) | network (OpenVO, shipped weights)
+    estimator: network          # network (OpenVO, shipped weights) | geometric (weight-free)
     weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
     use_depth: false
     track_road_plane: true      # network: measure the road's tilt for the depth prior
-    road_scale: true            # network: measure each step's length on the road
+    road_scale: true            # network: measure each step's length and direction on the road
     keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (network 0.2, geometric 0)
     max_gap_s: 1.0
     backward_reset_s: 1.0

@@ -297,8 +297,9 @@ struct DemoArgs {
     out: Option<PathBuf>,
     #[command(flatten)]
     common: SynthCommon,
-    /// Motion estimator: geometric (weight-free) or network (the OpenVO network, shipped weights).
-    #[arg(long, default_value = "geometric")]
+    /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
+    /// road) or geometric (weight-free essential matrix and road-plane scale).
+    #[arg(long, default_value = "network")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
     #[arg(long, default_value = "")]
@@ -326,8 +327,9 @@ struct RunArgs {
     /// Camera height above the ground, metres (default: a bag's TF, else 1.65).
     #[arg(long)]
     camera_height: Option<f64>,
-    /// Motion estimator: geometric (weight-free) or network (the OpenVO network, shipped weights).
-    #[arg(long, default_value = "geometric")]
+    /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
+    /// road) or geometric (weight-free essential matrix and road-plane scale).
+    #[arg(long, default_value = "network")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
     #[arg(long, default_value = "")]
@@ -362,9 +364,9 @@ struct RunArgs {
     /// instead of measuring its tilt from the flow.
     #[arg(long)]
     fixed_road_plane: bool,
-    /// Network: keep the network's own step lengths instead of measuring each on the road
-    /// (the road correspondences fitted at the camera height, the network's rotation and
-    /// direction kept) and weighing the two.
+    /// Network: keep the network's own steps instead of measuring each one's length and
+    /// direction on the road (the road correspondences fitted at the camera height, the
+    /// network's rotation kept and its direction as the prior) and weighing the two.
     #[arg(long)]
     no_road_scale: bool,
     /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road

@@ -67,7 +67,7 @@ pub struct RunOptions {
 
 impl Default for RunOptions {
     /// The command line's defaults: a forward camera 1.65 m up, no intrinsics (self-calibrated
-    /// over [`DEFAULT_CALIBRATION_FRAMES`](crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)), every frame at its stamp, the geometric estimator,
+    /// over [`DEFAULT_CALIBRATION_FRAMES`](crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)), every frame at its stamp, the OpenVO network (shipped weights),
     /// the estimator's own keyframe interval, no progress bar.
     fn default() -> Self {
         RunOptions {
@@ -77,7 +77,7 @@ impl Default for RunOptions {
             fps: None,
             image_topic: None,
             progress: false,
-            estimator: EstimatorChoice::Geometric,
+            estimator: EstimatorChoice::default(),
             self_calibration_frames: crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
             keyframe_interval_s: None,
             tf_base_frame: Some("base_link".into()),

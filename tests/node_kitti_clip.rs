@@ -92,8 +92,9 @@ fn binary_node_on_the_kitti_clip_over_dds() {
     let gt = read_trajectory(clip.join("poses.txt").to_str().unwrap(), None).unwrap();
     let r = evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
     eprintln!("KITTI 06 clip through the node over DDS: ATE {:.3} m, s_err {:.4}", r.ate_m, r.s_err);
-    // The geometric estimator with an 80 deg FoV guess measures ATE 1.89 m / s_err 0.109 offline
-    // (`openvo run` on the clip); the node must give the same quality (same core).
-    assert!(r.ate_m < 3.0, "ATE {} m", r.ate_m);
-    assert!(r.s_err < 0.13, "s_err {}", r.s_err);
+    // The default estimator (the network, each step measured on the road) with an 80 deg FoV
+    // guess measures ATE 1.08 m / s_err 0.040 offline (`openvo run` on the clip); the node must
+    // give the same quality (same core).
+    assert!(r.ate_m < 1.6, "ATE {} m", r.ate_m);
+    assert!(r.s_err < 0.07, "s_err {}", r.s_err);
 }

@@ -43,6 +43,14 @@ pub enum EstimatorChoice {
     Geometric,
 }
 
+impl Default for EstimatorChoice {
+    /// The OpenVO network with the shipped weights, the road tracked and each step measured on
+    /// it (the more accurate estimator: BENCHMARKS.md).
+    fn default() -> Self {
+        EstimatorChoice::from_names("network", "").expect("a known estimator")
+    }
+}
+
 impl EstimatorChoice {
     /// From the `estimator` parameter (`network` | `geometric`) and the `weights` parameter
     /// (empty: the shipped weights).

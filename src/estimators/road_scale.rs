@@ -70,8 +70,14 @@ const REWARP_LOG_FACTOR: f64 = 0.03;
 const MAX_WARPS: usize = 3;
 /// Likewise a measured direction further than this from the step's, radians.
 const REWARP_TURN: f64 = 0.01;
-/// The smallest standard error of the measured direction reported, radians.
-pub const MIN_TURN_SIGMA: f64 = 0.002;
+/// The smallest standard error of the measured direction reported, radians (0.5°). Set from
+/// the real KITTI clip, whose pairs are 0.3–1.6° off with fits that claim a tenth of that (with
+/// 0.3°: RMS 1.8σ across travel there); the synthetic drives are then underconfident.
+pub const MIN_TURN_SIGMA: f64 = 0.0087;
+/// The smallest standard error of the measured length's `ln` reported, likewise from the real
+/// clip (its road lengths are about 4 % off, RMS, with fits that claim 2 %; with 3 %: RMS 1.3σ);
+/// the weighing uses the fit's own.
+pub const MIN_REPORTED_SIGMA_LOG: f64 = 0.04;
 
 /// A road correspondence: a pixel of the first frame and where it is seen in the second.
 pub type RoadMatch = (Vector2<f64>, Vector2<f64>);
@@ -138,7 +144,8 @@ pub struct RoadScale {
     /// [`MIN_SIGMA_LOG`]): what the factor is weighed with.
     pub fit_sigma_log: f64,
     /// Standard error of `ln(factor)` as reported in the step's covariance: the fit's, divided
-    /// by the square root of the share of road samples explained.
+    /// by the square root of the share of road samples explained, at least
+    /// [`MIN_REPORTED_SIGMA_LOG`].
     pub sigma_log: f64,
     /// Pitch of the road fitted with it, relative to the view's, degrees.
     pub pitch_deg: f64,
@@ -149,7 +156,8 @@ pub struct RoadScale {
     /// The turn from the step's direction to it, radians (about the second camera's y and x
     /// axes: yaw, pitch).
     pub turn: Vector2<f64>,
-    /// Standard error of the turn (yaw, pitch), radians, the prior counted.
+    /// Standard error of the turn (yaw, pitch) as reported, radians: the fit's (the prior
+    /// counted), inflated as `sigma_log` is, at least [`MIN_TURN_SIGMA`], at most the prior's.
     pub turn_sigma: Vector2<f64>,
     /// Road samples whose motion the factor explains.
     pub inliers: usize,
@@ -368,12 +376,14 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &Dir
     }
     // The fit's covariance from the inliers' spread, counting one independent sample per
     // CORRELATED_SAMPLES.
-    let variance = inliers.iter().map(|r| r * r).sum::<f64>() / (inliers.len() as f64 - 3.0).max(1.0);
+    let variance = inliers.iter().map(|r| r * r).sum::<f64>() / (inliers.len() as f64 - 5.0).max(1.0);
     let covariance = normal.try_inverse()? * variance * CORRELATED_SAMPLES;
     let explained = inliers.len() as f64 / samples.len() as f64;
     let fit_sigma = covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG);
-    let turn_sigma =
-        Vector2::new(covariance[(3, 3)], covariance[(4, 4)]).map(|v| v.max(0.0).sqrt().max(MIN_TURN_SIGMA));
+    // Reported errors: the fit's, inflated where little of the road region fits (real frames),
+    // at least what the real clip's pairs show (step covariance section of BENCHMARKS.md).
+    let turn_sigma = Vector2::new(covariance[(3, 3)], covariance[(4, 4)])
+        .map(|v| (v.max(0.0).sqrt() / explained.sqrt()).max(MIN_TURN_SIGMA));
     let (_, shift) = model(&theta);
     Some(RoadScale {
         direction: (step.rotation * shift).normalize(),
@@ -381,7 +391,7 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &Dir
         turn_sigma: turn_sigma.zip_map(&prior.sigma, f64::min),
         factor: theta[0].exp(),
         fit_sigma_log: fit_sigma,
-        sigma_log: fit_sigma / explained.sqrt(),
+        sigma_log: (fit_sigma / explained.sqrt()).max(MIN_REPORTED_SIGMA_LOG),
         pitch_deg: theta[1].to_degrees(),
         roll_deg: theta[2].to_degrees(),
         inliers: inliers.len(),
@@ -675,7 +685,7 @@ mod tests {
                 assert!((length - 1.0).abs() < 0.03, "{width}: pair {i}-{j}: {r:?}, length ×{length}");
                 let direction_error = r.direction.angle(&truth.translation.vector).to_degrees();
                 assert!(direction_error < 0.5, "{width}: pair {i}-{j}: direction {direction_error} deg off: {r:?}");
-                assert!(r.sigma_log < 0.03, "{r:?}");
+                assert!(r.fit_sigma_log < 0.03, "{r:?}");
                 assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
             }
         }

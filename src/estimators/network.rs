@@ -26,7 +26,7 @@ use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
 use super::geometric::intrinsics;
-use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadView};
+use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -101,6 +101,11 @@ const MIN_ROAD_STEP_M: f64 = 0.01;
 /// The network's relative length error is taken as at most this when weighing the road's
 /// length against it (a variance head at its bounds must not make the weights non-finite).
 const MAX_NETWORK_SIGMA: f64 = 10.0;
+
+/// A pair the road does not measure from the network's length is tried again from it corrected
+/// by the recent road factors when their median is further than this (`ln`) from 1 (on held-out
+/// drives: seed 105 at 10 Hz t_err 0.70 → 0.43 %, seed 101 90° at 2.5 Hz 2.8 → 2.6 %).
+const RETRY_LOG_FACTOR: f64 = 0.05;
 
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
@@ -299,9 +304,21 @@ impl MotionEstimator for NetworkEstimator {
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.
             let network_sigma = (along_variance.sqrt() / length).min(MAX_NETWORK_SIGMA);
             let turn_sigma = direction_sigma(&network_covariance, &along, length);
-            let road = measure_step(&previous_window, &current_window, &view, &previous_from_current, turn_sigma)
+            let mut road = measure_step(&previous_window, &current_window, &view, &previous_from_current, turn_sigma)
                 .ok()
                 .flatten();
+            // Unmeasured from the network's length: once more from it corrected by the recent
+            // road factors (a step far too long or short is warped too far off for the flow).
+            if road.is_none() {
+                if let Some(bias) = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
+                    let mut guess = previous_from_current;
+                    guess.translation.vector *= bias;
+                    road = measure_step(&previous_window, &current_window, &view, &guess, turn_sigma)
+                        .ok()
+                        .flatten()
+                        .map(|r| RoadScale { factor: r.factor * bias, ..r });
+                }
+            }
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;
             let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);

@@ -56,6 +56,10 @@ const CORRELATED_SAMPLES: f64 = 16.0;
 pub const MIN_SIGMA_LOG: f64 = 0.02;
 /// Fewest inliers for a measurement.
 pub const MIN_INLIERS: usize = 40;
+/// The smallest share of the road samples a fit must explain to be a measurement: below it the
+/// fit has locked onto something else (on a held-out 2.5 Hz drive, fits explaining 7–10 % gave
+/// lengths 30–35 % short with the tilt at its bound; the real clip's fits explain 21–86 %).
+pub const MIN_EXPLAINED: f64 = 0.15;
 /// The flow on the warped road: the fast preset (no variational refinement: a quarter of the
 /// time, and after the second warp as accurate) down to full resolution, without the coarse
 /// search (what is left to find is small, and the road's repeating marks would lure it).
@@ -371,14 +375,18 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &Dir
     let at = model(&theta);
     let residuals: Vec<f64> = samples.iter().filter_map(|sample| residual(&at, sample)).map(|r| r.norm()).collect();
     let inliers: Vec<f64> = residuals.iter().copied().filter(|r| *r <= MAX_RESIDUAL).collect();
-    if inliers.len() < MIN_INLIERS || !theta.iter().all(|v| v.is_finite()) || theta[0].abs() > MAX_LOG_FACTOR {
+    let explained = inliers.len() as f64 / samples.len() as f64;
+    if inliers.len() < MIN_INLIERS
+        || explained < MIN_EXPLAINED
+        || !theta.iter().all(|v| v.is_finite())
+        || theta[0].abs() > MAX_LOG_FACTOR
+    {
         return None;
     }
     // The fit's covariance from the inliers' spread, counting one independent sample per
     // CORRELATED_SAMPLES.
     let variance = inliers.iter().map(|r| r * r).sum::<f64>() / (inliers.len() as f64 - 5.0).max(1.0);
     let covariance = normal.try_inverse()? * variance * CORRELATED_SAMPLES;
-    let explained = inliers.len() as f64 / samples.len() as f64;
     let fit_sigma = covariance[(0, 0)].max(0.0).sqrt().max(MIN_SIGMA_LOG);
     // Reported errors: the fit's, inflated where little of the road region fits (real frames),
     // at least what the real clip's pairs show (step covariance section of BENCHMARKS.md).
@@ -541,8 +549,7 @@ impl LengthFusion {
         if self.recent.len() < MIN_RECENT_FACTORS {
             return LengthCorrection { factor: 1.0, weight: 0.0, sigma_log: 0.0, source: LengthSource::Network };
         }
-        let mut logs: Vec<f64> = self.recent.iter().copied().collect();
-        logs.sort_by(f64::total_cmp);
+        let logs = self.sorted_recent_logs();
         let median = logs[logs.len() / 2];
         let mut deviations: Vec<f64> = logs.iter().map(|l| (l - median).abs()).collect();
         deviations.sort_by(f64::total_cmp);
@@ -555,6 +562,22 @@ impl LengthFusion {
             sigma_log: sigma,
             source: LengthSource::RecentRoad { factor: median.exp(), pairs: logs.len() },
         }
+    }
+
+    /// The median of the recent road factors, once there are [`MIN_RECENT_FACTORS`]: the
+    /// network's length bias on this camera and scene lately.
+    pub fn recent_factor(&self) -> Option<f64> {
+        if self.recent.len() < MIN_RECENT_FACTORS {
+            return None;
+        }
+        let logs = self.sorted_recent_logs();
+        Some(logs[logs.len() / 2].exp())
+    }
+
+    fn sorted_recent_logs(&self) -> Vec<f64> {
+        let mut logs: Vec<f64> = self.recent.iter().copied().collect();
+        logs.sort_by(f64::total_cmp);
+        logs
     }
 
     /// Forgets the recent factors (a new camera or mount).
@@ -720,10 +743,12 @@ mod tests {
         assert!((c.factor - 0.8f64.sqrt()).abs() < 1e-9, "{c:?}");
         fusion.correct(Some(road(0.9, 0.02)), 0.2);
         // Hidden road: the recent factors' median (0.8, 0.8, 0.9).
+        assert!((fusion.recent_factor().unwrap() - 0.8).abs() < 1e-12);
         let c = fusion.correct(None, 0.2);
         assert!(matches!(c.source, LengthSource::RecentRoad { pairs: 3, .. }), "{c:?}");
         assert!((c.factor.ln() - c.weight * 0.8f64.ln()).abs() < 1e-12 && c.weight > 0.9, "{c:?}");
         fusion.clear();
+        assert_eq!(fusion.recent_factor(), None);
         assert_eq!(fusion.correct(None, 0.2).source, LengthSource::Network);
     }
 

@@ -70,8 +70,9 @@ const ROAD_FLOW_LEVELS: usize = 3;
 /// along it (the flow of what the warp missed comes out short: on rendered pairs a single pass
 /// is 1.4 % off on average and up to 14 %, two 0.8 % and 2.4 %).
 const REWARP_LOG_FACTOR: f64 = 0.03;
-/// Warps (and measurements) of a pair at most.
-const MAX_WARPS: usize = 3;
+/// Warps (and measurements) of a pair at most (2.5 Hz drives: with two, 1.9 / 1.5 % t_err; with
+/// three, 1.5 / 1.1 %).
+pub const MAX_WARPS: usize = 3;
 /// Likewise a measured direction further than this from the step's, radians.
 const REWARP_TURN: f64 = 0.01;
 /// The smallest standard error of the measured direction reported, radians (0.5°). Set from
@@ -172,9 +173,9 @@ pub struct RoadScale {
 /// Measures the length and direction of `step` (`previous_from_current`, its rotation trusted;
 /// its direction within `direction_sigma`, radians, about the second camera's y and x axes) on
 /// the road between `previous` and `current` (images of the same camera, `view`), the road's
-/// tilt fitted with them. When the measurement is far from the step, the road is warped again
-/// along the measured step and measured once more. `Ok(None)` when too little road is seen or
-/// explained.
+/// tilt fitted with them. While a measurement moves the step by more than 3 % or 0.6°, the road
+/// is warped again along the measured step and measured once more (at most [`MAX_WARPS`]
+/// warps). `Ok(None)` when too little road is seen or explained.
 pub fn measure_step(
     previous: &ImageF32,
     current: &ImageF32,
@@ -285,13 +286,14 @@ fn road_matches(
 
 /// The factor `s` by which the translation of `step` (`previous_from_current`) best explains
 /// the road correspondences `matches` (first frame's pixel, second frame's pixel), fitted
-/// together with the direction of travel (`prior` on it: the network's) and the road's tilt (pitch and roll from `view.up`): a tilt of the plane changes
-/// every road depth, and left out it goes into the length (2° is 12–19 %); the pair's own tilt
-/// follows the car's pitching, which a tilt tracked over seconds does not (fixing it at the
-/// median of the last 30 pairs' fits made the held-out drives' s_err 0.06–0.09 → 0.10–0.15).
-/// Robust Gauss–Newton (Cauchy weights), the tilt kept within [`MAX_TILT`] (a fit at that bound
-/// still measures the length better than none: rejecting those made the real clip's s_err
-/// 0.12 → 0.15); `None` when too few are road the step's length moves.
+/// together with the direction of travel (`prior` on it: the network's) and the road's tilt
+/// (pitch and roll from `view.up`): a tilt of the plane changes every road depth, and left out
+/// it goes into the length (2° is 12–19 %); the pair's own tilt follows the car's pitching,
+/// which a tilt tracked over seconds does not (fixing it at the median of the last 30 pairs'
+/// fits made the held-out drives' s_err 0.06–0.09 → 0.10–0.15). Robust Gauss–Newton (Cauchy
+/// weights), the tilt kept within [`MAX_TILT`] (before the direction was fitted, rejecting
+/// fits at that bound made the real clip's s_err 0.12 → 0.15); `None` when too few are road
+/// the step's length moves, or the fit explains less than [`MIN_EXPLAINED`] of them.
 pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &DirectionPrior) -> Option<RoadScale> {
     let t = step.translation.vector;
     if !(t.norm() > 1e-6 && t.iter().all(|v| v.is_finite())) {
@@ -470,9 +472,9 @@ pub fn narrowed_along(covariance: &Matrix3<f64>, u: &Vector3<f64>, variance: f64
     covariance - cu * cu.transpose() * (k / current)
 }
 
-/// Two unit vectors across a step's direction `along` (unit, camera frame): the first about
-/// the camera's x axis (what a turn of the direction about y moves it along), the second about
-/// its y axis (a turn about x).
+/// Two unit vectors across a step's direction `along` (unit, camera frame): the first close to
+/// the camera's x axis (where a turn of the direction about y moves it), the second close to its
+/// y axis (a turn about x).
 pub fn across(along: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let x = Vector3::y().cross(along);
     let x = if x.norm() > 1e-6 { x.normalize() } else { Vector3::x() };

@@ -82,15 +82,22 @@ fn keyframes_keep_a_20_hz_drive_metric() {
     config.frames = 100;
     let seq = Sequence::new(config).unwrap();
     let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
-    let (every_frame, _) = drive(&seq, priors.clone(), Some(0.0));
-    let (keyframes, _) = drive(&seq, priors, None);
+    // The network's own steps: keyframes 0.2 s apart (the pairs it measures best) against
+    // consecutive frames 0.05 s apart.
+    let own = NetworkPriors { measure_road_scale: false, ..priors.clone() };
+    let (every_frame, _) = drive(&seq, own.clone(), Some(0.0));
+    let (keyframes, _) = drive(&seq, own, None);
+    // The default: each step measured on the road as well.
+    let (default, _) = drive(&seq, priors, None);
     eprintln!(
-        "20 Hz, {:.1} m: consecutive frames ATE {:.2} m s_err {:.3}; 0.2 s keyframes ATE {:.2} m s_err {:.3}",
-        keyframes.path_length_m, every_frame.ate_m, every_frame.s_err, keyframes.ate_m, keyframes.s_err
+        "20 Hz, {:.1} m, the network's own steps: consecutive frames ATE {:.2} m s_err {:.3}; 0.2 s keyframes ATE {:.2} m s_err {:.3}; with the road (default) ATE {:.2} m s_err {:.3}",
+        keyframes.path_length_m, every_frame.ate_m, every_frame.s_err, keyframes.ate_m, keyframes.s_err, default.ate_m, default.s_err
     );
     assert!(keyframes.path_length_m > 20.0, "the drive must move");
-    assert!(keyframes.ate_m < 0.6 * every_frame.ate_m, "keyframes must help at 20 Hz");
+    assert!(keyframes.ate_m < 0.6 * every_frame.ate_m, "keyframes must help the network's own steps at 20 Hz");
     assert!(keyframes.ate_m < 0.1 * keyframes.path_length_m, "ATE {:.2} m", keyframes.ate_m);
+    assert!(default.ate_m < 0.03 * default.path_length_m, "with the road: ATE {:.2} m", default.ate_m);
+    assert!(default.s_err < 0.05, "with the road: s_err {:.3}", default.s_err);
 }
 
 #[test]

@@ -107,6 +107,10 @@ const MAX_NETWORK_SIGMA: f64 = 10.0;
 /// drives: seed 105 at 10 Hz t_err 0.70 → 0.43 %, seed 101 90° at 2.5 Hz 2.8 → 2.6 %).
 const RETRY_LOG_FACTOR: f64 = 0.05;
 
+/// And if that fails too, from the network's length times these (held-out 2.5 Hz drives:
+/// t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102, the other drives unchanged).
+const RETRY_FACTORS: [f64; 2] = [1.25, 0.8];
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -304,21 +308,30 @@ impl MotionEstimator for NetworkEstimator {
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.
             let network_sigma = (along_variance.sqrt() / length).min(MAX_NETWORK_SIGMA);
             let turn_sigma = direction_sigma(&network_covariance, &along, length);
-            let mut road = measure_step(&previous_window, &current_window, &view, &previous_from_current, turn_sigma)
-                .ok()
-                .flatten();
-            // Unmeasured from the network's length: once more from it corrected by the recent
-            // road factors (a step far too long or short is warped too far off for the flow).
-            if road.is_none() {
-                if let Some(bias) = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
-                    let mut guess = previous_from_current;
-                    guess.translation.vector *= bias;
-                    road = measure_step(&previous_window, &current_window, &view, &guess, turn_sigma)
-                        .ok()
-                        .flatten()
-                        .map(|r| RoadScale { factor: r.factor * bias, ..r });
-                }
-            }
+            // The road measured from the network's step scaled by `factor`.
+            let measure_from = |factor: f64| {
+                let mut guess = previous_from_current;
+                guess.translation.vector *= factor;
+                measure_step(&previous_window, &current_window, &view, &guess, turn_sigma)
+                    .ok()
+                    .flatten()
+                    .map(|r| RoadScale { factor: r.factor * factor, ..r })
+            };
+            // Unmeasured from the network's length (a step far too long or short is warped too
+            // far off for the flow): from it corrected by the recent road factors, else from
+            // it longer and shorter, the best explained of the two.
+            let road = measure_from(1.0)
+                .or_else(|| {
+                    let bias = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR)?;
+                    measure_from(bias)
+                })
+                .or_else(|| {
+                    let explained = |r: &RoadScale| r.inliers as f64 / r.candidates as f64;
+                    RETRY_FACTORS
+                        .into_iter()
+                        .filter_map(measure_from)
+                        .max_by(|a, b| explained(a).total_cmp(&explained(b)))
+                });
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;
             let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);

@@ -107,9 +107,11 @@ const MAX_NETWORK_SIGMA: f64 = 10.0;
 /// drives: seed 105 at 10 Hz t_err 0.70 → 0.43 %, seed 101 90° at 2.5 Hz 2.8 → 2.6 %).
 const RETRY_LOG_FACTOR: f64 = 0.05;
 
-/// And if that fails too, from the network's length times these (held-out 2.5 Hz drives:
-/// t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102, the other drives unchanged).
-const RETRY_FACTORS: [f64; 2] = [1.25, 0.8];
+/// And if that fails too, from the network's length times these, the best explained fit kept
+/// (held-out 2.5 Hz drives: t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102; a
+/// car pulling away, whose first steps the network makes 4–8 times too long: ATE 47 → 9 m over
+/// 69 m; the other drives unchanged).
+const RETRY_FACTORS: [f64; 4] = [1.25, 0.8, 0.5, 0.25];
 
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
@@ -319,7 +321,7 @@ impl MotionEstimator for NetworkEstimator {
             };
             // Unmeasured from the network's length (a step far too long or short is warped too
             // far off for the flow): from it corrected by the recent road factors, else from
-            // it longer and shorter, the best explained of the two.
+            // it longer and shorter, the best explained of those.
             let road = measure_from(1.0)
                 .or_else(|| {
                     let bias = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR)?;

@@ -72,13 +72,13 @@ fn main() {
     let view =
         RoadView::new(&flow_camera, nalgebra::Vector3::new(0.0, -1.0, 0.0), base_from_camera.translation.vector.z);
     let images: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop).swap_remove(0)).collect();
+    let prior = nalgebra::Vector2::repeat(0.05);
     let mut road_ms = Vec::new();
     for k in 1..images.len() {
         let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
         guess.translation.vector =
             nalgebra::Rotation3::from_euler_angles(0.0, 0.035, 0.0) * guess.translation.vector * 0.8;
         let t = Instant::now();
-        let prior = nalgebra::Vector2::repeat(0.05);
         let _ = std::hint::black_box(measure_step(&images[k - 1], &images[k], &view, &guess, prior));
         road_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }

@@ -328,11 +328,10 @@ impl MotionEstimator for NetworkEstimator {
                     measure_from(bias)
                 })
                 .or_else(|| {
-                    let explained = |r: &RoadScale| r.inliers as f64 / r.candidates as f64;
                     RETRY_FACTORS
                         .into_iter()
                         .filter_map(measure_from)
-                        .max_by(|a, b| explained(a).total_cmp(&explained(b)))
+                        .max_by(|a, b| a.explained_share().total_cmp(&b.explained_share()))
                 });
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;

@@ -502,6 +502,11 @@ pub fn direction_sigma(covariance: &Matrix3<f64>, along: &Vector3<f64>, length: 
 }
 
 impl RoadScale {
+    /// The share of the road samples the fit explains.
+    pub fn explained_share(&self) -> f64 {
+        self.inliers as f64 / self.candidates as f64
+    }
+
     /// The translation `covariance` of a step `length` metres long (after its length is
     /// corrected) along the measured direction, its variance across travel lowered to the
     /// measured direction's.

@@ -2,9 +2,12 @@
 # Network weights side by side, same frames, as the network runs by default (0.2 s keyframes,
 # measured road plane): the real KITTI 06 clip at strides 1/2/3 with no intrinsics given and
 # held-out synthetic drives (seeds no training or test uses, 30 s each, 640x384, FoV given).
-# Cells: t_err % / r_err deg/100m / ATE m / s_err (KITTI: ATE m / s_err; the clip is under 100 m).
+# Two slow drives follow: a car pulling away (a synthetic 55 deg camera on the KITTI 07 route's
+# first 12 s, which starts at walking pace) and one creeping at up to 4 m/s with stops.
+# Cells: t_err % / r_err deg/100m / ATE m / s_err; drives under 100 m (no t_err): ATE m / s_err /
+# mean rotation error per frame, degrees.
 # Usage: benches/compare_weights.sh WEIGHTS... (a burnpack with its .json; "shipped" for the
-# built-in weights). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
+# built-in weights, "geometric" for the geometric estimator). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
 # ("seed fps hfov;...").
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,12 +18,19 @@ KITTI=../shared/data/kitti/06_f0000-0050
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 CASES=${OPENVO_CASES:-"101 10 60;102 10 90;104 10 60;105 10 90;101 2.5 60;102 2.5 90;106 5 60;103 20 60"}
-weights_args() { [ "$1" = shipped ] && return 0; echo "--weights $1"; }
+# The estimator arguments of a column: the built-in weights, a weights file, or "geometric".
+weights_args() {
+  case "$1" in
+    shipped) echo "--estimator network" ;;
+    geometric) echo "--estimator geometric" ;;
+    *) echo "--estimator network --weights $1" ;;
+  esac
+}
 cells() {
   python3 -c "
 import json,sys
 d=json.load(sys.stdin)
-if d['t_err_percent'] is None: print('%.2f / %.3f' % (d['ate_m'], d['s_err']))
+if d['t_err_percent'] is None: print('%.2f / %.3f / %.3f' % (d['ate_m'], d['s_err'], d['rpe_rot_mean_deg']))
 else: print('%.2f / %.2f / %.2f / %.3f' % (d['t_err_percent'], d['r_err_deg_per_100m'], d['ate_m'], d['s_err']))"
 }
 header="| drive | rate"
@@ -33,7 +43,7 @@ if [ -d "$KITTI" ]; then
     row="| KITTI 06 clip (real), no intrinsics | $(python3 -c "print(f'{10/$stride:.1f} Hz')")"
     for w in "$@"; do
       # shellcheck disable=SC2046
-      row="$row | $("$BIN" run "$KITTI" --estimator network $(weights_args "$w") --stride "$stride" --gt "$KITTI/poses.txt" 2>/dev/null | cells)"
+      row="$row | $("$BIN" run "$KITTI" $(weights_args "$w") --stride "$stride" --gt "$KITTI/poses.txt" 2>/dev/null | cells)"
     done
     echo "$row |"
   done
@@ -46,7 +56,23 @@ for c in "${list[@]}"; do
   row="| synthetic seed $seed, $hfov deg | $fps Hz"
   for w in "$@"; do
     # shellcheck disable=SC2046
-    row="$row | $("$BIN" run "$TMP/s" --estimator network $(weights_args "$w") --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>/dev/null | cells)"
+    row="$row | $("$BIN" run "$TMP/s" $(weights_args "$w") --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>/dev/null | cells)"
+  done
+  echo "$row |"
+done
+# The slow drives: "label|synth arguments|run arguments".
+SLOW=("pulling away, seed 77, 55 deg, KITTI 07 route|--seed 77 --frames 120 --hfov 55 --route ../shared/data/kitti/gt_poses/07.txt|--hfov 55"
+  "creeping (up to 4 m/s), seed 111, 60 deg|--seed 111 --frames 300 --hfov 60 --max-speed 4|--hfov 60")
+for c in "${SLOW[@]}"; do
+  IFS='|' read -r label synth_args run_args <<<"$c"
+  [ -f ../shared/data/kitti/gt_poses/07.txt ] || [[ "$synth_args" != *gt_poses* ]] || continue
+  rm -rf "$TMP/s"
+  # shellcheck disable=SC2086
+  "$BIN" synth --out "$TMP/s" $synth_args 2>/dev/null
+  row="| $label | 10 Hz"
+  for w in "$@"; do
+    # shellcheck disable=SC2046,SC2086
+    row="$row | $("$BIN" run "$TMP/s" $(weights_args "$w") $run_args --gt "$TMP/s/poses.txt" 2>/dev/null | cells)"
   done
   echo "$row |"
 done

@@ -65,6 +65,13 @@ struct TrainArgs {
     /// Frames per sequence.
     #[arg(long)]
     frames: Option<usize>,
+    /// Further training sequences at slow speeds: half pulling away from rest, half creeping at
+    /// 1-6 m/s with stops.
+    #[arg(long)]
+    slow_sequences: Option<usize>,
+    /// Slow validation sequences, validated and reported apart.
+    #[arg(long)]
+    slow_validation_sequences: Option<usize>,
     /// Pairs per batch.
     #[arg(long)]
     batch: Option<usize>,
@@ -483,8 +490,11 @@ fn main() -> Result<()> {
 fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     openvo::node::init_logging(None);
     if !args.average.is_empty() {
-        let (path, v) = openvo::train::average_run(&args.out, &args.data, &args.average)?;
+        let (path, v, slow) = openvo::train::average_run(&args.out, &args.data, &args.average)?;
         println!("average of {} checkpoints: {v}; weights {}", args.average.len(), path.display());
+        if let Some(slow) = slow {
+            println!("slow {slow}");
+        }
         return Ok(());
     }
     use openvo::model::loss::LossWeights;
@@ -513,6 +523,12 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
     }
     if let Some(v) = args.frames {
         config.frames = v;
+    }
+    if let Some(v) = args.slow_sequences {
+        config.slow_sequences = v;
+    }
+    if let Some(v) = args.slow_validation_sequences {
+        config.slow_validation_sequences = v;
     }
     if let Some(v) = args.batch {
         config.batch = v;
@@ -546,6 +562,9 @@ fn run_train(args: TrainArgs) -> anyhow::Result<()> {
         summary.validation,
         summary.weights.display()
     );
+    if let Some(slow) = summary.slow_validation {
+        println!("slow {slow}");
+    }
     Ok(())
 }
 

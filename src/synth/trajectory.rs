@@ -33,11 +33,21 @@ pub struct VehicleModel {
     pub stop_probability: f64,
     /// Largest curvature, 1/m.
     pub max_curvature: f64,
+    /// How fast the curvature changes (steering), 1/m per second.
+    pub curvature_rate: f64,
+    /// Speed at the start, m/s (0: pulling away from rest); `None`: 30–80 % of `max_speed`.
+    pub initial_speed: Option<f64>,
 }
 
 impl Default for VehicleModel {
     fn default() -> Self {
-        VehicleModel { max_speed: 20.0, stop_probability: 0.15, max_curvature: 1.0 / 40.0 }
+        VehicleModel {
+            max_speed: 20.0,
+            stop_probability: 0.15,
+            max_curvature: 1.0 / 40.0,
+            curvature_rate: 0.02,
+            initial_speed: None,
+        }
     }
 }
 
@@ -49,8 +59,9 @@ impl Route {
     /// with bounded acceleration (3 m/s²) and curvature rate.
     pub fn from_model(model: &VehicleModel, duration: f64, seed: u64) -> Self {
         let mut rng = SplitMix64::new(seed ^ 0x7261_6f75_7465);
-        let mut s =
-            VehicleState { t: 0.0, x: 0.0, y: 0.0, yaw: 0.0, speed: model.max_speed * (0.3 + 0.5 * rng.unit()) };
+        let drawn_speed = model.max_speed * (0.3 + 0.5 * rng.unit());
+        let speed = model.initial_speed.map_or(drawn_speed, |v| v.max(0.0));
+        let mut s = VehicleState { t: 0.0, x: 0.0, y: 0.0, yaw: 0.0, speed };
         let mut kappa = 0.0f64;
         let mut states = vec![s];
         let (mut target_v, mut target_k, mut seg_end) = (s.speed, 0.0, 0.0);
@@ -70,7 +81,7 @@ impl Route {
             let k_limit =
                 if s.speed > 1.0 { (3.0 / (s.speed * s.speed)).min(model.max_curvature) } else { model.max_curvature };
             let k_goal = target_k.clamp(-k_limit, k_limit);
-            kappa += (k_goal - kappa).clamp(-0.02 * DT, 0.02 * DT);
+            kappa += (k_goal - kappa).clamp(-model.curvature_rate * DT, model.curvature_rate * DT);
             s.yaw += kappa * s.speed * DT;
             s.x += s.speed * s.yaw.cos() * DT;
             s.y += s.speed * s.yaw.sin() * DT;

@@ -75,9 +75,61 @@ pub fn sequence_config(seed: u64, frames: usize) -> SynthConfig {
     config
 }
 
-/// All pairs `(i, i + k)`, `k` in `strides`, of training sequence `seed`.
+/// Which speeds a training sequence drives at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpeedRange {
+    /// Cruising: top speed 8–30 m/s, starting at 30–80 % of it ([`sequence_config`]).
+    Cruise,
+    /// Slow, with tight turns: half of the drives pull away from rest (top speed 8–30 m/s,
+    /// reached at 3 m/s²), half creep at 1–6 m/s with stops ([`slow_sequence_config`]); both
+    /// steer to turns as tight as 6–8 m radius. Cruising drives of 4–8 s almost never go below
+    /// 3 m/s nor turn faster than about 14°/s, while a car pulling out of a junction turns at
+    /// 30–40°/s at walking pace.
+    Slow,
+}
+
+/// Training sequence `seed` with a slow route: the camera, mount, frame rate and noise of
+/// [`sequence_config`], the route pulling away from rest or creeping (see [`SpeedRange::Slow`]).
+pub fn slow_sequence_config(seed: u64, frames: usize) -> SynthConfig {
+    let mut config = sequence_config(seed, frames);
+    let mut rng = SplitMix64::new(seed ^ 0x736c_6f77);
+    let model = if rng.unit() < 0.5 {
+        VehicleModel {
+            max_speed: 8.0 + 22.0 * rng.unit(),
+            max_curvature: 1.0 / 8.0,
+            curvature_rate: 0.15,
+            initial_speed: Some(0.0),
+            ..VehicleModel::default()
+        }
+    } else {
+        let max_speed = 1.0 + 5.0 * rng.unit();
+        VehicleModel {
+            max_speed,
+            stop_probability: 0.3,
+            max_curvature: 1.0 / 6.0,
+            curvature_rate: 0.15,
+            initial_speed: Some(max_speed * rng.unit()),
+        }
+    };
+    config.route = RouteSource::Model(model);
+    config
+}
+
+/// The configuration of training sequence `seed` in `speeds`.
+pub fn config_for(seed: u64, frames: usize, speeds: SpeedRange) -> SynthConfig {
+    match speeds {
+        SpeedRange::Cruise => sequence_config(seed, frames),
+        SpeedRange::Slow => slow_sequence_config(seed, frames),
+    }
+}
+
+/// All pairs `(i, i + k)`, `k` in `strides`, of cruising training sequence `seed`.
 pub fn sequence_pairs(seed: u64, frames: usize, strides: &[usize]) -> Result<Vec<PairRecord>, String> {
-    let config = sequence_config(seed, frames);
+    config_pairs(seed, sequence_config(seed, frames), strides)
+}
+
+/// All pairs `(i, i + k)`, `k` in `strides`, of the sequence rendered from `config`.
+fn config_pairs(seed: u64, config: SynthConfig, strides: &[usize]) -> Result<Vec<PairRecord>, String> {
     let mount = config.mount;
     let sequence = Sequence::new(config).map_err(|e| e.to_string())?;
     let crop = Crop::centred(FLOW_WIDTH as u32, FLOW_HEIGHT as u32);
@@ -106,18 +158,21 @@ pub fn sequence_pairs(seed: u64, frames: usize, strides: &[usize]) -> Result<Vec
     Ok(pairs)
 }
 
-/// The pairs of sequences `first_seed .. first_seed + sequences`, rendered in parallel.
+/// The pairs of sequences `first_seed .. first_seed + sequences` in `speeds`, rendered in
+/// parallel.
 pub fn generate(
     first_seed: u64,
     sequences: usize,
     frames: usize,
     strides: &[usize],
+    speeds: SpeedRange,
     progress: &indicatif::ProgressBar,
 ) -> Result<Vec<PairRecord>, String> {
     let per_sequence: Result<Vec<Vec<PairRecord>>, String> = (0..sequences as u64)
         .into_par_iter()
         .map(|s| {
-            let pairs = sequence_pairs(first_seed + s, frames, strides);
+            let seed = first_seed + s;
+            let pairs = config_pairs(seed, config_for(seed, frames, speeds), strides);
             progress.inc(1);
             pairs
         })
@@ -203,5 +258,36 @@ mod tests {
         let path = dir.path().join("pairs.bin");
         save(&pairs, &path).unwrap();
         assert_eq!(load(&path).unwrap(), pairs);
+    }
+
+    #[test]
+    fn slow_sequences_pull_away_from_rest_or_creep() {
+        let (mut pulling, mut creeping, mut fastest_turn) = (0, 0, 0.0f64);
+        for seed in 0..12 {
+            let config = slow_sequence_config(seed, 40);
+            let RouteSource::Model(model) = config.route else { panic!("a model route") };
+            let cruise = sequence_config(seed, 40);
+            assert_eq!((config.hfov_deg, config.fps, config.mount), (cruise.hfov_deg, cruise.fps, cruise.mount));
+            let sequence = Sequence::new(config).unwrap();
+            let (speeds, turn_rates): (Vec<f64>, Vec<f64>) = (1..sequence.len())
+                .map(|k| {
+                    let step = sequence.world_from_camera[k - 1].inverse() * sequence.world_from_camera[k];
+                    let dt = sequence.stamps[k] - sequence.stamps[k - 1];
+                    (step.translation.vector.norm() / dt, step.rotation.angle().to_degrees() / dt)
+                })
+                .unzip();
+            fastest_turn = turn_rates.iter().copied().fold(fastest_turn, f64::max);
+            if model.initial_speed == Some(0.0) {
+                pulling += 1;
+                // From rest at 3 m/s²: the first step is centimetres.
+                assert!(speeds[0] < 0.6, "seed {seed}: first step at {:.2} m/s", speeds[0]);
+            } else {
+                creeping += 1;
+                assert!(speeds.iter().all(|v| *v <= 6.05), "seed {seed}: {speeds:?}");
+            }
+        }
+        assert!(pulling >= 3 && creeping >= 3, "{pulling} pulling away, {creeping} creeping");
+        // Cruising drives turn at up to about 14°/s; junctions at walking pace need more.
+        assert!(fastest_turn > 20.0, "fastest turn {fastest_turn:.1}°/s");
     }
 }

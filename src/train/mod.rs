@@ -25,7 +25,7 @@ use crate::model::input::{batch, PairInput};
 use crate::model::loss::{matrices, openvo_loss, LossWeights};
 use crate::model::{OpenVoConfig, OpenVoNet};
 use augment::{prepare, Augmentation};
-use dataset::PairRecord;
+use dataset::{PairRecord, SpeedRange};
 
 /// Everything that defines a training run; saved as `train.json` in the run folder.
 #[derive(Config, Debug)]
@@ -50,6 +50,14 @@ pub struct TrainConfig {
     /// Validation sequences (seeds `first_seed + sequences ..`).
     #[config(default = 4)]
     pub validation_sequences: usize,
+    /// Further training sequences at slow speeds, pulling away or creeping
+    /// ([`dataset::SpeedRange::Slow`]; seeds from `first_seed +` [`SLOW_SEED_OFFSET`]).
+    #[config(default = 0)]
+    pub slow_sequences: usize,
+    /// Slow validation sequences (the seeds after the slow training ones), validated and
+    /// reported apart from the cruising ones.
+    #[config(default = 0)]
+    pub slow_validation_sequences: usize,
     /// Pairs per batch.
     #[config(default = 16)]
     pub batch: usize,
@@ -104,6 +112,9 @@ impl TrainConfig {
         self.learning_rate * (self.final_lr_fraction + (1.0 - self.final_lr_fraction) * cosine)
     }
 }
+
+/// The slow sequences' seeds start this far above `first_seed`.
+pub const SLOW_SEED_OFFSET: u64 = 100_000;
 
 /// Accuracy of the network on validation pairs.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -178,8 +189,12 @@ fn pairs_cached(
     name: &str,
     first_seed: u64,
     sequences: usize,
+    speeds: SpeedRange,
     config: &TrainConfig,
 ) -> Result<Vec<PairRecord>, TrainError> {
+    if sequences == 0 {
+        return Ok(Vec::new());
+    }
     // The pairs hold flow, so the flow settings are part of the key.
     let key = format!(
         "{name}-{first_seed}-{sequences}-{}-{:?}-flow{:016x}.bin",
@@ -193,8 +208,8 @@ fn pairs_cached(
         return Ok(dataset::load(&path)?);
     }
     let bar = indicatif::ProgressBar::new(sequences as u64).with_message(format!("rendering {name} sequences"));
-    let pairs =
-        dataset::generate(first_seed, sequences, config.frames, &config.strides, &bar).map_err(TrainError::Data)?;
+    let pairs = dataset::generate(first_seed, sequences, config.frames, &config.strides, speeds, &bar)
+        .map_err(TrainError::Data)?;
     bar.finish_and_clear();
     std::fs::create_dir_all(dir)?;
     let tmp = path.with_extension("tmp");
@@ -302,23 +317,54 @@ pub fn average_weights(config: &OpenVoConfig, paths: &[PathBuf], device: &Device
 }
 
 /// Averages checkpoints of the run in `dir` into `dir/model-averaged.bpk` (+ its `.json`), and
-/// validates the average on the run's validation pairs.
-pub fn average_run(dir: &Path, data_dir: &Path, paths: &[PathBuf]) -> Result<(PathBuf, Validation), TrainError> {
+/// validates the average on the run's validation pairs (and its slow ones, if it has any).
+pub fn average_run(
+    dir: &Path,
+    data_dir: &Path,
+    paths: &[PathBuf],
+) -> Result<(PathBuf, Validation, Option<Validation>), TrainError> {
     let files = RunFiles { dir: dir.to_path_buf() };
     let config = TrainConfig::load(files.config()).map_err(|e| checkpoint_error(&files.config(), e))?;
     let device = Device::flex();
     let net = average_weights(&config.model, paths, &device)?;
-    let validation_pairs = pairs_cached(
-        data_dir,
-        "validation",
-        config.first_seed + config.sequences as u64,
-        config.validation_sequences,
-        &config,
-    )?;
+    let sets = ValidationSets::load(data_dir, &config)?;
     let out = dir.join("model-averaged.bpk");
     save_weights(&net, &out)?;
     config.model.save(out.with_extension("json"))?;
-    Ok((out, validate(&net, &validation_pairs, &device)))
+    Ok((out, validate(&net, &sets.cruise, &device), sets.validate_slow(&net, &device)))
+}
+
+/// The validation pairs of a run: cruising, and slow where the run has slow validation sequences.
+struct ValidationSets {
+    cruise: Vec<PairRecord>,
+    slow: Vec<PairRecord>,
+}
+
+impl ValidationSets {
+    fn load(data_dir: &Path, config: &TrainConfig) -> Result<Self, TrainError> {
+        let cruise = pairs_cached(
+            data_dir,
+            "validation",
+            config.first_seed + config.sequences as u64,
+            config.validation_sequences,
+            SpeedRange::Cruise,
+            config,
+        )?;
+        let slow = pairs_cached(
+            data_dir,
+            "validation-slow",
+            config.first_seed + SLOW_SEED_OFFSET + config.slow_sequences as u64,
+            config.slow_validation_sequences,
+            SpeedRange::Slow,
+            config,
+        )?;
+        Ok(ValidationSets { cruise, slow })
+    }
+
+    /// The slow validation, `None` where the run has no slow validation sequences.
+    fn validate_slow(&self, net: &OpenVoNet, device: &Device) -> Option<Validation> {
+        (!self.slow.is_empty()).then(|| validate(net, &self.slow, device))
+    }
 }
 
 /// Paths of a run folder.
@@ -356,6 +402,8 @@ pub struct TrainSummary {
     pub seconds: f64,
     /// Final validation.
     pub validation: Validation,
+    /// Final validation on the slow validation sequences, if the run has any.
+    pub slow_validation: Option<Validation>,
     /// The trained weights.
     pub weights: PathBuf,
 }
@@ -373,21 +421,29 @@ pub fn train(
     let files = RunFiles { dir: dir.to_path_buf() };
     std::fs::create_dir_all(dir.join("checkpoint"))?;
     let device = Device::flex().autodiff();
-    let mut pairs = pairs_cached(data_dir, "train", config.first_seed, config.sequences, config)?;
+    let mut pairs = pairs_cached(data_dir, "train", config.first_seed, config.sequences, SpeedRange::Cruise, config)?;
+    pairs.extend(pairs_cached(
+        data_dir,
+        "train-slow",
+        config.first_seed + SLOW_SEED_OFFSET,
+        config.slow_sequences,
+        SpeedRange::Slow,
+        config,
+    )?);
     if let Some(max_dt) = config.max_dt_s {
         pairs.retain(|p| p.dt_s <= max_dt + 1e-4);
     }
-    let validation_pairs = pairs_cached(
-        data_dir,
-        "validation",
-        config.first_seed + config.sequences as u64,
-        config.validation_sequences,
-        config,
-    )?;
+    let validation_sets = ValidationSets::load(data_dir, config)?;
+    let validation_pairs = &validation_sets.cruise;
     if pairs.is_empty() {
         return Err(TrainError::Data("no training pairs".into()));
     }
-    tracing::info!(pairs = pairs.len(), validation = validation_pairs.len(), "training data ready");
+    tracing::info!(
+        pairs = pairs.len(),
+        validation = validation_pairs.len(),
+        slow_validation = validation_sets.slow.len(),
+        "training data ready"
+    );
 
     // Seeded initialisation: the same configuration gives the same network.
     device.seed(config.seed);
@@ -464,7 +520,7 @@ pub fn train(
         bar.set_position(step as u64);
         bar.set_message(format!("loss {total:.3} (t² {:.3}, R nll {:.2})", loss.translation, loss.rotation_nll));
         if step.is_multiple_of(config.checkpoint_every) || step == last {
-            let validation = validate(&net.valid(), &validation_pairs, &Device::flex());
+            let validation = validate(&net.valid(), validation_pairs, &Device::flex());
             tracing::info!(
                 step,
                 seconds = seconds as u64,
@@ -473,6 +529,14 @@ pub fn train(
                 r_err_deg = format!("{:.3}", validation.rotation_error_deg),
                 "validation"
             );
+            if let Some(slow) = validation_sets.validate_slow(&net.valid(), &Device::flex()) {
+                tracing::info!(
+                    step,
+                    t_err_m = format!("{:.3}", slow.translation_error_m),
+                    r_err_deg = format!("{:.3}", slow.rotation_error_deg),
+                    "slow validation"
+                );
+            }
             state = Progress { step, seconds, validation: Some(validation) };
             save_weights(&net, &files.model())?;
             save_weights(&net, &files.snapshot(step))?;
@@ -494,7 +558,7 @@ pub fn train(
     if step == config.steps && snapshots.len() > 1 {
         let averaged = average_weights(&config.model, &snapshots, &Device::flex())?;
         save_weights(&averaged, &weights)?;
-        let validation = validate(&averaged, &validation_pairs, &Device::flex());
+        let validation = validate(&averaged, validation_pairs, &Device::flex());
         tracing::info!(checkpoints = snapshots.len(), ?validation, "averaged weights");
         state.validation = Some(validation);
     } else {
@@ -502,8 +566,10 @@ pub fn train(
     }
     config.model.save(dir.join("model.json"))?;
     crate::train::plot_loss(&files.log(), &dir.join("loss.svg"))?;
-    let validation = state.validation.unwrap_or_else(|| validate(&net.valid(), &validation_pairs, &Device::flex()));
-    Ok(TrainSummary { steps: step, seconds: state.seconds, validation, weights })
+    let validation = state.validation.unwrap_or_else(|| validate(&net.valid(), validation_pairs, &Device::flex()));
+    let slow_validation =
+        validation_sets.validate_slow(&load_weights(&config.model, &weights, &Device::flex())?, &Device::flex());
+    Ok(TrainSummary { steps: step, seconds: state.seconds, validation, slow_validation, weights })
 }
 
 /// Drops log lines after `step` (a resumed run rewrites them).
@@ -575,6 +641,8 @@ mod tests {
             .with_frames(6)
             .with_strides(vec![1, 2])
             .with_validation_sequences(1)
+            .with_slow_sequences(1)
+            .with_slow_validation_sequences(1)
             .with_batch(2)
             .with_steps(steps)
             .with_warmup(1)
@@ -593,8 +661,15 @@ mod tests {
         let device = Device::flex();
         let wa = load_weights(&OpenVoConfig::tiny(), &straight.weights, &device).unwrap();
         let wb = load_weights(&OpenVoConfig::tiny(), &resumed.weights, &device).unwrap();
-        let pairs = pairs_cached(data.path(), "validation", 10_002, 1, &tiny(4)).unwrap();
+        let pairs = pairs_cached(data.path(), "validation", 10_002, 1, SpeedRange::Cruise, &tiny(4)).unwrap();
         assert_eq!(validate(&wa, &pairs, &device), validate(&wb, &pairs, &device));
+        // The slow sequences are trained on and validated apart.
+        let slow = resumed.slow_validation.expect("a slow validation");
+        assert_eq!(Some(slow), straight.slow_validation);
+        assert!(slow.pairs > 0 && slow.rotation_error_deg.is_finite());
+        let cached: Vec<String> =
+            std::fs::read_dir(data.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into()).collect();
+        assert!(cached.iter().any(|n| n.starts_with("train-slow-110000-1-")), "{cached:?}");
         let log = std::fs::read_to_string(b.path().join("loss.csv")).unwrap();
         assert_eq!(log.lines().count(), 5, "header + 4 steps:\n{log}");
         assert!(b.path().join("loss.svg").exists());

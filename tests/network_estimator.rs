@@ -9,7 +9,8 @@ use openvo::core::pipeline::Pipeline;
 use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
 use openvo::eval::metrics::{evaluate, EvalOptions};
 use openvo::eval::trajectory::Trajectory;
-use openvo::synth::{Sequence, SynthConfig};
+use openvo::synth::trajectory::VehicleModel;
+use openvo::synth::{RouteSource, Sequence, SynthConfig};
 
 fn frames(seq: &Sequence) -> Vec<Frame> {
     (0..seq.len())
@@ -186,7 +187,7 @@ fn weights_from_a_missing_file_are_a_clear_error() {
 }
 
 #[test]
-fn a_standing_camera_gives_a_finite_short_step_with_the_road_measurement_on() {
+fn a_standing_camera_gives_a_zero_step_with_the_road_measurement_on() {
     let mut config = SynthConfig::default_with_seed(106);
     config.frames = 2;
     let seq = Sequence::new(config).unwrap();
@@ -196,9 +197,46 @@ fn a_standing_camera_gives_a_finite_short_step_with_the_road_measurement_on() {
     let frame = frames(&seq).remove(0);
     let later = Frame { stamp_ns: frame.stamp_ns + 200_000_000, ..frame.clone() };
     let step = estimator.estimate(&frame, &later, 0.2).unwrap();
-    let t = step.previous_from_current.translation.vector;
-    assert!(t.iter().all(|v| v.is_finite()) && t.norm() < 0.5, "standing still: {t:?}");
+    assert_eq!(step.previous_from_current.translation.vector.norm(), 0.0, "standing still");
     assert!(step.covariance.iter().all(|v| v.is_finite()), "{:?}", step.covariance);
     let diagnostics = estimator.prior_diagnostics();
-    assert!(diagnostics.iter().any(|(k, _)| k == "step_length"), "{diagnostics:?}");
+    let length = diagnostics.iter().find(|(k, _)| k == "step_length").expect("step_length");
+    assert!(length.1.contains("standing still"), "{diagnostics:?}");
+}
+
+/// A drive on the vehicle model that starts at `speed` m/s, its top speed `speed` too; stops
+/// always (`stop_probability` 1) or never.
+fn slow_drive(speed: f64, stops: bool, frames: usize) -> Sequence {
+    let mut config = SynthConfig::default_with_seed(108);
+    config.frames = frames;
+    config.route = RouteSource::Model(VehicleModel {
+        max_speed: speed.max(1e-3),
+        stop_probability: if stops { 1.0 } else { 0.0 },
+        initial_speed: Some(speed),
+        ..VehicleModel::default()
+    });
+    Sequence::new(config).unwrap()
+}
+
+#[test]
+fn a_car_waiting_at_a_light_does_not_drift() {
+    // Each frame with its own sensor noise (1.5 grey levels), the car not moving.
+    let seq = slow_drive(0.0, true, 20);
+    assert!(seq.relative_poses().last().unwrap().translation.vector.norm() < 1e-9);
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    let (report, _) = drive(&seq, priors, None);
+    eprintln!("standing 2 s: ATE {:.4} m", report.ate_m);
+    // Without the standing test the network's steps there add up to decimetres.
+    assert!(report.ate_m < 0.005, "drifted {:.4} m while standing", report.ate_m);
+}
+
+#[test]
+fn a_car_creeping_at_half_a_metre_a_second_is_not_taken_as_standing() {
+    let seq = slow_drive(0.5, false, 40);
+    let truth = seq.relative_poses().last().unwrap().translation.vector.norm();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    let (report, _) = drive(&seq, priors, None);
+    eprintln!("creeping: path {:.2} m (truth {truth:.2} m), ATE {:.3} m", report.path_length_m, report.ate_m);
+    assert!(truth > 0.8, "the drive must move: {truth:.2} m");
+    assert!(report.ate_m < 0.3 * truth, "ATE {:.3} m on {truth:.2} m", report.ate_m);
 }

@@ -8,7 +8,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use nalgebra::{Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
 use crate::core::frame::Frame;
@@ -109,9 +109,36 @@ const RETRY_LOG_FACTOR: f64 = 0.05;
 
 /// And if that fails too, from the network's length times these, the best explained fit kept
 /// (held-out 2.5 Hz drives: t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102; a
-/// car pulling away, whose first steps the network makes 4–8 times too long: ATE 47 → 9 m over
-/// 69 m; the other drives unchanged).
-const RETRY_FACTORS: [f64; 4] = [1.25, 0.8, 0.5, 0.25];
+/// car pulling away, whose first steps weights trained without slow drives made 4–8 times too
+/// long: ATE 47 → 9 m over 69 m; a car creeping at 1.3 m/s, some of whose steps the current
+/// weights make 4 times too short: s_err 0.20 → 0.09).
+const RETRY_FACTORS: [f64; 6] = [1.25, 0.8, 2.0, 0.5, 4.0, 0.25];
+
+/// A pair whose flow on the grid has a median magnitude under this (grid pixels), and whose
+/// network step is slower than [`STANDING_MAX_NETWORK_SPEED`], is the camera standing still.
+/// Measured on synthetic drives (sensor noise 1.5 grey levels): standing, medians 0.009–0.045;
+/// creeping at 0.08 m/s, 0.058; at 0.2 m/s, 0.17. Slower creeping may be taken as standing. A
+/// vehicle passing in front of a standing camera, under half of the view, does not move the
+/// median.
+const STANDING_FLOW_PX: f32 = 0.05;
+/// See [`STANDING_FLOW_PX`], m/s: where the flow is near zero because the view has no texture
+/// (fog, night), the network's step still speaks.
+const STANDING_MAX_NETWORK_SPEED: f64 = 2.0;
+/// Standard deviations reported for a standing step: translation, metres per axis (the motion
+/// under the flow thresholds), and rotation, radians per axis.
+const STANDING_SIGMA_M: f64 = 0.01;
+const STANDING_SIGMA_RAD: f64 = 5e-4;
+
+/// The median magnitude of the grid flow `[u…, v…]`, grid pixels.
+fn median_flow(flow: &[f32]) -> f32 {
+    let n = flow.len() / 2;
+    if n == 0 {
+        return f32::INFINITY;
+    }
+    let mut magnitude: Vec<f32> = (0..n).map(|i| flow[i].hypot(flow[n + i])).collect();
+    magnitude.sort_by(f32::total_cmp);
+    magnitude[n / 2]
+}
 
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
@@ -283,6 +310,7 @@ impl MotionEstimator for NetworkEstimator {
             Some(pair) => pair,
             None => (plane.clone(), plane),
         };
+        let still = median_flow(&flow) < STANDING_FLOW_PX;
         let input = PairInput { flow, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
         let out = self.net.forward(batch(std::slice::from_ref(&input), &self.device));
         let a: Matrix3<f64> = matrices(&out.fisher)[0];
@@ -291,6 +319,17 @@ impl MotionEstimator for NetworkEstimator {
         let t = Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
         if !(a.iter().all(|x| x.is_finite()) && t.iter().all(|x| x.is_finite())) {
             return Err(EstimateError::TrackingFailed("non-finite network output".into()));
+        }
+        if still && t.norm() < STANDING_MAX_NETWORK_SPEED * dt_s {
+            // Nothing moves in the view: the camera stands (a car at a light). The network's few
+            // centimetres a frame there would add up while it waits.
+            let previous_from_current = Pose3::identity();
+            let (st, sr) = (STANDING_SIGMA_M.powi(2), STANDING_SIGMA_RAD.powi(2));
+            let covariance = Matrix6::from_diagonal(&Vector6::new(st, st, st, sr, sr, sr));
+            self.last_length = Some(LengthSource::Standing);
+            self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
+            let scale_confidence = 1.0 / (1.0 + (3.0 * st).sqrt() / 0.1);
+            return Ok(MotionStep { previous_from_current, covariance, scale_confidence });
         }
         let rotation = UnitQuaternion::from_rotation_matrix(&fisher::mode(&a));
         let mut covariance = Matrix6::zeros();

@@ -424,6 +424,8 @@ pub enum LengthSource {
     },
     /// The network's own length (no road measured yet).
     Network,
+    /// Nothing moved in the view: the camera stands still, the step is zero.
+    Standing,
 }
 
 /// A step's length correction: multiply the translation by `factor`, `ln factor` = `weight` ×
@@ -613,6 +615,7 @@ impl std::fmt::Display for LengthSource {
                 write!(f, "road not measured in this pair: the median of the last {pairs} road factors, x{factor:.3}")
             }
             LengthSource::Network => write!(f, "the network's own (no road measured yet)"),
+            LengthSource::Standing => write!(f, "standing still: nothing moves in the view (the step is zero)"),
         }
     }
 }

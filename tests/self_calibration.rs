@@ -67,11 +67,12 @@ fn a_turning_drive_gives_the_focal_length_and_better_odometry_than_the_default_f
         "self-calibrated: ATE {:.2} m, s_err {:.3}; default 80 deg: ATE {:.2} m, s_err {:.3}",
         with.ate_m, with.s_err, without.ate_m, without.s_err
     );
-    // The focal length sets the scale (the road's geometry is read through it): s_err is what it
-    // must improve. ATE on this drive is the default estimator's rotation while the car pulls
-    // away (its first 4 s at walking pace, up to 1.3° off per frame), which the focal length does
-    // not change (measured 9.7 m self-calibrated against 7.9 m, s_err 0.070 against 0.399).
+    // The focal length sets the scale (the road's geometry is read through it) and the rotation
+    // read from the flow (measured with the weights trained on slow drives: ATE 0.76 m, s_err
+    // 0.033 self-calibrated against 23.8 m, 0.410 with the 80° default; the weights before them
+    // made the rotation up to 1.3° off a frame while this car pulls away, ATE 9.7 m).
     assert!(with.s_err < 0.5 * without.s_err, "self-calibrated s_err {} vs default {}", with.s_err, without.s_err);
+    assert!(with.ate_m < 2.0 && with.ate_m < 0.25 * without.ate_m, "ATE {} vs default {}", with.ate_m, without.ate_m);
     assert!(with.s_err < 0.15, "self-calibrated s_err {}", with.s_err);
 }
 

@@ -55,6 +55,9 @@ export ORT_DYLIB_PATH
 # Tests that need a peer or shared data fail instead of skipping when it is missing.
 export OPENVO_REQUIRE_PEERS=1
 
+# Every crate of the lock file, the optional features' too, is downloaded here: the tests run in
+# a network namespace with only loopback, where the features' rebuild below cannot fetch.
+cargo fetch --locked
 cargo build --release --all-targets
 LOG=$(mktemp)
 run_tests() {

@@ -136,8 +136,7 @@ fn median_flow(flow: &[f32]) -> f32 {
         return f32::INFINITY;
     }
     let mut magnitude: Vec<f32> = (0..n).map(|i| flow[i].hypot(flow[n + i])).collect();
-    magnitude.sort_by(f32::total_cmp);
-    magnitude[n / 2]
+    *magnitude.select_nth_unstable_by(n / 2, f32::total_cmp).1
 }
 
 /// The time between the network's keyframes, seconds.
@@ -163,6 +162,16 @@ pub struct NetworkEstimator {
 }
 
 impl NetworkEstimator {
+    /// The step out: its scale confidence from the translation's reported spread, and the road
+    /// tracker told the motion.
+    fn step(&mut self, previous_from_current: Pose3, covariance: Matrix6<f64>, dt_s: f64) -> MotionStep {
+        let t = previous_from_current.translation.vector;
+        let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).sqrt();
+        let scale_confidence = (1.0 / (1.0 + sigma_t / t.norm().max(0.1))).clamp(0.0, 1.0);
+        self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
+        MotionStep { previous_from_current, covariance, scale_confidence }
+    }
+
     /// The estimator with the weights shipped in the binary (`models/openvo-cpu.*`).
     pub fn shipped(priors: NetworkPriors) -> Result<Self, WeightsError> {
         let config: OpenVoConfig = serde_json::from_str(SHIPPED_CONFIG)
@@ -327,9 +336,7 @@ impl MotionEstimator for NetworkEstimator {
             let (st, sr) = (STANDING_SIGMA_M.powi(2), STANDING_SIGMA_RAD.powi(2));
             let covariance = Matrix6::from_diagonal(&Vector6::new(st, st, st, sr, sr, sr));
             self.last_length = Some(LengthSource::Standing);
-            self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
-            let scale_confidence = 1.0 / (1.0 + (3.0 * st).sqrt() / 0.1);
-            return Ok(MotionStep { previous_from_current, covariance, scale_confidence });
+            return Ok(self.step(previous_from_current, covariance, dt_s));
         }
         let rotation = UnitQuaternion::from_rotation_matrix(&fisher::mode(&a));
         let mut covariance = Matrix6::zeros();
@@ -385,11 +392,7 @@ impl MotionEstimator for NetworkEstimator {
             covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
             self.last_length = Some(correction.source);
         }
-        let t = previous_from_current.translation.vector;
-        let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).sqrt();
-        let scale_confidence = (1.0 / (1.0 + sigma_t / t.norm().max(0.1))).clamp(0.0, 1.0);
-        self.road.set_motion(&previous_from_current, dt_s, self.priors.camera_height);
-        Ok(MotionStep { previous_from_current, covariance, scale_confidence })
+        Ok(self.step(previous_from_current, covariance, dt_s))
     }
 
     fn reset(&mut self) {

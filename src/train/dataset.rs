@@ -180,12 +180,57 @@ pub fn generate(
     Ok(per_sequence?.into_iter().flatten().collect())
 }
 
+/// A fingerprint of the synthetic world as the training data sees it: one probe drive of each
+/// [`SpeedRange`], its configuration, every pose and stamp, and its first and last frames
+/// rendered. A change to the world, the renderer, the route model or the randomised sequence
+/// configuration changes it, so caches of pairs rendered by other code are not reused.
+pub fn world_fingerprint() -> Result<u64, String> {
+    const PROBE_SEED: u64 = 0x7072_6f62;
+    const PROBE_FRAMES: usize = 40;
+    fingerprint_of([SpeedRange::Cruise, SpeedRange::Slow].map(|speeds| config_for(PROBE_SEED, PROBE_FRAMES, speeds)))
+}
+
+/// The fingerprint of the sequences rendered from `configs`.
+fn fingerprint_of(configs: impl IntoIterator<Item = SynthConfig>) -> Result<u64, String> {
+    let mut hash = Fnv1a::default();
+    for config in configs {
+        hash.write(format!("{config:?}").as_bytes());
+        let sequence = Sequence::new(config).map_err(|e| e.to_string())?;
+        for (stamp, pose) in sequence.stamps.iter().zip(&sequence.world_from_camera) {
+            hash.write(&stamp.to_le_bytes());
+            for x in pose.to_homogeneous().iter() {
+                hash.write(&x.to_le_bytes());
+            }
+        }
+        for k in [0, sequence.len().saturating_sub(1)] {
+            hash.write(&sequence.render(k).image.pixels);
+        }
+    }
+    Ok(hash.0)
+}
+
 /// A fingerprint of how the cached flow was computed (the network's flow settings and the flow
 /// algorithm's revision): caches made with other flow are not reused.
 pub fn flow_fingerprint() -> u64 {
     let text = format!("{:?} rev {}", crate::model::input::NETWORK_FLOW, crate::priors::flow::ALGORITHM_REVISION);
-    // FNV-1a.
-    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    let mut hash = Fnv1a::default();
+    hash.write(text.as_bytes());
+    hash.0
+}
+
+/// The 64-bit FNV-1a hash.
+struct Fnv1a(u64);
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv1a {
+    fn write(&mut self, bytes: &[u8]) {
+        self.0 = bytes.iter().fold(self.0, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    }
 }
 
 /// Writes pairs to a cache file.
@@ -258,6 +303,24 @@ mod tests {
         let path = dir.path().join("pairs.bin");
         save(&pairs, &path).unwrap();
         assert_eq!(load(&path).unwrap(), pairs);
+    }
+
+    #[test]
+    fn the_world_fingerprint_is_stable_and_follows_what_is_rendered() {
+        let a = world_fingerprint().unwrap();
+        assert_eq!(world_fingerprint().unwrap(), a, "the same code renders the same probe");
+        let probe = || sequence_config(3, 12);
+        let base = fingerprint_of([probe()]).unwrap();
+        assert_eq!(fingerprint_of([probe()]).unwrap(), base);
+        // A different route model or sensor noise.
+        let mut slower = probe();
+        let RouteSource::Model(model) = &mut slower.route else { panic!("a model route") };
+        model.max_speed *= 0.9;
+        let mut noisier = probe();
+        noisier.noise_sigma += 1.0;
+        for changed in [slower, noisier] {
+            assert_ne!(fingerprint_of([changed]).unwrap(), base);
+        }
     }
 
     #[test]

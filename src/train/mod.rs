@@ -183,6 +183,16 @@ fn checkpoint_error(path: &Path, why: impl std::fmt::Display) -> TrainError {
     TrainError::Checkpoint { path: path.display().to_string(), why: why.to_string() }
 }
 
+/// [`dataset::world_fingerprint`], computed once per process.
+fn world_fingerprint() -> Result<u64, TrainError> {
+    static FINGERPRINT: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    if let Some(f) = FINGERPRINT.get() {
+        return Ok(*f);
+    }
+    let f = dataset::world_fingerprint().map_err(TrainError::Data)?;
+    Ok(*FINGERPRINT.get_or_init(|| f))
+}
+
 /// The pairs of `sequences` sequences from `first_seed`, from the cache in `dir` when present.
 fn pairs_cached(
     dir: &Path,
@@ -195,12 +205,14 @@ fn pairs_cached(
     if sequences == 0 {
         return Ok(Vec::new());
     }
-    // The pairs hold flow, so the flow settings are part of the key.
+    // The pairs hold flow rendered by the synthetic world, so the flow settings and the world's
+    // fingerprint are part of the key.
     let key = format!(
-        "{name}-{first_seed}-{sequences}-{}-{:?}-flow{:016x}.bin",
+        "{name}-{first_seed}-{sequences}-{}-{:?}-flow{:016x}-world{:016x}.bin",
         config.frames,
         config.strides,
-        dataset::flow_fingerprint()
+        dataset::flow_fingerprint(),
+        world_fingerprint()?
     )
     .replace([' ', '[', ']', ','], "");
     let path = dir.join(key);

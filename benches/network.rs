@@ -1,8 +1,8 @@
 //! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
 //! the network forward pass alone (batch 1, CPU configuration), the step's length measured on
-//! the road alone, and the whole estimator step of each estimator (the network's with and
-//! without the road-measured length).
+//! the road alone, the rotation refinement alone, and the whole estimator step of each
+//! estimator (the network's with and without the road-measured length).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -10,13 +10,15 @@ use std::time::Instant;
 
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
+use openvo::estimators::epipolar::refine_rotation;
 use openvo::estimators::road_scale::{measure_step, RoadView};
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{
     batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
-    GRID_WIDTH,
+    GRID_WIDTH, NETWORK_FLOW,
 };
 use openvo::model::OpenVoConfig;
+use openvo::priors::flow::dense_flow_between;
 use openvo::synth::{Sequence, SynthConfig};
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -83,6 +85,21 @@ fn main() {
         road_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
 
+    // The rotation refinement alone (the backward flow and the fit), from the true step with
+    // its rotation 0.5° off (the network's refinement runs only where it is unsure of its
+    // rotation: large turns between distant frames).
+    let pyramids: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop)).collect();
+    let mut rotation_ms = Vec::new();
+    for k in 1..pyramids.len() {
+        let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
+        guess.rotation = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0087, 0.0) * guess.rotation;
+        let forward = dense_flow_between(&pyramids[k - 1], &pyramids[k], &NETWORK_FLOW).unwrap();
+        let t = Instant::now();
+        let backward = dense_flow_between(&pyramids[k], &pyramids[k - 1], &NETWORK_FLOW).unwrap();
+        let _ = std::hint::black_box(refine_rotation(&forward, &backward, &flow_camera, &guess, 0.002));
+        rotation_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+
     let step = |choice: EstimatorChoice| {
         let mut estimator = choice.build(&base_from_camera).expect("estimator");
         let mut ms = Vec::new();
@@ -93,18 +110,9 @@ fn main() {
         }
         ms
     };
-    let mut network = step(EstimatorChoice::Network {
-        weights: None,
-        track_road_normal: true,
-        measure_road_scale: true,
-        depth_model: None,
-    });
-    let mut network_own_length = step(EstimatorChoice::Network {
-        weights: None,
-        track_road_normal: true,
-        measure_road_scale: false,
-        depth_model: None,
-    });
+    let network_choice = EstimatorChoice::from_names("network", "").expect("the network");
+    let mut network = step(network_choice.clone());
+    let mut network_own_length = step(network_choice.with_road_scale(false));
     let mut geometric = step(EstimatorChoice::Geometric);
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
     println!("| stage | p50 | p99 |");
@@ -116,6 +124,7 @@ fn main() {
             "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
             &mut road_ms,
         ),
+        ("rotation refinement (backward flow, epipolar fit; only where the network is unsure)", &mut rotation_ms),
         ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
         ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
         ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),

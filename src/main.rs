@@ -376,6 +376,11 @@ struct RunArgs {
     /// network's rotation kept and its direction as the prior) and weighing the two.
     #[arg(long)]
     no_road_scale: bool,
+    /// Network: keep the network's rotation everywhere instead of refining it on the flow of the
+    /// whole view (forward and backward flow agreeing, the epipolar constraint) where the
+    /// network is unsure of it: large turns between distant frames.
+    #[arg(long)]
+    no_rotation_refinement: bool,
     /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
     /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
     #[arg(long)]
@@ -717,6 +722,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
             .map_err(anyhow::Error::msg)?
             .with_road_tracking(!args.fixed_road_plane)
             .with_road_scale(!args.no_road_scale)
+            .with_rotation_refinement(!args.no_rotation_refinement)
             .with_depth_model(args.depth_model.clone())
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
@@ -863,6 +869,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         keyframe_interval: None,
         fixed_road_plane: false,
         no_road_scale: false,
+        no_rotation_refinement: false,
         depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),

@@ -179,6 +179,7 @@ fn weights_from_a_missing_file_are_a_clear_error() {
             ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0),
             track_road_normal: true,
             measure_road_scale: true,
+            refine_rotation: true,
         },
     )
     .err()
@@ -239,4 +240,38 @@ fn a_car_creeping_at_half_a_metre_a_second_is_not_taken_as_standing() {
     eprintln!("creeping: path {:.2} m (truth {truth:.2} m), ATE {:.3} m", report.path_length_m, report.ate_m);
     assert!(truth > 0.8, "the drive must move: {truth:.2} m");
     assert!(report.ate_m < 0.3 * truth, "ATE {:.3} m on {truth:.2} m", report.ate_m);
+}
+
+#[test]
+fn large_turns_between_distant_frames_are_refined_on_the_flow() {
+    // Held-out seed 101 at 2.5 Hz, 60° FoV: the car turns 4–5° between frames, where the network
+    // is unsure of its rotation (and 0.3–1.2° off on these pairs).
+    let mut config = SynthConfig::default_with_seed(101);
+    config.frames = 66;
+    config.fps = 2.5;
+    config.hfov_deg = 60.0;
+    let seq = Sequence::new(config).unwrap();
+    let images = frames(&seq);
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    assert!(priors.refine_rotation, "on by default");
+    let mut refined = NetworkEstimator::shipped(priors.clone()).unwrap();
+    let mut own = NetworkEstimator::shipped(NetworkPriors { refine_rotation: false, ..priors }).unwrap();
+    let (mut refined_error, mut own_error) = (0.0, 0.0);
+    let pairs = [52, 58, 60, 63];
+    for k in pairs {
+        let truth = (seq.world_from_camera[k].inverse() * seq.world_from_camera[k + 1]).rotation;
+        assert!(truth.angle().to_degrees() > 3.0, "pair {k} turns");
+        let error = |estimator: &mut NetworkEstimator| {
+            let step = estimator.estimate(&images[k], &images[k + 1], 0.4).unwrap();
+            (step.previous_from_current.rotation.inverse() * truth).angle().to_degrees()
+        };
+        let (r, o) = (error(&mut refined), error(&mut own));
+        let diagnostics = refined.prior_diagnostics();
+        let rotation = &diagnostics.iter().find(|(k, _)| k == "step_rotation").expect("rotation diagnostics").1;
+        eprintln!("pair {k}: refined {r:.3} deg off, the network's own {o:.3} deg; {rotation}");
+        assert!(rotation.starts_with("refined on the flow"), "pair {k}: {rotation}");
+        refined_error += r / pairs.len() as f64;
+        own_error += o / pairs.len() as f64;
+    }
+    assert!(refined_error < 0.6 * own_error, "mean rotation error {refined_error:.3} deg refined, {own_error:.3} own");
 }

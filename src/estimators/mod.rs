@@ -1,5 +1,6 @@
 //! Motion estimators that plug into the core pipeline, and the choice between them.
 
+pub mod epipolar;
 pub mod geometric;
 pub mod network;
 pub mod road_scale;
@@ -36,6 +37,9 @@ pub enum EstimatorChoice {
         /// Measure each step's length on the road and weigh it against the network's own; see
         /// [`NetworkPriors::measure_road_scale`].
         measure_road_scale: bool,
+        /// Refine the network's rotation on the flow where it is unsure of it; see
+        /// [`NetworkPriors::refine_rotation`].
+        refine_rotation: bool,
         /// A user's ONNX depth model for the depth prior instead of the road plane.
         depth_model: Option<PathBuf>,
     },
@@ -60,6 +64,7 @@ impl EstimatorChoice {
                 weights: (!weights.is_empty()).then(|| PathBuf::from(weights)),
                 track_road_normal: true,
                 measure_road_scale: true,
+                refine_rotation: true,
                 depth_model: None,
             }),
             "geometric" => Ok(EstimatorChoice::Geometric),
@@ -69,24 +74,29 @@ impl EstimatorChoice {
 
     /// The same choice, with the network's road tracking on or off (no effect on the geometric
     /// estimator, which fits the road in every frame).
-    pub fn with_road_tracking(self, on: bool) -> Self {
-        match self {
-            EstimatorChoice::Network { weights, measure_road_scale, depth_model, .. } => {
-                EstimatorChoice::Network { weights, track_road_normal: on, measure_road_scale, depth_model }
-            }
-            other => other,
+    pub fn with_road_tracking(mut self, on: bool) -> Self {
+        if let EstimatorChoice::Network { track_road_normal, .. } = &mut self {
+            *track_road_normal = on;
         }
+        self
     }
 
     /// The same choice, with the network's step lengths measured on the road or not (no effect
     /// on the geometric estimator, whose lengths are the road's alone).
-    pub fn with_road_scale(self, on: bool) -> Self {
-        match self {
-            EstimatorChoice::Network { weights, track_road_normal, depth_model, .. } => {
-                EstimatorChoice::Network { weights, track_road_normal, measure_road_scale: on, depth_model }
-            }
-            other => other,
+    pub fn with_road_scale(mut self, on: bool) -> Self {
+        if let EstimatorChoice::Network { measure_road_scale, .. } = &mut self {
+            *measure_road_scale = on;
         }
+        self
+    }
+
+    /// The same choice, with the network's rotation refined on the flow where it is unsure of it
+    /// or not (no effect on the geometric estimator, whose rotation is the flow's alone).
+    pub fn with_rotation_refinement(mut self, on: bool) -> Self {
+        if let EstimatorChoice::Network { refine_rotation, .. } = &mut self {
+            *refine_rotation = on;
+        }
+        self
     }
 
     /// The same choice, with the network's depth prior from an ONNX model (`None` or an empty
@@ -94,8 +104,11 @@ impl EstimatorChoice {
     pub fn with_depth_model(self, model: Option<PathBuf>) -> Result<Self, String> {
         let model = model.filter(|p| !p.as_os_str().is_empty());
         match (self, model) {
-            (EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, .. }, model) => {
-                Ok(EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, depth_model: model })
+            (mut choice @ EstimatorChoice::Network { .. }, model) => {
+                if let EstimatorChoice::Network { depth_model, .. } = &mut choice {
+                    *depth_model = model;
+                }
+                Ok(choice)
             }
             (choice, None) => Ok(choice),
             (_, Some(path)) => {
@@ -107,10 +120,17 @@ impl EstimatorChoice {
     /// Builds the estimator for a camera mounted at `base_from_camera`.
     pub fn build(&self, base_from_camera: &Pose3) -> Result<BoxedEstimator, BuildError> {
         Ok(match self {
-            EstimatorChoice::Network { weights, track_road_normal, measure_road_scale, depth_model } => {
+            EstimatorChoice::Network {
+                weights,
+                track_road_normal,
+                measure_road_scale,
+                refine_rotation,
+                depth_model,
+            } => {
                 let priors = NetworkPriors {
                     track_road_normal: *track_road_normal,
                     measure_road_scale: *measure_road_scale,
+                    refine_rotation: *refine_rotation,
                     ..NetworkPriors::for_mount(base_from_camera)
                 };
                 let mut estimator = match weights {

@@ -25,6 +25,7 @@ use crate::priors::flow::{dense_flow_between, photometric_consistency};
 use crate::priors::pyramid::ImageF32;
 use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 
+use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::intrinsics;
 use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
 
@@ -68,6 +69,9 @@ pub struct NetworkPriors {
     /// Measure each step's length on the road ([`measure_step`]) and weigh it against the
     /// network's own.
     pub measure_road_scale: bool,
+    /// Refine the network's rotation on the flow of the whole view ([`refine_rotation`]) where
+    /// the network is unsure of it (large turns between distant frames).
+    pub refine_rotation: bool,
 }
 
 impl NetworkPriors {
@@ -78,6 +82,7 @@ impl NetworkPriors {
             ground_up_in_camera: base_from_camera.rotation.inverse() * Vector3::z(),
             track_road_normal: true,
             measure_road_scale: true,
+            refine_rotation: true,
         }
     }
 }
@@ -139,6 +144,12 @@ fn median_flow(flow: &[f32]) -> f32 {
     *magnitude.select_nth_unstable_by(n / 2, f32::total_cmp).1
 }
 
+/// The network's rotation is refined on the flow ([`refine_rotation`]) when its reported
+/// standard deviation (radians, the mean over the axes) is above this: large turns between
+/// distant frames (held-out drive at 2.5 Hz: 0.0015–0.0025 in 4–5° turns, 0.0004–0.0005 on
+/// the straight), where the refinement's backward flow is worth its time.
+const REFINE_MIN_ROTATION_SIGMA: f64 = 0.001;
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -159,6 +170,8 @@ pub struct NetworkEstimator {
     length: LengthFusion,
     /// Where the last step's length came from.
     last_length: Option<LengthSource>,
+    /// The last step's rotation refinement on the flow, if it was refined.
+    last_rotation_fit: Option<RotationFit>,
 }
 
 impl NetworkEstimator {
@@ -218,6 +231,7 @@ impl NetworkEstimator {
             flow_confidence: None,
             length: LengthFusion::new(),
             last_length: None,
+            last_rotation_fit: None,
         }
     }
 
@@ -306,7 +320,8 @@ impl MotionEstimator for NetworkEstimator {
         let road_images =
             (self.priors.measure_road_scale && self.depth_model.is_none()).then(|| (p0[0].clone(), p1[0].clone()));
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
-        let flow = flow_to_grid(&dense?);
+        let dense = dense?;
+        let flow = flow_to_grid(&dense);
         let up = if self.priors.track_road_normal && self.depth_model.is_none() {
             self.road.observe(current.stamp_ns, &current.image, &camera);
             self.road.estimate().up_in_camera
@@ -345,6 +360,18 @@ impl MotionEstimator for NetworkEstimator {
         }
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
+        self.last_rotation_fit = None;
+        let rotation_sigma = (covariance.fixed_view::<3, 3>(3, 3).trace() / 3.0).max(0.0).sqrt();
+        if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
+            // The pair's pyramids are in the cache: (previous, current).
+            if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {
+                let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
+                self.last_rotation_fit = refine_rotation(&dense, &backward, &c, &previous_from_current, rotation_sigma);
+                if let Some(fit) = &self.last_rotation_fit {
+                    previous_from_current.rotation = fit.rotation;
+                }
+            }
+        }
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
@@ -411,6 +438,7 @@ impl MotionEstimator for NetworkEstimator {
         self.priors = NetworkPriors {
             track_road_normal: self.priors.track_road_normal,
             measure_road_scale: self.priors.measure_road_scale,
+            refine_rotation: self.priors.refine_rotation,
             ..NetworkPriors::for_mount(base_from_camera)
         };
         self.road = RoadNormalTracker::new(self.priors.ground_up_in_camera);
@@ -427,6 +455,17 @@ impl MotionEstimator for NetworkEstimator {
             (Some(source), true) => source.to_string(),
         };
         out.push(("step_length".into(), length));
+        let rotation = match (&self.last_rotation_fit, self.priors.refine_rotation) {
+            (_, false) => "the network's (refinement off)".to_string(),
+            (None, true) => "the network's".to_string(),
+            (Some(fit), true) => format!(
+                "refined on the flow by {:.3} deg ({} of {} samples explained)",
+                fit.change.to_degrees(),
+                fit.inliers,
+                fit.samples
+            ),
+        };
+        out.push(("step_rotation".into(), rotation));
         out
     }
 }

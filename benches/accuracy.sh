@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Accuracy of the OpenVO network (shipped weights; "network": each step's length measured on
-# the road, the default; "network-own": the network's own lengths, --no-road-scale) and the
-# geometric baseline, side by side in one run, as markdown table rows for BENCHMARKS.md:
+# the road, the default; "network-own": the network's own lengths, --no-road-scale;
+# "network-rot-kept": the network's rotation never refined on the flow, --no-rotation-refinement)
+# and the geometric baseline, side by side in one run, as markdown table rows for BENCHMARKS.md:
 #  - the real KITTI 06 clip (../shared/data/kitti/06_f0000-0050) at strides 1/2/3, no intrinsics
 #    given (default 80 deg FoV) and with its calibration;
 #  - held-out synthetic drives (seeds the tests do not use) at several frame rates and FoVs.
@@ -18,7 +19,13 @@ metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join
 
 ESTIMATORS=${OPENVO_ESTIMATORS:-network network-own geometric}
 # The openvo arguments of an estimator name.
-estimator_args() { [ "$1" = network-own ] && echo "--estimator network --no-road-scale" || echo "--estimator $1"; }
+estimator_args() {
+  case "$1" in
+    network-own) echo "--estimator network --no-road-scale" ;;
+    network-rot-kept) echo "--estimator network --no-rotation-refinement" ;;
+    *) echo "--estimator $1" ;;
+  esac
+}
 echo "| input | rate | intrinsics | estimator | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 if [ -d "$KITTI" ]; then

@@ -7,7 +7,8 @@
 # Cells: t_err % / r_err deg/100m / ATE m / s_err; drives under 100 m (no t_err): ATE m / s_err /
 # mean rotation error per frame, degrees.
 # Usage: benches/compare_weights.sh WEIGHTS... (a burnpack with its .json; "shipped" for the
-# built-in weights, "geometric" for the geometric estimator). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
+# built-in weights, "geometric" for the geometric estimator; ",ARGS" after one adds run
+# arguments, e.g. "shipped,--no-rotation-refinement"). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
 # ("seed fps hfov;...").
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,11 +20,14 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 CASES=${OPENVO_CASES:-"101 10 60;102 10 90;104 10 60;105 10 90;101 2.5 60;102 2.5 90;106 5 60;103 20 60"}
 # The estimator arguments of a column: the built-in weights, a weights file, or "geometric".
+# A column may add run arguments after a comma: "shipped,--no-rotation-refinement".
 weights_args() {
-  case "$1" in
-    shipped) echo "--estimator network" ;;
-    geometric) echo "--estimator geometric" ;;
-    *) echo "--estimator network --weights $1" ;;
+  local weights=${1%%,*} extra=""
+  [ "$weights" = "$1" ] || extra=${1#*,}
+  case "$weights" in
+    shipped) echo "--estimator network ${extra//,/ }" ;;
+    geometric) echo "--estimator geometric ${extra//,/ }" ;;
+    *) echo "--estimator network --weights $weights ${extra//,/ }" ;;
   esac
 }
 cells() {

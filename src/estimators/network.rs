@@ -360,18 +360,6 @@ impl MotionEstimator for NetworkEstimator {
         }
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
-        self.last_rotation_fit = None;
-        let rotation_sigma = (covariance.fixed_view::<3, 3>(3, 3).trace() / 3.0).max(0.0).sqrt();
-        if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
-            // The pair's pyramids are in the cache: (previous, current).
-            if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {
-                let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
-                self.last_rotation_fit = refine_rotation(&dense, &backward, &c, &previous_from_current, rotation_sigma);
-                if let Some(fit) = &self.last_rotation_fit {
-                    previous_from_current.rotation = fit.rotation;
-                }
-            }
-        }
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
@@ -418,6 +406,22 @@ impl MotionEstimator for NetworkEstimator {
             previous_from_current.translation.vector = direction * corrected_length;
             covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
             self.last_length = Some(correction.source);
+        }
+        // The rotation refined on the flow where the network is unsure of it, the direction of
+        // travel (the road's, where it was measured) held: refined before the road measurement,
+        // with the network's direction, the rotation took up that direction's error (held-out
+        // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
+        self.last_rotation_fit = None;
+        let rotation_sigma = (covariance.fixed_view::<3, 3>(3, 3).trace() / 3.0).max(0.0).sqrt();
+        if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
+            // The pair's pyramids are in the cache: (previous, current).
+            if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {
+                let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
+                self.last_rotation_fit = refine_rotation(&dense, &backward, &c, &previous_from_current, rotation_sigma);
+                if let Some(fit) = &self.last_rotation_fit {
+                    previous_from_current.rotation = fit.rotation;
+                }
+            }
         }
         Ok(self.step(previous_from_current, covariance, dt_s))
     }

@@ -2,7 +2,8 @@
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
 //! the network forward pass alone (batch 1, CPU configuration), the step's length measured on
 //! the road alone, the rotation refinement alone, and the whole estimator step of each
-//! estimator (the network's with and without the road-measured length).
+//! estimator (the network's with and without the road-measured length and the rotation
+//! refinement).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -112,6 +113,7 @@ fn main() {
     };
     let network_choice = EstimatorChoice::from_names("network", "").expect("the network");
     let mut network = step(network_choice.clone());
+    let mut network_rotation_kept = step(network_choice.clone().with_rotation_refinement(false));
     let mut network_own_length = step(network_choice.with_road_scale(false));
     let mut geometric = step(EstimatorChoice::Geometric);
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
@@ -126,6 +128,10 @@ fn main() {
         ),
         ("rotation refinement (backward flow, epipolar fit; only where the network is unsure)", &mut rotation_ms),
         ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
+        (
+            "network estimator step with the network's rotation kept (--no-rotation-refinement)",
+            &mut network_rotation_kept,
+        ),
         ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
         ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),
     ] {

@@ -4,7 +4,9 @@
 //! network's rotation as the prior. The rotation's flow is the same at every depth, so the whole
 //! view pins it down where the network, trained on pairs at most 0.4 s apart, is least sure:
 //! large turns between distant frames (held-out drive at 2.5 Hz, turning 4–5° a frame: the
-//! network 0.3–1.2° off, the fit 0.1–0.4°).
+//! network 0.1–0.5° off, refined 0.03–0.16°). Its own floor, about 0.1–0.2° a pair (the flow's
+//! accuracy), is above the network's error on gentle turns: it runs where the network reports
+//! its rotation unsure.
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 

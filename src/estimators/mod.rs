@@ -101,20 +101,19 @@ impl EstimatorChoice {
 
     /// The same choice, with the network's depth prior from an ONNX model (`None` or an empty
     /// path: the road plane). An error for the geometric estimator, which takes no depth model.
-    pub fn with_depth_model(self, model: Option<PathBuf>) -> Result<Self, String> {
+    pub fn with_depth_model(mut self, model: Option<PathBuf>) -> Result<Self, String> {
         let model = model.filter(|p| !p.as_os_str().is_empty());
-        match (self, model) {
-            (mut choice @ EstimatorChoice::Network { .. }, model) => {
-                if let EstimatorChoice::Network { depth_model, .. } = &mut choice {
-                    *depth_model = model;
-                }
-                Ok(choice)
-            }
-            (choice, None) => Ok(choice),
-            (_, Some(path)) => {
-                Err(format!("a depth model ({}) needs the network estimator (--estimator network)", path.display()))
+        match (&mut self, model) {
+            (EstimatorChoice::Network { depth_model, .. }, model) => *depth_model = model,
+            (EstimatorChoice::Geometric, None) => {}
+            (EstimatorChoice::Geometric, Some(path)) => {
+                return Err(format!(
+                    "a depth model ({}) needs the network estimator (--estimator network)",
+                    path.display()
+                ))
             }
         }
+        Ok(self)
     }
 
     /// Builds the estimator for a camera mounted at `base_from_camera`.

@@ -11,6 +11,7 @@
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use crate::core::geometry::Pose3;
+use crate::geometry::two_view::essential_of;
 use crate::model::input::GridCamera;
 use crate::priors::flow::FlowField;
 
@@ -70,7 +71,7 @@ pub fn refine_rotation(
     if !(t.norm() > 1e-6 && t.iter().all(|v| v.is_finite()) && rotation_sigma > 0.0) {
         return None;
     }
-    let skew_t = skew(&t.normalize());
+    let direction = t.normalize();
     let rotation = step.rotation.to_rotation_matrix();
     let (fx, fy, cx, cy) = (camera.fx as f64, camera.fy as f64, camera.cx as f64, camera.cy as f64);
     let ray = |x: f64, y: f64| Vector3::new((x - cx) / fx, (y - cy) / fy, 1.0);
@@ -95,7 +96,7 @@ pub fn refine_rotation(
     }
     // Parameters: the rotation's change, axis-angle in the current frame (R·exp(ω)). The signed
     // Sampson distance in pixels (the mean focal length).
-    let essential = |omega: &Vector3<f64>| skew_t * (rotation * Rotation3::new(*omega)).matrix();
+    let essential = |omega: &Vector3<f64>| essential_of((rotation * Rotation3::new(*omega)).matrix(), &direction);
     let focal = 0.5 * (fx + fy);
     let residual = |e: &Matrix3<f64>, (current, previous): &(Vector3<f64>, Vector3<f64>)| -> Option<f64> {
         let ep = e * current;
@@ -144,10 +145,6 @@ pub fn refine_rotation(
     }
     let rotation = UnitQuaternion::from_rotation_matrix(&(rotation * Rotation3::new(omega)));
     Some(RotationFit { rotation, change, inliers, samples: samples.len() })
-}
-
-fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -t.z, t.y, t.z, 0.0, -t.x, -t.y, t.x, 0.0)
 }
 
 #[cfg(test)]

@@ -202,7 +202,7 @@ pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], params: &RansacPa
     Some(RelativePose { rotation, translation, inliers, depths })
 }
 
-/// `E` of a known motion (for tests and checks).
+/// `E = [t]ₓ R` of a known motion.
 pub fn essential_of(rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Matrix3<f64> {
     skew(translation) * rotation
 }

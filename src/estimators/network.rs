@@ -297,6 +297,8 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        // A step that is not refined (standing, refused, or a failed pair) reports no refinement.
+        self.last_rotation_fit = None;
         let (w, h) = (current.image.width, current.image.height);
         if (previous.image.width, previous.image.height) != (w, h) {
             self.cache.clear();
@@ -311,6 +313,8 @@ impl MotionEstimator for NetworkEstimator {
         let camera = intrinsics(current)?;
         let crop = Crop::centred(w, h);
         let grid_camera = crop.camera_on(&camera, GRID_WIDTH, GRID_HEIGHT);
+        // The intrinsics of the flow's 320×192 window (the road measurement, the refinement).
+        let flow_camera = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
         let p0 = self.pyramid(previous, &crop);
         let p1 = flow_input_pyramid(&current.image, &crop);
         let dense =
@@ -362,8 +366,7 @@ impl MotionEstimator for NetworkEstimator {
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
-            let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
-            let view = RoadView::new(&c, self.priors.ground_up_in_camera, self.priors.camera_height);
+            let view = RoadView::new(&flow_camera, self.priors.ground_up_in_camera, self.priors.camera_height);
             let length = t.norm();
             let along = t / length;
             let network_covariance = covariance.fixed_view::<3, 3>(0, 0).into_owned();
@@ -411,13 +414,12 @@ impl MotionEstimator for NetworkEstimator {
         // travel (the road's, where it was measured) held: refined before the road measurement,
         // with the network's direction, the rotation took up that direction's error (held-out
         // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
-        self.last_rotation_fit = None;
         let rotation_sigma = (covariance.fixed_view::<3, 3>(3, 3).trace() / 3.0).max(0.0).sqrt();
         if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
             // The pair's pyramids are in the cache: (previous, current).
             if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {
-                let c = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
-                self.last_rotation_fit = refine_rotation(&dense, &backward, &c, &previous_from_current, rotation_sigma);
+                self.last_rotation_fit =
+                    refine_rotation(&dense, &backward, &flow_camera, &previous_from_current, rotation_sigma);
                 if let Some(fit) = &self.last_rotation_fit {
                     previous_from_current.rotation = fit.rotation;
                 }

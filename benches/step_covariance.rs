@@ -1,16 +1,21 @@
 //! Is the network estimator's step covariance honest? On pairs 0.2 s apart (its keyframe
-//! interval) of held-out drives, the step's translation error against the truth, normalised by
-//! the covariance it reports: along the direction of travel (what the road-measured length
-//! changes) and across it, with the share within 2σ (95 % for a calibrated Gaussian) and the
-//! RMS of the normalised error (1 when calibrated), with the road-measured length and without
-//! (`--no-road-scale`), side by side. Drives: the real KITTI 06 clip with its calibration (when
-//! `../shared/data/kitti` is there) and held-out synthetic drives (FoV given).
+//! interval; 0.4 s on one drive, where the rotation refinement runs most) of held-out drives,
+//! the step's error against the truth, normalised by the covariance it reports: the translation
+//! along the direction of travel (what the road-measured length changes) and across it, with
+//! the share within 2σ (95 % for a calibrated Gaussian) and the RMS of the normalised error (1
+//! when calibrated); the rotation as its Mahalanobis distance (share within the 95 % ellipsoid,
+//! RMS per axis) and its RMS error in degrees. The default against `--no-road-scale` and
+//! `--no-rotation-refinement`, side by side. Drives: the real KITTI 06 clip with its
+//! calibration (when `../shared/data/kitti` is there) and held-out synthetic drives (FoV given).
 //!
 //! Run: `cargo bench --bench step_covariance`.
 
 use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
+
+/// χ² with 3 degrees of freedom at 95 %.
+const CHI2_3_95: f64 = 7.815;
 use openvo::core::camera::PinholeCamera;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
@@ -44,7 +49,7 @@ fn kitti_drive() -> Option<Drive> {
     Some(Drive { name: "KITTI 06 clip (real), calibration".into(), frames, poses, stride: 2 })
 }
 
-fn synthetic_drive(seed: u64, hfov: f64) -> Drive {
+fn synthetic_drive(seed: u64, hfov: f64, stride: usize) -> Drive {
     let mut config = SynthConfig::default_with_seed(seed);
     config.frames = 150;
     config.fps = 10.0;
@@ -58,20 +63,36 @@ fn synthetic_drive(seed: u64, hfov: f64) -> Drive {
             depth: None,
         })
         .collect();
-    let name = format!("synthetic seed {seed}, {hfov} deg");
-    Drive { name, frames, poses: seq.world_from_camera.clone(), stride: 2 }
+    let name = format!("synthetic seed {seed}, {hfov} deg, {:.1} s", stride as f64 / 10.0);
+    Drive { name, frames, poses: seq.world_from_camera.clone(), stride }
 }
 
-/// (share within 2σ, RMS normalised error) along and across the direction of travel.
-fn calibration(drive: &Drive, road_scale: bool) -> [(f64, f64); 2] {
-    let mount = CameraMount::forward_at_height(1.65).base_from_camera();
-    let priors = NetworkPriors { measure_road_scale: road_scale, ..NetworkPriors::for_mount(&mount) };
+/// The calibration of one estimator on one drive.
+struct Calibration {
+    /// (share within 2σ, RMS normalised error) along and across the direction of travel.
+    along: (f64, f64),
+    across: (f64, f64),
+    /// (share within the 95 % ellipsoid, RMS of the whitened error per axis) of the rotation.
+    rotation: (f64, f64),
+    /// RMS rotation error, degrees.
+    rotation_rms_deg: f64,
+}
+
+fn calibration(drive: &Drive, priors: NetworkPriors) -> Calibration {
     let mut estimator = NetworkEstimator::shipped(priors).expect("shipped weights");
-    let (mut along, mut across) = (Vec::new(), Vec::new());
+    let (mut along, mut across, mut rotation, mut angles) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in (0..drive.frames.len() - drive.stride).step_by(drive.stride) {
         let (a, b) = (&drive.frames[k], &drive.frames[k + drive.stride]);
         let Ok(step) = estimator.estimate(a, b, (b.stamp_ns - a.stamp_ns) as f64 * 1e-9) else { continue };
-        let truth = (drive.poses[k].inverse() * drive.poses[k + drive.stride]).translation.vector;
+        let truth_step = drive.poses[k].inverse() * drive.poses[k + drive.stride];
+        // The rotation's error about the estimate, in the frame it maps from (R_true = R·exp(ω)).
+        let omega = (step.previous_from_current.rotation.inverse() * truth_step.rotation).scaled_axis();
+        let rotation_covariance: Matrix3<f64> = step.covariance.fixed_view::<3, 3>(3, 3).into_owned();
+        if let Some(information) = rotation_covariance.try_inverse() {
+            rotation.push((omega.transpose() * information * omega)[(0, 0)]);
+        }
+        angles.push(omega.norm().to_degrees());
+        let truth = truth_step.translation.vector;
         let Some(direction) = truth.try_normalize(1e-6) else { continue };
         let error: Vector3<f64> = step.previous_from_current.translation.vector - truth;
         let covariance: Matrix3<f64> = step.covariance.fixed_view::<3, 3>(0, 0).into_owned();
@@ -89,21 +110,45 @@ fn calibration(drive: &Drive, road_scale: bool) -> [(f64, f64); 2] {
         let rms = (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
         (within, rms)
     };
-    [summarise(&along), summarise(&across)]
+    let within = rotation.iter().filter(|d2| **d2 <= CHI2_3_95).count() as f64 / rotation.len().max(1) as f64;
+    let rms = |v: &[f64], per: usize| (v.iter().sum::<f64>() / (per * v.len().max(1)) as f64).sqrt();
+    let squared: Vec<f64> = angles.iter().map(|a| a * a).collect();
+    Calibration {
+        along: summarise(&along),
+        across: summarise(&across),
+        rotation: (within, rms(&rotation, 3)),
+        rotation_rms_deg: rms(&squared, 1),
+    }
 }
 
 fn main() {
     let mut drives: Vec<Drive> = kitti_drive().into_iter().collect();
-    drives.push(synthetic_drive(101, 60.0));
-    drives.push(synthetic_drive(102, 90.0));
-    drives.push(synthetic_drive(105, 90.0));
-    println!("step translation error / reported σ, pairs 0.2 s apart: share within 2σ (calibrated: 95 %) / RMS (calibrated: 1)");
-    println!("| drive | lengths | along travel | across travel |");
-    println!("|---|---|---|---|");
+    drives.push(synthetic_drive(101, 60.0, 2));
+    drives.push(synthetic_drive(101, 60.0, 4));
+    drives.push(synthetic_drive(102, 90.0, 2));
+    drives.push(synthetic_drive(105, 90.0, 2));
+    let mount = CameraMount::forward_at_height(1.65).base_from_camera();
+    let default = NetworkPriors::for_mount(&mount);
+    let estimators = [
+        ("default", default.clone()),
+        ("--no-road-scale", NetworkPriors { measure_road_scale: false, ..default.clone() }),
+        ("--no-rotation-refinement", NetworkPriors { refine_rotation: false, ..default.clone() }),
+    ];
+    println!("step error / reported σ: translation share within 2σ (calibrated: 95 %) / RMS (calibrated: 1); rotation share within the 95 % ellipsoid / RMS per axis; rotation RMS error");
+    println!("| drive | estimator | along travel | across travel | rotation | rotation error, RMS ° |");
+    println!("|---|---|---|---|---|---|");
+    let share = |(within, rms): (f64, f64)| format!("{:.0} % / {rms:.2}", 100.0 * within);
     for drive in &drives {
-        for (label, road) in [("road-measured (default)", true), ("network's own (--no-road-scale)", false)] {
-            let [(wa, ra), (wc, rc)] = calibration(drive, road);
-            println!("| {} | {label} | {:.0} % / {ra:.2} | {:.0} % / {rc:.2} |", drive.name, 100.0 * wa, 100.0 * wc);
+        for (label, priors) in &estimators {
+            let c = calibration(drive, priors.clone());
+            println!(
+                "| {} | {label} | {} | {} | {} | {:.3} |",
+                drive.name,
+                share(c.along),
+                share(c.across),
+                share(c.rotation),
+                c.rotation_rms_deg
+            );
         }
     }
 }

@@ -6,7 +6,7 @@ use openvo::core::clock::ClockPolicy;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::core::pipeline::Pipeline;
-use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
+use openvo::estimators::network::{NetworkEstimator, NetworkPriors, ROTATION_SIGMA_FLOOR_RAD};
 use openvo::eval::metrics::{evaluate, EvalOptions};
 use openvo::eval::trajectory::Trajectory;
 use openvo::synth::trajectory::VehicleModel;
@@ -158,6 +158,10 @@ fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
         assert!(step.covariance.iter().all(|v| v.is_finite()));
         assert!((0..6).all(|i| step.covariance[(i, i)] > 0.0));
         assert!((0.0..=1.0).contains(&step.scale_confidence));
+        // The rotation's reported spread is never below what the real clip shows.
+        let floor = ROTATION_SIGMA_FLOOR_RAD.powi(2);
+        assert!((3..6).all(|i| step.covariance[(i, i)] >= floor), "{:?}", step.covariance);
+        assert!(step.covariance.fixed_view::<3, 3>(3, 3).symmetric_eigenvalues().min() >= 0.999 * floor);
     }
     // Metric steps of the right length at both time scales (Δt from the stamps).
     let truth = |j: usize| (seq.world_from_camera[0].inverse() * seq.world_from_camera[j]).translation.vector.norm();

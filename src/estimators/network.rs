@@ -150,6 +150,14 @@ fn median_flow(flow: &[f32]) -> f32 {
 /// the straight), where the refinement's backward flow is worth its time.
 const REFINE_MIN_ROTATION_SIGMA: f64 = 0.001;
 
+/// Added to the network's rotation variance (radians, each axis) before it is reported: the
+/// Fisher concentration alone was five times overconfident on the real KITTI 06 clip (rotation
+/// error 0.15° RMS a 0.2 s pair, reported 0.03°: 8 % of the pairs within the 95 % ellipsoid),
+/// while honest or underconfident on the synthetic drives (`cargo bench --bench
+/// step_covariance`). Set from that clip, as the road's floors are, so it is no held-out check
+/// of itself; the refinement's gate reads the network's own spread.
+pub const ROTATION_SIGMA_FLOOR_RAD: f64 = 0.0015;
+
 /// The time between the network's keyframes, seconds.
 pub const NETWORK_KEYFRAME_INTERVAL_S: f64 = 0.2;
 
@@ -362,7 +370,11 @@ impl MotionEstimator for NetworkEstimator {
         for (i, v) in lv.iter().enumerate() {
             covariance[(i, i)] = (*v as f64).exp().max(1e-6);
         }
-        covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
+        let fisher_covariance = fisher::rotation_covariance(&a, 1e-8);
+        // The network's own spread: where it is above the refinement's gate, the turn is hard.
+        let rotation_sigma = (fisher_covariance.trace() / 3.0).max(0.0).sqrt();
+        let floor = Matrix3::identity() * ROTATION_SIGMA_FLOOR_RAD.powi(2);
+        covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&(fisher_covariance + floor));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
@@ -414,7 +426,6 @@ impl MotionEstimator for NetworkEstimator {
         // travel (the road's, where it was measured) held: refined before the road measurement,
         // with the network's direction, the rotation took up that direction's error (held-out
         // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
-        let rotation_sigma = (covariance.fixed_view::<3, 3>(3, 3).trace() / 3.0).max(0.0).sqrt();
         if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
             // The pair's pyramids are in the cache: (previous, current).
             if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {

@@ -7,6 +7,11 @@
 //! - *everywhere*: the same as a motion ×0.5 / ×1 / ×2 relative to the road the prior describes,
 //!   so an ideal network follows it (×0.5 / ×1 / ×2).
 //!
+//! and, the flow unchanged, the time between the frames it is given ×0.5 / ×1 / ×2 (what the
+//! time layers read): the flow and the road fix the step, the stamps only say how long it took,
+//! so an ideal estimate stays flat — the network's own, and the estimator's (each step's length
+//! measured on the road), whose steps a wrong clock or a dropped frame's stamp would reach.
+//!
 //! Pairs 0.2 s apart (the network's keyframe interval), the mount's road plane, true intrinsics;
 //! drives: the real KITTI 06 clip (when `../shared/data/kitti` is there) and held-out synthetic
 //! drives. Weights: the shipped ones, and those in `OPENVO_WEIGHTS` (a burnpack with its `.json`)
@@ -21,8 +26,10 @@ use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use nalgebra::Vector3;
 use openvo::core::camera::PinholeCamera;
-use openvo::core::frame::GrayImage;
-use openvo::core::geometry::Pose3;
+use openvo::core::estimator::MotionEstimator;
+use openvo::core::frame::{Frame, GrayImage};
+use openvo::core::geometry::{CameraMount, Pose3};
+use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
 use openvo::eval::read_trajectory;
 use openvo::io::calib::read_projection;
 use openvo::io::image_folder::ImageFolder;
@@ -74,15 +81,16 @@ fn synthetic_drive(seed: u64, hfov: f64) -> Drive {
     Drive { name, frames, poses: seq.world_from_camera.clone(), camera: seq.camera, stride: 2 }
 }
 
-/// Predicted over true path length for each region (above the horizon, everywhere) and scale.
-fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 2] {
+/// Predicted over true path length for each cue (the flow above the horizon scaled, the flow
+/// everywhere scaled, the time step scaled) and scale.
+fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 3] {
     let device = Device::flex();
     let (w, h) = (drive.frames[0].width, drive.frames[0].height);
     let crop = Crop::centred(w, h);
     let grid = crop.camera_on(&drive.camera, GRID_WIDTH, GRID_HEIGHT);
     let plane = road_plane_depth(&grid, &Vector3::new(0.0, -1.0, 0.0), 1.65);
     let n = GRID_WIDTH * GRID_HEIGHT;
-    let mut predicted = [[0.0f64; 3]; 2];
+    let mut predicted = [[0.0f64; 3]; 3];
     let mut truth = 0.0;
     let pyramids: Vec<_> = drive.frames.iter().map(|f| flow_input_pyramid(f, &crop)).collect();
     let dt = drive.stride as f32 / 10.0;
@@ -92,13 +100,14 @@ fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 2] {
         let step = drive.poses[i].inverse() * drive.poses[j];
         let rotation = step.rotation.to_rotation_matrix().matrix().cast::<f32>();
         truth += step.translation.vector.norm();
-        for (region, sums) in predicted.iter_mut().enumerate() {
+        for (cue, sums) in predicted.iter_mut().enumerate() {
             for (k, scale) in SCALES.iter().enumerate() {
                 let mut f = flow.clone();
-                for y in 0..GRID_HEIGHT {
+                let time_scaled = cue == 2;
+                for y in (0..GRID_HEIGHT).filter(|_| !time_scaled) {
                     for x in 0..GRID_WIDTH {
                         let idx = y * GRID_WIDTH + x;
-                        if region == 0 && plane[idx] > 0.0 {
+                        if cue == 0 && plane[idx] > 0.0 {
                             continue;
                         }
                         // Where the pixel would go under the rotation alone.
@@ -114,7 +123,7 @@ fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 2] {
                     depth_previous: plane.clone(),
                     depth_current: plane.clone(),
                     camera: grid,
-                    dt_s: dt,
+                    dt_s: if time_scaled { dt * scale } else { dt },
                 };
                 let t = net.forward(batch(&[input], &device)).translation.try_to_vec_as::<f32>().expect("output");
                 sums[k] += (t.iter().map(|v| (*v as f64).powi(2)).sum::<f64>()).sqrt();
@@ -122,6 +131,30 @@ fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 2] {
         }
     }
     predicted.map(|row| row.map(|p| p / truth))
+}
+
+/// The network estimator's (shipped weights, each step measured on the road) predicted over
+/// true path length with the time between the frames given ×0.5 / ×1 / ×2.
+fn measure_estimator(drive: &Drive) -> [f64; 3] {
+    let mount = CameraMount::forward_at_height(1.65).base_from_camera();
+    let frame = |k: usize| Frame {
+        stamp_ns: k as i64 * 100_000_000,
+        image: drive.frames[k].clone(),
+        camera: Some(drive.camera),
+        depth: None,
+    };
+    SCALES.map(|scale| {
+        let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&mount)).expect("shipped weights");
+        let (mut predicted, mut truth) = (0.0, 0.0);
+        for i in (0..drive.frames.len() - drive.stride).step_by(drive.stride) {
+            let j = i + drive.stride;
+            let dt = drive.stride as f64 / 10.0 * scale as f64;
+            let Ok(step) = estimator.estimate(&frame(i), &frame(j), dt) else { continue };
+            predicted += step.previous_from_current.translation.vector.norm();
+            truth += (drive.poses[i].inverse() * drive.poses[j]).translation.vector.norm();
+        }
+        predicted / truth
+    })
 }
 
 fn main() {
@@ -132,14 +165,21 @@ fn main() {
     let mut drives: Vec<Drive> = kitti_drive().into_iter().collect();
     drives.push(synthetic_drive(101, 60.0));
     drives.push(synthetic_drive(102, 90.0));
-    println!("| weights | drive | above the horizon ×0.5 / ×1 / ×2 (ideal: flat) | everywhere ×0.5 / ×1 / ×2 (ideal: ×0.5 / ×1 / ×2) |");
-    println!("|---|---|---|---|");
+    println!("| weights | drive | above the horizon ×0.5 / ×1 / ×2 (ideal: flat) | everywhere ×0.5 / ×1 / ×2 (ideal: ×0.5 / ×1 / ×2) | Δt ×0.5 / ×1 / ×2 (ideal: flat) |");
+    println!("|---|---|---|---|---|");
+    let cell = |r: [f64; 3]| format!("{:.2} / {:.2} / {:.2}", r[0], r[1], r[2]);
     for (label, path) in &weights {
         let net = load_net(path);
         for drive in &drives {
-            let [above, all] = measure(&net, drive);
-            let cell = |r: [f64; 3]| format!("{:.2} / {:.2} / {:.2}", r[0], r[1], r[2]);
-            println!("| {label} | {} | {} | {} |", drive.name, cell(above), cell(all));
+            let [above, all, time] = measure(&net, drive);
+            println!("| {label} | {} | {} | {} | {} |", drive.name, cell(above), cell(all), cell(time));
         }
+    }
+    println!();
+    println!("The estimator (shipped weights, each step's length and direction measured on the road):");
+    println!("| drive | Δt ×0.5 / ×1 / ×2 (ideal: flat) |");
+    println!("|---|---|");
+    for drive in &drives {
+        println!("| {} | {} |", drive.name, cell(measure_estimator(drive)));
     }
 }

@@ -112,6 +112,10 @@ const MAX_NETWORK_SIGMA: f64 = 10.0;
 /// drives: seed 105 at 10 Hz t_err 0.70 → 0.43 %, seed 101 90° at 2.5 Hz 2.8 → 2.6 %).
 const RETRY_LOG_FACTOR: f64 = 0.05;
 
+/// A road measurement explaining less than this share of its road samples is compared with the
+/// retries (from the recent road factor, then [`RETRY_FACTORS`]) and the best explained kept.
+const WEAK_EXPLAINED: f64 = 0.5;
+
 /// And if that fails too, from the network's length times these, the best explained fit kept
 /// (held-out 2.5 Hz drives: t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102; a
 /// car pulling away, whose first steps weights trained without slow drives made 4–8 times too
@@ -398,17 +402,23 @@ impl MotionEstimator for NetworkEstimator {
             // Unmeasured from the network's length (a step far too long or short is warped too
             // far off for the flow): from it corrected by the recent road factors, else from
             // it longer and shorter, the best explained of those.
-            let road = measure_from(1.0)
-                .or_else(|| {
-                    let bias = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR)?;
-                    measure_from(bias)
-                })
-                .or_else(|| {
-                    RETRY_FACTORS
-                        .into_iter()
-                        .filter_map(measure_from)
-                        .max_by(|a, b| a.explained_share().total_cmp(&b.explained_share()))
-                });
+            // A measurement explaining little of the road is compared with those tries too.
+            // (held-out seed 102 90° at 2.5 Hz: a step the network made 40 % long, its road fit
+            // from there 16 % explained and accepted, was 47 % long; from the retries, right.)
+            let weak = |r: &Option<RoadScale>| r.as_ref().is_none_or(|r| r.explained_share() < WEAK_EXPLAINED);
+            let best = |a: Option<RoadScale>, b: Option<RoadScale>| match (a, b) {
+                (Some(a), Some(b)) => Some(if b.explained_share() > a.explained_share() { b } else { a }),
+                (a, b) => a.or(b),
+            };
+            let mut road = measure_from(1.0);
+            if weak(&road) {
+                if let Some(bias) = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
+                    road = best(road, measure_from(bias));
+                }
+            }
+            if weak(&road) {
+                road = RETRY_FACTORS.into_iter().map(measure_from).fold(road, best);
+            }
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;
             let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);
@@ -416,6 +426,11 @@ impl MotionEstimator for NetworkEstimator {
             if let LengthSource::Road(r) = &correction.source {
                 // The direction measured with the length (the network's as its prior).
                 direction = r.direction;
+                // The road's tilt fitted with it, for the depth prior while the tracker has no
+                // straight pairs of its own (a drive starting in a curve).
+                if self.priors.track_road_normal {
+                    self.road.add_step_road(&r.up);
+                }
                 translation_covariance = r.narrowed_across(&translation_covariance, corrected_length);
             }
             previous_from_current.translation.vector = direction * corrected_length;

@@ -156,6 +156,9 @@ pub struct RoadScale {
     pub pitch_deg: f64,
     /// Roll of the road fitted with it, relative to the view's, degrees.
     pub roll_deg: f64,
+    /// The road's up direction fitted with it (the view's tilted by `pitch_deg` and
+    /// `roll_deg`), unit, in the first camera's frame.
+    pub up: Vector3<f64>,
     /// The direction of travel measured with it, unit, in the first camera's frame.
     pub direction: Vector3<f64>,
     /// The turn from the step's direction to it, radians (about the second camera's y and x
@@ -394,8 +397,9 @@ pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &Dir
     // at least what the real clip's pairs show (step covariance section of BENCHMARKS.md).
     let turn_sigma = Vector2::new(covariance[(3, 3)], covariance[(4, 4)])
         .map(|v| (v.max(0.0).sqrt() / explained.sqrt()).max(MIN_TURN_SIGMA));
-    let (_, shift) = model(&theta);
+    let (up, shift) = model(&theta);
     Some(RoadScale {
+        up: up.normalize(),
         direction: (step.rotation * shift).normalize(),
         turn: Vector2::new(theta[3], theta[4]),
         turn_sigma: turn_sigma.zip_map(&prior.sigma, f64::min),
@@ -690,6 +694,7 @@ mod tests {
         let r = measure(&matches, &view, &truth, &LOOSE).expect("road measured");
         assert!((r.factor - 1.0).abs() < 2e-3, "{r:?}");
         assert!((r.pitch_deg - 1.5).abs() < 0.02 && r.roll_deg.abs() < 0.02, "{r:?}");
+        assert!(r.up.angle(&tilted.up) < 0.02f64.to_radians(), "{r:?}");
         assert!(r.inliers > 1000, "{r:?}");
     }
 
@@ -731,6 +736,7 @@ mod tests {
             sigma_log,
             pitch_deg: 0.0,
             roll_deg: 0.0,
+            up: -Vector3::y(),
             direction: Vector3::z(),
             turn: Vector2::zeros(),
             turn_sigma: Vector2::repeat(0.01),

@@ -9,6 +9,11 @@
 //! pitch and roll, are kept over a window of [`WINDOW`] (about 20 s), and their median is the estimate once there are
 //! [`MIN_PAIRS`] of them. Turning pairs are left out (a free fit trades yaw for roll), and so are
 //! normals more than [`MAX_DEVIATION_DEG`] from the mount's (not the road under the car).
+//!
+//! Until then (a drive that starts in a long curve has no straight pairs: held-out seed 121
+//! turns at 9°/s for its first 12 s) the road's tilt fitted with each step's length
+//! ([`RoadNormalTracker::add_step_road`], the estimator's road measurement, the rotation known,
+//! so turns included) stands in, the median of the last [`WINDOW`] of those.
 
 use std::collections::VecDeque;
 
@@ -59,6 +64,19 @@ pub struct RoadNormalEstimate {
     pub pairs: usize,
     /// Standard error of the median pitch, degrees (infinite when not estimated).
     pub sigma_deg: f64,
+    /// Where the measured tilt comes from: the straight pairs or, before there are
+    /// [`MIN_PAIRS`] of those, the steps' road measurements.
+    pub source: TiltSource,
+}
+
+/// What a measured road tilt is the median of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TiltSource {
+    /// The tracker's own straight pairs (`pairs` of them).
+    StraightPairs,
+    /// The road fitted with the steps' lengths (`pairs` of them), while fewer than
+    /// [`MIN_PAIRS`] straight pairs are measured.
+    StepRoads,
 }
 
 impl RoadNormalEstimate {
@@ -80,16 +98,20 @@ impl RoadNormalEstimate {
 
 impl std::fmt::Display for RoadNormalEstimate {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = match self.source {
+            TiltSource::StraightPairs => "straight pairs",
+            TiltSource::StepRoads => "steps' road measurements (no straight pairs yet)",
+        };
         if self.is_measured() {
             write!(
                 f,
-                "road plane measured over {} straight pairs: pitch {:+.2} deg, roll {:+.2} deg from the mount (sigma {:.2} deg)",
+                "road plane measured over {} {what}: pitch {:+.2} deg, roll {:+.2} deg from the mount (sigma {:.2} deg)",
                 self.pairs, self.pitch_offset_deg, self.roll_offset_deg, self.sigma_deg
             )
         } else if self.pairs >= MIN_PAIRS {
             write!(
                 f,
-                "road plane from the mount as configured: the {} straight pairs measured disagree (pitch {:+.2} deg, roll {:+.2} deg, sigma {:.2} deg > {MAX_SIGMA_DEG})",
+                "road plane from the mount as configured: the {} {what} disagree (pitch {:+.2} deg, roll {:+.2} deg, sigma {:.2} deg > {MAX_SIGMA_DEG})",
                 self.pairs, self.pitch_offset_deg, self.roll_offset_deg, self.sigma_deg
             )
         } else {
@@ -104,6 +126,8 @@ pub struct RoadNormalTracker {
     mount_down: Vector3<f64>,
     /// (pitch, roll) of the recent straight pairs' road normals, radians (`intrinsics::down_of`).
     samples: VecDeque<(f64, f64)>,
+    /// (pitch, roll) of the recent steps' fitted roads ([`Self::add_step_road`]), radians.
+    step_roads: VecDeque<(f64, f64)>,
     /// The flow pyramid of the frame a due measurement starts from: (stamp, size, pyramid).
     armed: Option<(i64, (u32, u32), Vec<ImageF32>)>,
     /// Stamp of the last measurement.
@@ -117,7 +141,14 @@ impl RoadNormalTracker {
     /// A tracker for a camera whose road-up direction as mounted is `mount_up_in_camera`.
     pub fn new(mount_up_in_camera: Vector3<f64>) -> Self {
         let mount_down = -mount_up_in_camera.try_normalize(1e-9).unwrap_or_else(|| -Vector3::y());
-        RoadNormalTracker { mount_down, samples: VecDeque::new(), armed: None, last_sample_ns: None, velocity: None }
+        RoadNormalTracker {
+            mount_down,
+            samples: VecDeque::new(),
+            step_roads: VecDeque::new(),
+            armed: None,
+            last_sample_ns: None,
+            velocity: None,
+        }
     }
 
     /// The camera's last measured step (`previous_from_current`, metres), `dt_s` long, and its
@@ -175,6 +206,22 @@ impl RoadNormalTracker {
             self.samples.pop_front();
         }
         self.samples.push_back(angles_of(&fit.down));
+        true
+    }
+
+    /// Adds the road's up direction (in the camera) fitted with a step's length (the estimator's
+    /// road measurement: the step's rotation known, so turning pairs count too). Used while fewer
+    /// than [`MIN_PAIRS`] straight pairs are measured; one more than [`MAX_DEVIATION_DEG`] from
+    /// the mount's is not the road. Returns whether it was kept.
+    pub fn add_step_road(&mut self, up_in_camera: &Vector3<f64>) -> bool {
+        let Some(down) = (-up_in_camera).try_normalize(1e-9) else { return false };
+        if !down.iter().all(|v| v.is_finite()) || down.angle(&self.mount_down) > MAX_DEVIATION_DEG.to_radians() {
+            return false;
+        }
+        if self.step_roads.len() == WINDOW {
+            self.step_roads.pop_front();
+        }
+        self.step_roads.push_back(angles_of(&down));
         true
     }
 
@@ -241,10 +288,15 @@ impl RoadNormalTracker {
     }
 
     /// The estimate: the median of the recent straight pairs once there are [`MIN_PAIRS`], else
-    /// the mount as configured.
+    /// that of the recent steps' roads once there are as many, else the mount as configured.
     pub fn estimate(&self) -> RoadNormalEstimate {
+        let (samples, source) = if self.samples.len() >= MIN_PAIRS || self.step_roads.len() < MIN_PAIRS {
+            (&self.samples, TiltSource::StraightPairs)
+        } else {
+            (&self.step_roads, TiltSource::StepRoads)
+        };
         let (mount_pitch, mount_roll) = angles_of(&self.mount_down);
-        let n = self.samples.len();
+        let n = samples.len();
         if n < MIN_PAIRS {
             return RoadNormalEstimate {
                 up_in_camera: -self.mount_down,
@@ -252,15 +304,16 @@ impl RoadNormalTracker {
                 roll_offset_deg: 0.0,
                 pairs: n,
                 sigma_deg: f64::INFINITY,
+                source,
             };
         }
         let median = |mut v: Vec<f64>| {
             v.sort_by(f64::total_cmp);
             v[v.len() / 2]
         };
-        let pitches: Vec<f64> = self.samples.iter().map(|s| s.0).collect();
+        let pitches: Vec<f64> = samples.iter().map(|s| s.0).collect();
         let pitch = median(pitches.clone());
-        let roll = median(self.samples.iter().map(|s| s.1).collect());
+        let roll = median(samples.iter().map(|s| s.1).collect());
         // Median absolute deviation → σ of one sample → standard error of the median.
         let mad = median(pitches.iter().map(|p| (p - pitch).abs()).collect());
         let sigma = 1.4826 * mad * 1.2533 / (n as f64).sqrt();
@@ -271,6 +324,7 @@ impl RoadNormalTracker {
             roll_offset_deg: (roll - mount_roll).to_degrees(),
             pairs: n,
             sigma_deg: sigma.to_degrees(),
+            source,
         }
     }
 }
@@ -339,6 +393,32 @@ mod tests {
         assert!(e.confidence() > 0.5, "{e}");
         let expected_up = -down_of(2.5f64.to_radians(), 0.0);
         assert!(e.up_in_camera.angle(&expected_up) < 0.1f64.to_radians());
+    }
+
+    #[test]
+    fn the_steps_roads_stand_in_until_there_are_straight_pairs() {
+        let f = 400.0;
+        let mut tracker = RoadNormalTracker::new(-Vector3::y());
+        // A drive starting in a curve: the steps' road fits say the camera looks 4° down and
+        // rolls 1.5°; no straight pair yet.
+        let fitted_up = |k: usize| -down_of((4.0 + 0.02 * k as f64).to_radians(), 1.5f64.to_radians());
+        for k in 0..MIN_PAIRS {
+            assert!(!tracker.estimate().is_measured());
+            assert!(tracker.add_step_road(&fitted_up(k)));
+        }
+        let e = tracker.estimate();
+        assert!(e.is_measured() && e.source == TiltSource::StepRoads, "{e}");
+        assert!((e.pitch_offset_deg - 4.04).abs() < 0.01 && (e.roll_offset_deg - 1.5).abs() < 0.01, "{e}");
+        assert!(e.to_string().contains("steps' road measurements"), "{e}");
+        // Something more than MAX_DEVIATION_DEG off is not the road.
+        assert!(!tracker.add_step_road(&-down_of(20f64.to_radians(), 0.0)));
+        assert!(!tracker.add_step_road(&Vector3::new(f64::NAN, -1.0, 0.0)));
+        // Once its own straight pairs are measured, they are the estimate.
+        for _ in 0..MIN_PAIRS {
+            assert!(tracker.add_matches(&road_pair(f, 2f64.to_radians(), 1.0, 0.0), f, 0.5, (640.0, 384.0)));
+        }
+        let e = tracker.estimate();
+        assert!(e.source == TiltSource::StraightPairs && (e.pitch_offset_deg - 2.0).abs() < 0.1, "{e}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates BENCHMARKS.md: runs every benchmark on this machine and writes the file.
 # Needs the test peers (tests/run_all.sh makes .venv/ros and .venv/tools) and installs
-# opencv-python-headless into .venv/tools for the flow comparison. Takes about 50 minutes on 2 cores.
+# opencv-python-headless into .venv/tools for the flow comparison. Takes about 65 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --all-targets
@@ -28,6 +28,12 @@ OUT=$(mktemp)
   echo "The network three ways on held-out drives (t_err % / r_err deg/100m / ATE m / s_err)."
   echo
   benches/keyframes_road.sh "$BIN"
+  echo
+  echo "## Conditions the training never showed (\`benches/conditions.sh\`)"
+  echo
+  echo "One held-out world and route (seed 121, 30 s at 10 Hz, 80 deg FoV given), one thing changed at a time."
+  echo
+  benches/conditions.sh "$BIN"
   echo
   echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
   echo

@@ -199,14 +199,7 @@ impl RoadNormalTracker {
         let Some(fit) = fit_road_pair(matches, size, f, &self.mount_down, huber, 0.5 * huber) else {
             return false;
         };
-        if fit.yaw.abs() >= MAX_YAW || fit.down.angle(&self.mount_down) > MAX_DEVIATION_DEG.to_radians() {
-            return false;
-        }
-        if self.samples.len() == WINDOW {
-            self.samples.pop_front();
-        }
-        self.samples.push_back(angles_of(&fit.down));
-        true
+        fit.yaw.abs() < MAX_YAW && keep_recent(&mut self.samples, &self.mount_down, &fit.down)
     }
 
     /// Adds the road's up direction (in the camera) fitted with a step's length (the estimator's
@@ -215,14 +208,7 @@ impl RoadNormalTracker {
     /// the mount's is not the road. Returns whether it was kept.
     pub fn add_step_road(&mut self, up_in_camera: &Vector3<f64>) -> bool {
         let Some(down) = (-up_in_camera).try_normalize(1e-9) else { return false };
-        if !down.iter().all(|v| v.is_finite()) || down.angle(&self.mount_down) > MAX_DEVIATION_DEG.to_radians() {
-            return false;
-        }
-        if self.step_roads.len() == WINDOW {
-            self.step_roads.pop_front();
-        }
-        self.step_roads.push_back(angles_of(&down));
-        true
+        down.iter().all(|v| v.is_finite()) && keep_recent(&mut self.step_roads, &self.mount_down, &down)
     }
 
     /// Feeds the next frame of the stream (`stamp_ns` increasing), from `camera`. Every
@@ -327,6 +313,20 @@ impl RoadNormalTracker {
             source,
         }
     }
+}
+
+/// Adds `down`'s (pitch, roll) to `window` (the last [`WINDOW`] kept) unless it is more than
+/// [`MAX_DEVIATION_DEG`] from `mount_down` (not the road under the car). Returns whether it was
+/// kept.
+fn keep_recent(window: &mut VecDeque<(f64, f64)>, mount_down: &Vector3<f64>, down: &Vector3<f64>) -> bool {
+    if down.angle(mount_down) > MAX_DEVIATION_DEG.to_radians() {
+        return false;
+    }
+    if window.len() == WINDOW {
+        window.pop_front();
+    }
+    window.push_back(angles_of(down));
+    true
 }
 
 /// `image` resampled at `source_of(pixel)` (bilinear; 0 where there is none).

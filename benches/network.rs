@@ -1,9 +1,9 @@
 //! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
-//! the network forward pass alone (batch 1, CPU configuration), the step's length measured on
-//! the road alone, the rotation refinement alone, and the whole estimator step of each
-//! estimator (the network's with and without the road-measured length and the rotation
-//! refinement).
+//! the view levelled alone, the network forward pass alone (batch 1, CPU configuration), the
+//! step's length measured on the road alone, the rotation refinement alone, and the whole
+//! estimator step of each estimator (the network's with and without the road-measured length,
+//! the rotation refinement and the levelled view).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -18,6 +18,7 @@ use openvo::model::input::{
     batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
     GRID_WIDTH, NETWORK_FLOW,
 };
+use openvo::model::level_view::rotate_grid_flow;
 use openvo::model::OpenVoConfig;
 use openvo::priors::flow::dense_flow_between;
 use openvo::synth::{Sequence, SynthConfig};
@@ -49,7 +50,9 @@ fn main() {
     let net = OpenVoConfig::cpu().init(&device);
     let up = nalgebra::Vector3::new(0.0f32, -1.0, 0.0);
     let depth = road_plane_depth(&grid_camera, &up, 1.65);
-    let (mut flow_ms, mut forward_ms) = (Vec::new(), Vec::new());
+    let (mut flow_ms, mut level_ms, mut forward_ms) = (Vec::new(), Vec::new(), Vec::new());
+    // A camera rolled 3° and pitched 2° against the road.
+    let levelling = nalgebra::Rotation3::from_euler_angles(2f64.to_radians(), 0.0, 3f64.to_radians());
     let mut previous = flow_input_pyramid(&frames[0].image, &crop);
     for f in &frames[1..] {
         let t0 = Instant::now();
@@ -57,6 +60,9 @@ fn main() {
         let flow = grid_flow(&previous, &current).unwrap();
         flow_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         previous = current;
+        let t = Instant::now();
+        std::hint::black_box(rotate_grid_flow(&flow, &grid_camera, &levelling));
+        level_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let input = PairInput {
             flow,
             depth_previous: depth.clone(),
@@ -114,6 +120,7 @@ fn main() {
     let network_choice = EstimatorChoice::from_names("network", "").expect("the network");
     let mut network = step(network_choice.clone());
     let mut network_rotation_kept = step(network_choice.clone().with_rotation_refinement(false));
+    let mut network_own_view = step(network_choice.clone().with_level_view(false));
     let mut network_own_length = step(network_choice.with_road_scale(false));
     let mut geometric = step(EstimatorChoice::Geometric);
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
@@ -121,6 +128,7 @@ fn main() {
     println!("|---|---|---|");
     for (name, v) in [
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
+        ("the view levelled: grid flow re-expressed for the camera turned 3.6° (roll 3°, pitch 2°)", &mut level_ms),
         ("network forward (CPU config, batch 1)", &mut forward_ms),
         (
             "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
@@ -132,6 +140,7 @@ fn main() {
             "network estimator step with the network's rotation kept (--no-rotation-refinement)",
             &mut network_rotation_kept,
         ),
+        ("network estimator step with the camera's own view (--no-level-view)", &mut network_own_view),
         ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
         ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),
     ] {

@@ -35,6 +35,12 @@ OUT=$(mktemp)
   echo
   benches/conditions.sh "$BIN"
   echo
+  echo "## A car reversing (\`benches/reversing.sh\`)"
+  echo
+  echo "Recorded routes backing up through held-out worlds (the training drives all go forward)."
+  echo
+  benches/reversing.sh "$BIN"
+  echo
   echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
   echo
   echo "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."

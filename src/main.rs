@@ -381,6 +381,10 @@ struct RunArgs {
     /// network is unsure of it: large turns between distant frames.
     #[arg(long)]
     no_rotation_refinement: bool,
+    /// Network: show the network the camera's own view instead of one turned level with the
+    /// road (a virtual camera at the same centre, its motion turned back).
+    #[arg(long)]
+    no_level_view: bool,
     /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
     /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
     #[arg(long)]
@@ -723,6 +727,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
             .with_road_tracking(!args.fixed_road_plane)
             .with_road_scale(!args.no_road_scale)
             .with_rotation_refinement(!args.no_rotation_refinement)
+            .with_level_view(!args.no_level_view)
             .with_depth_model(args.depth_model.clone())
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
@@ -870,6 +875,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         fixed_road_plane: false,
         no_road_scale: false,
         no_rotation_refinement: false,
+        no_level_view: false,
         depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),

@@ -184,6 +184,7 @@ fn weights_from_a_missing_file_are_a_clear_error() {
             track_road_normal: true,
             measure_road_scale: true,
             refine_rotation: true,
+            level_view: true,
         },
     )
     .err()
@@ -278,4 +279,115 @@ fn large_turns_between_distant_frames_are_refined_on_the_flow() {
         own_error += o / pairs.len() as f64;
     }
     assert!(refined_error < 0.6 * own_error, "mean rotation error {refined_error:.3} deg refined, {own_error:.3} own");
+}
+
+#[test]
+fn a_rolled_camera_is_seen_level() {
+    // Held-out seed 121 (the conditions bench's route) seen by a level camera and by one rolled
+    // 3° (beyond the training mounts' ±2°) at the same place; the mounts given, so that the
+    // estimators know the same road. Levelled, the rolled camera's steps are the level camera's.
+    let sequence = |roll_deg: f64| {
+        let mut config = SynthConfig::default_with_seed(121);
+        config.frames = 40;
+        config.hfov_deg = 80.0;
+        config.mount.roll = roll_deg.to_radians();
+        Sequence::new(config).unwrap()
+    };
+    let (level_seq, rolled_seq) = (sequence(0.0), sequence(3.0));
+    let (level_images, rolled_images) = (frames(&level_seq), frames(&rolled_seq));
+    let priors = |seq: &Sequence| NetworkPriors {
+        track_road_normal: false,
+        measure_road_scale: false,
+        refine_rotation: false,
+        ..NetworkPriors::for_mount(&seq.config.mount.base_from_camera())
+    };
+    assert!(priors(&rolled_seq).level_view, "on by default");
+    let mut level_camera = NetworkEstimator::shipped(priors(&level_seq)).unwrap();
+    let mut levelled = NetworkEstimator::shipped(priors(&rolled_seq)).unwrap();
+    let mut rolled = NetworkEstimator::shipped(NetworkPriors { level_view: false, ..priors(&rolled_seq) }).unwrap();
+    // The rolled camera's frame in the level one's: the same at every frame.
+    let level_from_rolled = level_seq.world_from_camera[0].inverse() * rolled_seq.world_from_camera[0];
+    assert!(level_from_rolled.translation.vector.norm() < 1e-9, "the same camera centre");
+    // Mean over the pairs: (rotation error against the truth, rotation and travel direction
+    // against the level camera's step), degrees.
+    let (mut levelled_error, mut rolled_error) = ([0.0; 3], [0.0; 3]);
+    let pairs: Vec<usize> = (0..level_seq.len() - 2).step_by(2).collect();
+    for &k in &pairs {
+        let truth = level_seq.world_from_camera[k].inverse() * level_seq.world_from_camera[k + 2];
+        let reference =
+            level_camera.estimate(&level_images[k], &level_images[k + 2], 0.2).unwrap().previous_from_current;
+        let errors = |estimator: &mut NetworkEstimator| {
+            let step = estimator.estimate(&rolled_images[k], &rolled_images[k + 2], 0.2).unwrap();
+            let step = level_from_rolled * step.previous_from_current * level_from_rolled.inverse();
+            let n = pairs.len() as f64;
+            [
+                (step.rotation.inverse() * truth.rotation).angle().to_degrees() / n,
+                (step.rotation.inverse() * reference.rotation).angle().to_degrees() / n,
+                step.translation.vector.angle(&reference.translation.vector).to_degrees() / n,
+            ]
+        };
+        for (total, e) in [(&mut levelled_error, errors(&mut levelled)), (&mut rolled_error, errors(&mut rolled))] {
+            total.iter_mut().zip(e).for_each(|(t, e)| *t += e);
+        }
+    }
+    let diagnostics = levelled.prior_diagnostics();
+    let view = &diagnostics.iter().find(|(k, _)| k == "network_view").expect("view diagnostics").1;
+    eprintln!(
+        "camera rolled 3 deg, {} pairs 0.2 s apart, deg: rotation off the truth levelled {:.3}, as rolled {:.3}; \
+         against the level camera's steps: rotation {:.3} / {:.3}, direction of travel {:.3} / {:.3}; {view}",
+        pairs.len(),
+        levelled_error[0],
+        rolled_error[0],
+        levelled_error[1],
+        rolled_error[1],
+        levelled_error[2],
+        rolled_error[2]
+    );
+    assert!(view.starts_with("turned level with the road by 3.00 deg"), "{view}");
+    assert!(
+        levelled_error[0] < 0.8 * rolled_error[0],
+        "rotation error levelled {levelled_error:?}, rolled {rolled_error:?}"
+    );
+    assert!(levelled_error[1] < 0.5 * rolled_error[1], "rotation levelled {levelled_error:?}, rolled {rolled_error:?}");
+    // The network's direction of travel differs by 0.5–1° between pairs whose flow differs by its
+    // noise alone (the two cameras' images are rendered apart); the road measures it again.
+    assert!(
+        levelled_error[2] < 0.8 * rolled_error[2],
+        "direction levelled {levelled_error:?}, rolled {rolled_error:?}"
+    );
+}
+
+#[test]
+fn a_car_reversing_is_measured_backwards() {
+    // A recorded route: a car backing up at 2 m/s through a gentle curve (held-out world 131).
+    // The network was trained on cars driving forward and takes it for one driving forward.
+    let (mut poses, mut stamps) = (Vec::new(), Vec::new());
+    let (mut x, mut z, mut heading) = (0.0f64, 0.0f64, 0.0f64);
+    for k in 0..40 {
+        let speed = -2.0f64.min(0.5 * (k + 1) as f64);
+        heading += speed * -0.04 * 0.1;
+        x += speed * 0.1 * heading.sin();
+        z += speed * 0.1 * heading.cos();
+        let rotation = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), heading);
+        poses.push(openvo::core::geometry::Pose3::from_parts(nalgebra::Translation3::new(x, 0.0, z), rotation));
+        stamps.push(0.1 * k as f64);
+    }
+    let mut config = SynthConfig::default_with_seed(131);
+    config.frames = poses.len();
+    config.hfov_deg = 70.0;
+    config.route = RouteSource::Recorded { poses, stamps };
+    let seq = Sequence::new(config).unwrap();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    let (report, estimator) = drive(&seq, priors, None);
+    let truth = seq.relative_poses().last().unwrap().translation.vector;
+    let diagnostics = estimator.prior_diagnostics();
+    let pair = &diagnostics.iter().find(|(k, _)| k == "network_pair").expect("pair diagnostics").1;
+    eprintln!(
+        "reversing: path {:.2} m (the camera {:.2} m back), ATE {:.3} m, s_err {:.3}; {pair}",
+        report.path_length_m, -truth.z, report.ate_m, report.s_err
+    );
+    assert!(truth.z < -6.0, "the car must back up: {truth:?}");
+    assert!(pair.starts_with("backwards in time"), "{pair}");
+    // Without the check the network drove 5-8 times the distance forward (ATE of tens of metres).
+    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.3} m on {:.2} m", report.ate_m, report.path_length_m);
 }

@@ -4,6 +4,7 @@ pub mod epipolar;
 pub mod geometric;
 pub mod network;
 pub mod road_scale;
+pub mod travel;
 
 use std::path::PathBuf;
 
@@ -40,6 +41,9 @@ pub enum EstimatorChoice {
         /// Refine the network's rotation on the flow where it is unsure of it; see
         /// [`NetworkPriors::refine_rotation`].
         refine_rotation: bool,
+        /// Show the network the pair from a camera turned level with the road; see
+        /// [`NetworkPriors::level_view`].
+        level_view: bool,
         /// A user's ONNX depth model for the depth prior instead of the road plane.
         depth_model: Option<PathBuf>,
     },
@@ -65,6 +69,7 @@ impl EstimatorChoice {
                 track_road_normal: true,
                 measure_road_scale: true,
                 refine_rotation: true,
+                level_view: true,
                 depth_model: None,
             }),
             "geometric" => Ok(EstimatorChoice::Geometric),
@@ -99,6 +104,15 @@ impl EstimatorChoice {
         self
     }
 
+    /// The same choice, with the network shown a view levelled with the road or the camera's
+    /// own (no effect on the geometric estimator, which takes the camera's tilt from the road).
+    pub fn with_level_view(mut self, on: bool) -> Self {
+        if let EstimatorChoice::Network { level_view, .. } = &mut self {
+            *level_view = on;
+        }
+        self
+    }
+
     /// The same choice, with the network's depth prior from an ONNX model (`None` or an empty
     /// path: the road plane). An error for the geometric estimator, which takes no depth model.
     pub fn with_depth_model(mut self, model: Option<PathBuf>) -> Result<Self, String> {
@@ -124,12 +138,14 @@ impl EstimatorChoice {
                 track_road_normal,
                 measure_road_scale,
                 refine_rotation,
+                level_view,
                 depth_model,
             } => {
                 let priors = NetworkPriors {
                     track_road_normal: *track_road_normal,
                     measure_road_scale: *measure_road_scale,
                     refine_rotation: *refine_rotation,
+                    level_view: *level_view,
                     ..NetworkPriors::for_mount(base_from_camera)
                 };
                 let mut estimator = match weights {

@@ -8,7 +8,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use nalgebra::{Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
 use crate::core::frame::Frame;
@@ -18,6 +18,7 @@ use crate::model::input::{
     batch, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
     GRID_WIDTH, NETWORK_FLOW,
 };
+use crate::model::level_view::{levelling_rotation, rotate_grid_flow};
 use crate::model::loss::matrices;
 use crate::model::{OpenVoConfig, OpenVoNet};
 use crate::priors::depth_model::OnnxDepthModel;
@@ -28,6 +29,7 @@ use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
 use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::intrinsics;
 use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
+use super::travel::check_travel;
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -72,6 +74,11 @@ pub struct NetworkPriors {
     /// Refine the network's rotation on the flow of the whole view ([`refine_rotation`]) where
     /// the network is unsure of it (large turns between distant frames).
     pub refine_rotation: bool,
+    /// Show the network the pair from a camera turned level with the road (the tilt the road
+    /// tracker measures, or the mount's), its motion turned back ([`crate::model::level_view`]):
+    /// a camera pitched or rolled beyond the training mounts' ±4° / ±2° is seen as level. Only
+    /// with the road-plane depth prior.
+    pub level_view: bool,
 }
 
 impl NetworkPriors {
@@ -83,6 +90,7 @@ impl NetworkPriors {
             track_road_normal: true,
             measure_road_scale: true,
             refine_rotation: true,
+            level_view: true,
         }
     }
 }
@@ -184,6 +192,33 @@ pub struct NetworkEstimator {
     last_length: Option<LengthSource>,
     /// The last step's rotation refinement on the flow, if it was refined.
     last_rotation_fit: Option<RotationFit>,
+    /// The rotation the last pair's view was levelled by, if it was.
+    last_levelling: Option<Rotation3<f64>>,
+    /// Whether the last pair was measured backwards in time (the camera reversing).
+    last_reversed: bool,
+}
+
+/// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
+/// rotation and its translation with the variance head's covariance.
+#[derive(Debug, Clone)]
+struct NetworkStep {
+    fisher: Matrix3<f64>,
+    translation: Vector3<f64>,
+    translation_covariance: Matrix3<f64>,
+}
+
+impl NetworkStep {
+    /// The step the other way (`current_from_previous`): the rotation transposed (the Fisher
+    /// parameter with it), the translation `−Rᵀ t`, its covariance turned by `Rᵀ`.
+    fn inverse(&self) -> Self {
+        let r = fisher::mode(&self.fisher);
+        let rt = r.matrix().transpose();
+        NetworkStep {
+            fisher: self.fisher.transpose(),
+            translation: -(rt * self.translation),
+            translation_covariance: rt * self.translation_covariance * r.matrix(),
+        }
+    }
 }
 
 impl NetworkEstimator {
@@ -244,6 +279,8 @@ impl NetworkEstimator {
             length: LengthFusion::new(),
             last_length: None,
             last_rotation_fit: None,
+            last_levelling: None,
+            last_reversed: false,
         }
     }
 
@@ -294,6 +331,66 @@ impl NetworkEstimator {
         vec![("depth_prior".into(), text), ("depth_prior_tilt_confidence".into(), format!("{confidence:.3}"))]
     }
 
+    /// The network on one pair: its step in the frame of the flow it was given.
+    fn run_network(&self, input: &PairInput) -> Result<NetworkStep, EstimateError> {
+        let out = self.net.forward(batch(std::slice::from_ref(input), &self.device));
+        let failed = |e: String| EstimateError::TrackingFailed(e);
+        let t = out.translation.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
+        let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
+        let step = NetworkStep {
+            fisher: matrices(&out.fisher)[0],
+            translation: Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+            translation_covariance: Matrix3::from_diagonal(&Vector3::from_iterator(
+                lv.iter().map(|v| (*v as f64).exp().max(1e-6)),
+            )),
+        };
+        if !(step.fisher.iter().all(|x| x.is_finite()) && step.translation.iter().all(|x| x.is_finite())) {
+            return Err(failed("non-finite network output".into()));
+        }
+        Ok(step)
+    }
+
+    /// The pair measured backwards in time (the current frame first, which looks like driving
+    /// forward) and the step inverted, where the road's flow says the camera went against the
+    /// network's step `seen` ([`check_travel`]; `already_reversing`: the last pair was measured
+    /// so) and the inverted step agrees. `input` is the pair as the network saw it (levelled by
+    /// `level`, the road's up `up_seen` there); the pyramids of the pair are in the cache.
+    fn measured_backwards(
+        &self,
+        input: &PairInput,
+        seen: &NetworkStep,
+        level: Option<&Rotation3<f64>>,
+        up_seen: &Vector3<f64>,
+        already_reversing: bool,
+    ) -> Result<Option<NetworkStep>, EstimateError> {
+        if seen.translation.norm() <= MIN_ROAD_STEP_M {
+            return Ok(None);
+        }
+        let check = |step: &NetworkStep| {
+            let rotation = fisher::mode(&step.fisher);
+            check_travel(&input.flow, &input.depth_previous, &input.camera, &rotation, &step.translation, up_seen)
+        };
+        if !check(seen).is_some_and(|c| c.says_reversed(already_reversing)) {
+            return Ok(None);
+        }
+        let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) else {
+            return Ok(None);
+        };
+        let backward = flow_to_grid(&backward);
+        let reversed_input = PairInput {
+            flow: match level {
+                Some(q) => rotate_grid_flow(&backward, &input.camera, q),
+                None => backward,
+            },
+            depth_previous: input.depth_current.clone(),
+            depth_current: input.depth_previous.clone(),
+            ..*input
+        };
+        let reversed = self.run_network(&reversed_input)?.inverse();
+        // Kept only where the inverted step is the road's way round.
+        Ok(check(&reversed).is_some_and(|c| c.as_given_px < c.reversed_px).then_some(reversed))
+    }
+
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
         let size = (frame.image.width, frame.image.height);
         match self.cache.iter().position(|(stamp, s, _)| *stamp == frame.stamp_ns && *s == size) {
@@ -338,28 +435,40 @@ impl MotionEstimator for NetworkEstimator {
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let dense = dense?;
         let flow = flow_to_grid(&dense);
-        let up = if self.priors.track_road_normal && self.depth_model.is_none() {
+        let up: Vector3<f64> = if self.priors.track_road_normal && self.depth_model.is_none() {
             self.road.observe(current.stamp_ns, &current.image, &camera);
             self.road.estimate().up_in_camera
         } else {
             self.priors.ground_up_in_camera
         };
-        let up = up.cast::<f32>();
-        let plane = road_plane_depth(&grid_camera, &up, self.priors.camera_height as f32);
-        let (depth_previous, depth_current) = match self.model_depth(previous, current, &crop) {
-            Some(pair) => pair,
-            None => (plane.clone(), plane),
-        };
         let still = median_flow(&flow) < STANDING_FLOW_PX;
-        let input = PairInput { flow, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
-        let out = self.net.forward(batch(std::slice::from_ref(&input), &self.device));
-        let a: Matrix3<f64> = matrices(&out.fisher)[0];
-        let t = out.translation.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
-        let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| EstimateError::TrackingFailed(e.to_string()))?;
-        let t = Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
-        if !(a.iter().all(|x| x.is_finite()) && t.iter().all(|x| x.is_finite())) {
-            return Err(EstimateError::TrackingFailed("non-finite network output".into()));
+        let model_depth = self.model_depth(previous, current, &crop);
+        // The network sees the pair from a camera turned level with the road (the road-plane
+        // prior only: a depth model's maps are the real camera's).
+        let level = levelling_rotation(&up).filter(|_| self.priors.level_view && model_depth.is_none());
+        self.last_levelling = level;
+        let (flow_seen, up_seen) = match &level {
+            Some(q) => (rotate_grid_flow(&flow, &grid_camera, q), q * up),
+            None => (flow, up),
+        };
+        let plane = road_plane_depth(&grid_camera, &up_seen.cast::<f32>(), self.priors.camera_height as f32);
+        let (depth_previous, depth_current) = model_depth.unwrap_or_else(|| (plane.clone(), plane));
+        let input =
+            PairInput { flow: flow_seen, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
+        let mut seen = self.run_network(&input)?;
+        // The network knows only forward driving: where the road's flow says the camera went the
+        // other way, the pair is measured backwards in time.
+        let already_reversing = std::mem::take(&mut self.last_reversed);
+        if let Some(reversed) = self.measured_backwards(&input, &seen, level.as_ref(), &up_seen, already_reversing)? {
+            seen = reversed;
+            self.last_reversed = true;
         }
+        // Back from the level camera: the step conjugated by the levelling rotation q (real =
+        // qᵀ · virtual), the Fisher parameter with it (A_real = qᵀ A q), the variances turned.
+        let q = level.unwrap_or_else(Rotation3::identity);
+        let qm = q.matrix();
+        let (a, t) = (qm.transpose() * seen.fisher * qm, q.inverse() * seen.translation);
+        let translation_covariance = qm.transpose() * seen.translation_covariance * qm;
         if still && t.norm() < STANDING_MAX_NETWORK_SPEED * dt_s {
             // Nothing moves in the view: the camera stands (a car at a light). The network's few
             // centimetres a frame there would add up while it waits.
@@ -371,9 +480,7 @@ impl MotionEstimator for NetworkEstimator {
         }
         let rotation = UnitQuaternion::from_rotation_matrix(&fisher::mode(&a));
         let mut covariance = Matrix6::zeros();
-        for (i, v) in lv.iter().enumerate() {
-            covariance[(i, i)] = (*v as f64).exp().max(1e-6);
-        }
+        covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
         let fisher_covariance = fisher::rotation_covariance(&a, 1e-8);
         // The network's own spread: where it is above the refinement's gate, the turn is hard.
         let rotation_sigma = (fisher_covariance.trace() / 3.0).max(0.0).sqrt();
@@ -457,6 +564,7 @@ impl MotionEstimator for NetworkEstimator {
     fn reset(&mut self) {
         self.cache.clear();
         self.road.forget_motion();
+        self.last_reversed = false;
     }
 
     /// The network is most accurate on pairs about 0.2 s apart (BENCHMARKS.md: 5 Hz against
@@ -471,6 +579,7 @@ impl MotionEstimator for NetworkEstimator {
             track_road_normal: self.priors.track_road_normal,
             measure_road_scale: self.priors.measure_road_scale,
             refine_rotation: self.priors.refine_rotation,
+            level_view: self.priors.level_view,
             ..NetworkPriors::for_mount(base_from_camera)
         };
         self.road = RoadNormalTracker::new(self.priors.ground_up_in_camera);
@@ -498,6 +607,18 @@ impl MotionEstimator for NetworkEstimator {
             ),
         };
         out.push(("step_rotation".into(), rotation));
+        let view = match (&self.last_levelling, self.priors.level_view && self.depth_model.is_none()) {
+            (_, false) => "as mounted (levelling off)".to_string(),
+            (None, true) => "n/a".to_string(),
+            (Some(q), true) => format!("turned level with the road by {:.2} deg", q.angle().to_degrees()),
+        };
+        out.push(("network_view".into(), view));
+        let order = if self.last_reversed {
+            "backwards in time: the road's flow has the camera going against the network's direction (reversing)"
+        } else {
+            "in time order"
+        };
+        out.push(("network_pair".into(), order.into()));
         out
     }
 }

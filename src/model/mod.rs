@@ -3,6 +3,7 @@
 pub mod fisher;
 pub mod flow3d;
 pub mod input;
+pub mod level_view;
 pub mod loss;
 pub mod net;
 

@@ -1,6 +1,6 @@
 //! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
-//! the view levelled alone, the network forward pass alone (batch 1, CPU configuration), the
+//! the view levelled alone, the direction-of-travel check alone, the network forward pass alone (batch 1, CPU configuration), the
 //! step's length measured on the road alone, the rotation refinement alone, and the whole
 //! estimator step of each estimator (the network's with and without the road-measured length,
 //! the rotation refinement and the levelled view).
@@ -13,6 +13,7 @@ use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::estimators::epipolar::refine_rotation;
 use openvo::estimators::road_scale::{measure_step, RoadView};
+use openvo::estimators::travel::check_travel;
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{
     batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
@@ -50,7 +51,7 @@ fn main() {
     let net = OpenVoConfig::cpu().init(&device);
     let up = nalgebra::Vector3::new(0.0f32, -1.0, 0.0);
     let depth = road_plane_depth(&grid_camera, &up, 1.65);
-    let (mut flow_ms, mut level_ms, mut forward_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut flow_ms, mut level_ms, mut travel_ms, mut forward_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     // A camera rolled 3° and pitched 2° against the road.
     let levelling = nalgebra::Rotation3::from_euler_angles(2f64.to_radians(), 0.0, 3f64.to_radians());
     let mut previous = flow_input_pyramid(&frames[0].image, &crop);
@@ -63,6 +64,11 @@ fn main() {
         let t = Instant::now();
         std::hint::black_box(rotate_grid_flow(&flow, &grid_camera, &levelling));
         level_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        // The direction of travel checked on the road, from a step 1.5 m forward.
+        let (step, rotation) = (nalgebra::Vector3::new(0.0, 0.0, 1.5), nalgebra::Rotation3::identity());
+        let t = Instant::now();
+        std::hint::black_box(check_travel(&flow, &depth, &grid_camera, &rotation, &step, &-nalgebra::Vector3::y()));
+        travel_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let input = PairInput {
             flow,
             depth_previous: depth.clone(),
@@ -129,6 +135,7 @@ fn main() {
     for (name, v) in [
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("the view levelled: grid flow re-expressed for the camera turned 3.6° (roll 3°, pitch 2°)", &mut level_ms),
+        ("direction of travel checked on the near road (both ways, 12 lengths each)", &mut travel_ms),
         ("network forward (CPU config, batch 1)", &mut forward_ms),
         (
             "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",

@@ -19,13 +19,15 @@ const MAX_FLOW_PX: f32 = 12.0;
 /// reversing is slow, its road's flow short; where neither way round fits, in a tight turn
 /// whose rotation the network has wrong, the road does not say).
 const MAX_REVERSED_PX: f64 = 1.5;
+/// Every this many grid pixels across and down are compared (the road's flow is smooth).
+const PIXEL_STRIDE: usize = 2;
 /// Fewer pixels than this is no comparison.
-const MIN_PIXELS: usize = 200;
+const MIN_PIXELS: usize = 100;
 /// Step lengths tried along each direction, metres: from a creep to the network's length
 /// doubled (its length is what is least sure when it has the direction wrong: a car reversing
 /// at 2 m/s was given 3.3 m forward a 0.2 s pair).
 const SHORTEST_STEP_M: f64 = 0.02;
-const LENGTHS_TRIED: usize = 16;
+const LENGTHS_TRIED: usize = 12;
 
 /// How well the step's direction and the opposite one explain the near road's flow: the median
 /// end-point error of each at the best of the lengths tried, grid pixels.
@@ -82,6 +84,7 @@ pub fn check_travel(
     // (index, pixel, the point seen there in the first frame), where the flow less the
     // rotation's is short.
     let pixels: Vec<(usize, (f64, f64), Point3<f64>)> = (0..n)
+        .filter(|&i| (i % GRID_WIDTH).is_multiple_of(PIXEL_STRIDE) && (i / GRID_WIDTH).is_multiple_of(PIXEL_STRIDE))
         .filter(|&i| depth[i] >= MIN_DEPTH_M && depth[i] <= MAX_DEPTH_M)
         .filter_map(|i| {
             let (x, y) = ((i % GRID_WIDTH) as f64, (i / GRID_WIDTH) as f64);

@@ -6,7 +6,7 @@
 //! All pixel quantities here (flow, intrinsics) are in *grid* pixels: the
 //! [`GRID_WIDTH`]×[`GRID_HEIGHT`] lattice the network runs on (1/4 of the paper's 640×384 input).
 
-use nalgebra::Vector3;
+use nalgebra::{Point2, Vector3};
 
 use crate::core::camera::PinholeCamera;
 use crate::core::frame::GrayImage;
@@ -44,6 +44,11 @@ impl GridCamera {
     /// The ray `[(u − cx)/fx, (v − cy)/fy, 1]` through grid pixel centre `(u, v)`.
     pub fn ray(&self, u: f32, v: f32) -> Vector3<f32> {
         Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
+    }
+
+    /// The grid pixel where the ray `ray` (optical frame) lands; `None` behind the camera.
+    pub fn project(&self, ray: &Vector3<f32>) -> Option<Point2<f32>> {
+        (ray.z > 1e-6).then(|| Point2::new(self.fx * ray.x / ray.z + self.cx, self.fy * ray.y / ray.z + self.cy))
     }
 
     /// The camera mirrored left–right (for flip augmentation).

@@ -6,7 +6,7 @@
 //! the mount it was trained around, however the camera sits (the training's mounts: pitch ±4°,
 //! roll ±2°).
 
-use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::input::{GridCamera, GRID_HEIGHT, GRID_WIDTH};
 
@@ -43,11 +43,6 @@ fn sample_flow(flow: &[f32], x: f32, y: f32) -> (f32, f32) {
     (lerp(0), lerp(1))
 }
 
-/// The pixel of `camera` where the ray `ray` lands (`None` behind the camera).
-fn project(camera: &GridCamera, ray: &Vector3<f32>) -> Option<Point2<f32>> {
-    (ray.z > 1e-6).then(|| Point2::new(camera.fx * ray.x / ray.z + camera.cx, camera.fy * ray.y / ray.z + camera.cy))
-}
-
 /// The grid flow `[u…, v…]` of a camera with intrinsics `camera` as seen by the virtual camera
 /// `virtual_from_real` (same centre, same intrinsics). Virtual pixels whose ray falls outside
 /// the real grid take the flow of the nearest real border pixel.
@@ -60,9 +55,9 @@ pub fn rotate_grid_flow(flow: &[f32], camera: &GridCamera, virtual_from_real: &R
     for y in 0..GRID_HEIGHT {
         for x in 0..GRID_WIDTH {
             let i = y * GRID_WIDTH + x;
-            let flowed = project(camera, &(qt * camera.ray(x as f32, y as f32))).and_then(|p0| {
+            let flowed = camera.project(&(qt * camera.ray(x as f32, y as f32))).and_then(|p0| {
                 let (du, dv) = sample_flow(flow, p0.x, p0.y);
-                project(camera, &(q * camera.ray(p0.x + du, p0.y + dv)))
+                camera.project(&(q * camera.ray(p0.x + du, p0.y + dv)))
             });
             if let Some(p1) = flowed {
                 out[i] = p1.x - x as f32;
@@ -97,7 +92,7 @@ mod tests {
                 // frame, then in the current one (current_from_previous = inverse of the step).
                 let p = ray * (depth / normal.dot(&ray));
                 let pc = rotation.inverse() * (p - t);
-                let px = project(camera, &pc).unwrap();
+                let px = camera.project(&pc).unwrap();
                 out[y * GRID_WIDTH + x] = px.x - x as f32;
                 out[n + y * GRID_WIDTH + x] = px.y - y as f32;
             }

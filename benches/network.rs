@@ -3,7 +3,7 @@
 //! the view levelled alone, the direction-of-travel check alone, the network forward pass alone (batch 1, CPU configuration), the
 //! step's length measured on the road alone, the rotation refinement alone, and the whole
 //! estimator step of each estimator (the network's with and without the road-measured length,
-//! the rotation refinement and the levelled view).
+//! the rotation refinement and the levelled view, and with the frames arriving at 10 Hz).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -51,7 +51,8 @@ fn main() {
     let net = OpenVoConfig::cpu().init(&device);
     let up = nalgebra::Vector3::new(0.0f32, -1.0, 0.0);
     let depth = road_plane_depth(&grid_camera, &up, 1.65);
-    let (mut flow_ms, mut level_ms, mut travel_ms, mut forward_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut flow_ms, mut level_ms, mut travel_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut forward_ms, mut infer_ms) = (Vec::new(), Vec::new());
     // A camera rolled 3° and pitched 2° against the road.
     let levelling = nalgebra::Rotation3::from_euler_angles(2f64.to_radians(), 0.0, 3f64.to_radians());
     let mut previous = flow_input_pyramid(&frames[0].image, &crop);
@@ -77,8 +78,13 @@ fn main() {
             dt_s: 0.1,
         };
         let t1 = Instant::now();
-        std::hint::black_box(net.forward(batch(&[input], &device)).translation.try_to_vec_as::<f32>().unwrap());
+        std::hint::black_box(
+            net.forward(batch(std::slice::from_ref(&input), &device)).translation.try_to_vec_as::<f32>().unwrap(),
+        );
         forward_ms.push(t1.elapsed().as_secs_f64() * 1e3);
+        let t2 = Instant::now();
+        std::hint::black_box(net.infer(batch(&[input], &device)).translation.try_to_vec_as::<f32>().unwrap());
+        infer_ms.push(t2.elapsed().as_secs_f64() * 1e3);
     }
 
     // The road-measured length and direction alone, from a step 20 % short and 2° off in
@@ -123,8 +129,24 @@ fn main() {
         }
         ms
     };
+    // The same with the frames arriving at 10 Hz, as from a camera: the road tracker's worker
+    // measures a frame while the stream waits for the next one.
+    let paced_step = |choice: EstimatorChoice| {
+        let mut estimator = choice.build(&base_from_camera).expect("estimator");
+        let start = Instant::now();
+        let mut ms = Vec::new();
+        for (k, pair) in frames.windows(2).enumerate() {
+            let arrival = std::time::Duration::from_millis(100 * k as u64);
+            std::thread::sleep(arrival.saturating_sub(start.elapsed()));
+            let t = Instant::now();
+            let _ = std::hint::black_box(estimator.estimate(&pair[0], &pair[1], 0.1));
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        ms
+    };
     let network_choice = EstimatorChoice::from_names("network", "").expect("the network");
     let mut network = step(network_choice.clone());
+    let mut network_paced = paced_step(network_choice.clone());
     let mut network_rotation_kept = step(network_choice.clone().with_rotation_refinement(false));
     let mut network_own_view = step(network_choice.clone().with_level_view(false));
     let mut network_own_length = step(network_choice.with_road_scale(false));
@@ -136,13 +158,15 @@ fn main() {
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("the view levelled: grid flow re-expressed for the camera turned 3.6° (roll 3°, pitch 2°)", &mut level_ms),
         ("direction of travel checked on the near road (both ways, 12 lengths each)", &mut travel_ms),
-        ("network forward (CPU config, batch 1)", &mut forward_ms),
+        ("network forward (CPU config, batch 1), branches one after the other (training's order)", &mut forward_ms),
+        ("network forward, its three branches side by side (the estimator's)", &mut infer_ms),
         (
             "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
             &mut road_ms,
         ),
         ("rotation refinement (backward flow, epipolar fit; only where the network is unsure)", &mut rotation_ms),
         ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
+        ("network estimator step, the frames arriving at 10 Hz (as from a camera)", &mut network_paced),
         (
             "network estimator step with the network's rotation kept (--no-rotation-refinement)",
             &mut network_rotation_kept,

@@ -16,7 +16,7 @@ use crate::core::geometry::Pose3;
 use crate::geometry::plane::fit_plane;
 use crate::geometry::two_view::{relative_pose, RansacParams};
 use crate::priors::flow::{
-    consistent_matches, dense_flow_between, flow_pyramid, grid_samples, resize_to_width, FlowParams,
+    consistent_matches, flow_both_ways, flow_pyramid, grid_samples, resize_to_width, FlowError, FlowParams,
 };
 use crate::priors::pyramid::ImageF32;
 
@@ -112,10 +112,9 @@ impl GeometricEstimator {
         let (fx, fy) = (camera.fx * s, camera.fy * s);
         let (cx, cy) = ((camera.cx + 0.5) * s - 0.5, (camera.cy + 0.5) * s - 0.5);
 
-        let flow = |a: &[ImageF32], b: &[ImageF32]| {
-            dense_flow_between(a, b, &self.config.flow).map_err(|e| EstimateError::TrackingFailed(e.to_string()))
-        };
-        let (fwd, bwd) = (flow(p0, p1)?, flow(p1, p0)?);
+        let failed = |e: FlowError| EstimateError::TrackingFailed(e.to_string());
+        let (fwd, bwd) = flow_both_ways(p0, p1, &self.config.flow);
+        let (fwd, bwd) = (fwd.map_err(failed)?, bwd.map_err(failed)?);
         let matches = consistent_matches(&fwd, &bwd, self.config.grid_step, self.config.fb_threshold);
         let samples = grid_samples(fwd.width, fwd.height, self.config.grid_step);
         self.flow_confidence = Some(matches.len() as f64 / samples.max(1) as f64);

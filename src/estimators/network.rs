@@ -8,23 +8,24 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::model::fisher;
 use crate::model::input::{
-    batch, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
-    GRID_WIDTH, NETWORK_FLOW,
+    batch, context_input, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, GridCamera, PairInput, FLOW_HEIGHT,
+    FLOW_WIDTH, GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
 };
 use crate::model::level_view::{levelling_rotation, rotate_grid_flow};
 use crate::model::loss::matrices;
-use crate::model::{OpenVoConfig, OpenVoNet};
+use crate::model::{ContextTokens, OpenVoConfig, OpenVoNet};
 use crate::priors::depth_model::OnnxDepthModel;
-use crate::priors::flow::{dense_flow_between, photometric_consistency};
+use crate::priors::flow::{dense_flow_between, photometric_consistency, FlowField};
 use crate::priors::pyramid::ImageF32;
-use crate::priors::road::{RoadNormalEstimate, RoadNormalTracker};
+use crate::priors::road::RoadNormalEstimate;
+use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::intrinsics;
@@ -131,6 +132,65 @@ const WEAK_EXPLAINED: f64 = 0.5;
 /// weights make 4 times too short: s_err 0.20 → 0.09).
 const RETRY_FACTORS: [f64; 6] = [1.25, 0.8, 2.0, 0.5, 4.0, 0.25];
 
+/// The step's length and direction measured on the road ([`measure_step`]) from `guess` (the
+/// network's step; `turn_sigma` its direction's spread). Where that explains little of the
+/// road (a step far too long or short is warped too far off for the flow), it is compared with
+/// tries from the guess corrected by `recent_factor` (the recent road factors), then from it
+/// longer and shorter ([`RETRY_FACTORS`]), and the best explained kept. (Held-out seed 102 90°
+/// at 2.5 Hz: a step the network made 40 % long, its road fit from there 16 % explained and
+/// accepted, was 47 % long; from the retries, right.)
+fn measure_on_road(
+    previous: &ImageF32,
+    current: &ImageF32,
+    view: &RoadView,
+    guess: &Pose3,
+    turn_sigma: Vector2<f64>,
+    recent_factor: Option<f64>,
+) -> Option<RoadScale> {
+    let measure_from = |factor: f64| {
+        let mut scaled = *guess;
+        scaled.translation.vector *= factor;
+        measure_step(previous, current, view, &scaled, turn_sigma)
+            .ok()
+            .flatten()
+            .map(|r| RoadScale { factor: r.factor * factor, ..r })
+    };
+    let weak = |r: &Option<RoadScale>| r.as_ref().is_none_or(|r| r.explained_share() < WEAK_EXPLAINED);
+    let best = |a: Option<RoadScale>, b: Option<RoadScale>| match (a, b) {
+        (Some(a), Some(b)) => Some(if b.explained_share() > a.explained_share() { b } else { a }),
+        (a, b) => a.or(b),
+    };
+    let mut road = measure_from(1.0);
+    if weak(&road) {
+        if let Some(bias) = recent_factor.filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
+            road = best(road, measure_from(bias));
+        }
+    }
+    if weak(&road) {
+        road = RETRY_FACTORS.into_iter().map(measure_from).fold(road, best);
+    }
+    road
+}
+
+/// The road-plane depth prior of a pair as the network sees it.
+struct PlanePrior {
+    /// The rotation turning the camera level with the road, where the view is levelled.
+    level: Option<Rotation3<f64>>,
+    /// The road's up direction in the (levelled) view.
+    up_seen: Vector3<f64>,
+    /// The plane's depth on the grid, metres (0 where the ray misses it).
+    depth: Vec<f32>,
+}
+
+/// The flow pyramids of a pair's two frames: (stamp, size, pyramid), the previous frame first.
+type PairPyramids = Vec<(i64, (u32, u32), Vec<ImageF32>)>;
+
+/// The flow of the pair in `pyramids` from its current frame back to its previous one, if it
+/// could be computed.
+fn backward_flow(pyramids: &PairPyramids) -> Option<FlowField> {
+    dense_flow_between(&pyramids[1].2, &pyramids[0].2, &NETWORK_FLOW).ok()
+}
+
 /// A pair whose flow on the grid has a median magnitude under this (grid pixels), and whose
 /// network step is slower than [`STANDING_MAX_NETWORK_SPEED`], is the camera standing still.
 /// Measured on synthetic drives (sensor noise 1.5 grey levels): standing, medians 0.009–0.045;
@@ -178,12 +238,12 @@ pub struct NetworkEstimator {
     net: OpenVoNet,
     device: Device,
     priors: NetworkPriors,
-    road: RoadNormalTracker,
+    road: RoadTrackerWorker,
     /// A user's depth model replacing the road plane.
     depth_model: Option<ModelDepth>,
     /// The flow pyramids of the last pair's two frames (the next pair starts from one of them:
     /// the keyframe or the last frame): (stamp, size, pyramid).
-    cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
+    cache: PairPyramids,
     /// The last pair's flow confidence ([`photometric_consistency`]).
     flow_confidence: Option<f32>,
     /// The road's measurements of the steps' length, weighed against the network's.
@@ -267,7 +327,7 @@ impl NetworkEstimator {
     }
 
     fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
-        let road = RoadNormalTracker::new(priors.ground_up_in_camera);
+        let road = RoadTrackerWorker::new(priors.ground_up_in_camera);
         NetworkEstimator {
             net: net.valid(),
             device,
@@ -290,7 +350,8 @@ impl NetworkEstimator {
         self
     }
 
-    /// The road orientation the depth prior uses now (measured, or the mount as configured).
+    /// The road orientation the last step's depth prior used (measured up to the frame before
+    /// it, or the mount as configured).
     pub fn road_estimate(&self) -> RoadNormalEstimate {
         self.road.estimate()
     }
@@ -331,9 +392,23 @@ impl NetworkEstimator {
         vec![("depth_prior".into(), text), ("depth_prior_tilt_confidence".into(), format!("{confidence:.3}"))]
     }
 
-    /// The network on one pair: its step in the frame of the flow it was given.
-    fn run_network(&self, input: &PairInput) -> Result<NetworkStep, EstimateError> {
-        let out = self.net.forward(batch(std::slice::from_ref(input), &self.device));
+    /// The road-plane depth prior of a pair from the road's up direction `up` (the camera's
+    /// frame), seen from a camera turned level with the road where `level_view`.
+    fn plane_prior(&self, up: &Vector3<f64>, grid_camera: &GridCamera, level_view: bool) -> PlanePrior {
+        let level = levelling_rotation(up).filter(|_| level_view);
+        let up_seen = level.map_or(*up, |q| q * up);
+        let depth = road_plane_depth(grid_camera, &up_seen.cast::<f32>(), self.priors.camera_height as f32);
+        PlanePrior { level, up_seen, depth }
+    }
+
+    /// The network on one pair: its step in the frame of the flow it was given (`context`: its
+    /// context tokens, when computed beforehand from the pair's first depth prior).
+    fn run_network(&self, input: &PairInput, context: Option<ContextTokens>) -> Result<NetworkStep, EstimateError> {
+        let net_input = batch(std::slice::from_ref(input), &self.device);
+        let out = match context {
+            Some(context) => self.net.infer_with_context(net_input, context),
+            None => self.net.infer(net_input),
+        };
         let failed = |e: String| EstimateError::TrackingFailed(e);
         let t = out.translation.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
         let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
@@ -354,7 +429,8 @@ impl NetworkEstimator {
     /// forward) and the step inverted, where the road's flow says the camera went against the
     /// network's step `seen` ([`check_travel`]; `already_reversing`: the last pair was measured
     /// so) and the inverted step agrees. `input` is the pair as the network saw it (levelled by
-    /// `level`, the road's up `up_seen` there); the pyramids of the pair are in the cache.
+    /// `level`, the road's up `up_seen` there); the pyramids of the pair are in the cache; the
+    /// backward flow is kept in `backward` for the rotation refinement.
     fn measured_backwards(
         &self,
         input: &PairInput,
@@ -362,6 +438,7 @@ impl NetworkEstimator {
         level: Option<&Rotation3<f64>>,
         up_seen: &Vector3<f64>,
         already_reversing: bool,
+        backward: &mut Option<FlowField>,
     ) -> Result<Option<NetworkStep>, EstimateError> {
         if seen.translation.norm() <= MIN_ROAD_STEP_M {
             return Ok(None);
@@ -373,10 +450,12 @@ impl NetworkEstimator {
         if !check(seen).is_some_and(|c| c.says_reversed(already_reversing)) {
             return Ok(None);
         }
-        let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) else {
+        if backward.is_none() {
+            *backward = backward_flow(&self.cache);
+        }
+        let Some(backward) = backward.as_ref().map(flow_to_grid) else {
             return Ok(None);
         };
-        let backward = flow_to_grid(&backward);
         let reversed_input = PairInput {
             flow: match level {
                 Some(q) => rotate_grid_flow(&backward, &input.camera, q),
@@ -386,7 +465,7 @@ impl NetworkEstimator {
             depth_current: input.depth_previous.clone(),
             ..*input
         };
-        let reversed = self.run_network(&reversed_input)?.inverse();
+        let reversed = self.run_network(&reversed_input, None)?.inverse();
         // Kept only where the inverted step is the road's way round.
         Ok(check(&reversed).is_some_and(|c| c.as_given_px < c.reversed_px).then_some(reversed))
     }
@@ -424,10 +503,36 @@ impl MotionEstimator for NetworkEstimator {
         let grid_camera = crop.camera_on(&camera, GRID_WIDTH, GRID_HEIGHT);
         // The intrinsics of the flow's 320×192 window (the road measurement, the refinement).
         let flow_camera = crop.camera_on(&camera, FLOW_WIDTH, FLOW_HEIGHT);
+        // The road as measured up to the frame before; this frame is measured on the road
+        // tracker's worker while the step goes on (its pair, every quarter second, is two
+        // 640-wide flows: it was a quarter of the step's time on average).
+        let road_up = (self.priors.track_road_normal && self.depth_model.is_none()).then(|| {
+            let estimate = self.road.settle();
+            self.road.observe(current.stamp_ns, &current.image, &camera);
+            estimate
+        });
+        let up = road_up.map_or(self.priors.ground_up_in_camera, |estimate| estimate.up_in_camera);
+        // Without a depth model the depth prior is the road plane, known before the flow: the
+        // network's context tokens are computed beside the flow (whose last stages are too small
+        // to spread over two cores themselves).
+        let early_prior =
+            self.depth_model.is_none().then(|| self.plane_prior(&up, &grid_camera, self.priors.level_view));
         let p0 = self.pyramid(previous, &crop);
-        let p1 = flow_input_pyramid(&current.image, &crop);
-        let dense =
-            dense_flow_between(&p0, &p1, &NETWORK_FLOW).map_err(|e| EstimateError::TrackingFailed(e.to_string()));
+        let (net, device) = (&self.net, &self.device);
+        let ((p1, dense), context) = rayon::join(
+            || {
+                let p1 = flow_input_pyramid(&current.image, &crop);
+                let dense = dense_flow_between(&p0, &p1, &NETWORK_FLOW);
+                (p1, dense)
+            },
+            || {
+                early_prior.as_ref().map(|prior| {
+                    let (depth, intrinsics) = context_input(&prior.depth, &grid_camera, device);
+                    net.context_tokens(depth, intrinsics)
+                })
+            },
+        );
+        let dense = dense.map_err(|e| EstimateError::TrackingFailed(e.to_string()));
         self.flow_confidence = dense.as_ref().ok().map(|d| photometric_consistency(&p0[0], &p1[0], d, FLOW_TOLERANCE));
         // The road measurement needs both windows after the pyramids go to the cache.
         let road_images =
@@ -435,31 +540,31 @@ impl MotionEstimator for NetworkEstimator {
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
         let dense = dense?;
         let flow = flow_to_grid(&dense);
-        let up: Vector3<f64> = if self.priors.track_road_normal && self.depth_model.is_none() {
-            self.road.observe(current.stamp_ns, &current.image, &camera);
-            self.road.estimate().up_in_camera
-        } else {
-            self.priors.ground_up_in_camera
-        };
         let still = median_flow(&flow) < STANDING_FLOW_PX;
         let model_depth = self.model_depth(previous, current, &crop);
         // The network sees the pair from a camera turned level with the road (the road-plane
         // prior only: a depth model's maps are the real camera's).
-        let level = levelling_rotation(&up).filter(|_| self.priors.level_view && model_depth.is_none());
-        self.last_levelling = level;
-        let (flow_seen, up_seen) = match &level {
-            Some(q) => (rotate_grid_flow(&flow, &grid_camera, q), q * up),
-            None => (flow, up),
+        let prior = match early_prior {
+            Some(prior) => prior,
+            None => self.plane_prior(&up, &grid_camera, self.priors.level_view && model_depth.is_none()),
         };
-        let plane = road_plane_depth(&grid_camera, &up_seen.cast::<f32>(), self.priors.camera_height as f32);
+        let PlanePrior { level, up_seen, depth: plane } = prior;
+        self.last_levelling = level;
+        let flow_seen = match &level {
+            Some(q) => rotate_grid_flow(&flow, &grid_camera, q),
+            None => flow,
+        };
         let (depth_previous, depth_current) = model_depth.unwrap_or_else(|| (plane.clone(), plane));
         let input =
             PairInput { flow: flow_seen, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
-        let mut seen = self.run_network(&input)?;
+        let mut seen = self.run_network(&input, context)?;
         // The network knows only forward driving: where the road's flow says the camera went the
         // other way, the pair is measured backwards in time.
         let already_reversing = std::mem::take(&mut self.last_reversed);
-        if let Some(reversed) = self.measured_backwards(&input, &seen, level.as_ref(), &up_seen, already_reversing)? {
+        let mut backward = None;
+        if let Some(reversed) =
+            self.measured_backwards(&input, &seen, level.as_ref(), &up_seen, already_reversing, &mut backward)?
+        {
             seen = reversed;
             self.last_reversed = true;
         }
@@ -487,6 +592,10 @@ impl MotionEstimator for NetworkEstimator {
         let floor = Matrix3::identity() * ROTATION_SIGMA_FLOOR_RAD.powi(2);
         covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&(fisher_covariance + floor));
         let mut previous_from_current = Pose3::from_parts(Translation3::from(t), rotation);
+        // The rotation is refined (after the road measurement) where the network is unsure of it.
+        let refine =
+            self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M;
+        let recent_factor = self.length.recent_factor();
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let view = RoadView::new(&flow_camera, self.priors.ground_up_in_camera, self.priors.camera_height);
@@ -497,35 +606,16 @@ impl MotionEstimator for NetworkEstimator {
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.
             let network_sigma = (along_variance.sqrt() / length).min(MAX_NETWORK_SIGMA);
             let turn_sigma = direction_sigma(&network_covariance, &along, length);
-            // The road measured from the network's step scaled by `factor`.
-            let measure_from = |factor: f64| {
-                let mut guess = previous_from_current;
-                guess.translation.vector *= factor;
-                measure_step(&previous_window, &current_window, &view, &guess, turn_sigma)
-                    .ok()
-                    .flatten()
-                    .map(|r| RoadScale { factor: r.factor * factor, ..r })
-            };
-            // Unmeasured from the network's length (a step far too long or short is warped too
-            // far off for the flow): from it corrected by the recent road factors, else from
-            // it longer and shorter, the best explained of those.
-            // A measurement explaining little of the road is compared with those tries too.
-            // (held-out seed 102 90° at 2.5 Hz: a step the network made 40 % long, its road fit
-            // from there 16 % explained and accepted, was 47 % long; from the retries, right.)
-            let weak = |r: &Option<RoadScale>| r.as_ref().is_none_or(|r| r.explained_share() < WEAK_EXPLAINED);
-            let best = |a: Option<RoadScale>, b: Option<RoadScale>| match (a, b) {
-                (Some(a), Some(b)) => Some(if b.explained_share() > a.explained_share() { b } else { a }),
-                (a, b) => a.or(b),
-            };
-            let mut road = measure_from(1.0);
-            if weak(&road) {
-                if let Some(bias) = self.length.recent_factor().filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
-                    road = best(road, measure_from(bias));
-                }
-            }
-            if weak(&road) {
-                road = RETRY_FACTORS.into_iter().map(measure_from).fold(road, best);
-            }
+            // The backward flow the refinement needs, beside the road measurement.
+            let pyramids = &self.cache;
+            let (road, flow_back) = rayon::join(
+                || {
+                    let (previous, current) = (&previous_window, &current_window);
+                    measure_on_road(previous, current, &view, &previous_from_current, turn_sigma, recent_factor)
+                },
+                || (backward.is_none() && refine).then(|| backward_flow(pyramids)).flatten(),
+            );
+            backward = backward.or(flow_back);
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;
             let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);
@@ -548,11 +638,13 @@ impl MotionEstimator for NetworkEstimator {
         // travel (the road's, where it was measured) held: refined before the road measurement,
         // with the network's direction, the rotation took up that direction's error (held-out
         // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
-        if self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M {
-            // The pair's pyramids are in the cache: (previous, current).
-            if let Ok(backward) = dense_flow_between(&self.cache[1].2, &self.cache[0].2, &NETWORK_FLOW) {
+        if refine {
+            if backward.is_none() {
+                backward = backward_flow(&self.cache);
+            }
+            if let Some(backward) = &backward {
                 self.last_rotation_fit =
-                    refine_rotation(&dense, &backward, &flow_camera, &previous_from_current, rotation_sigma);
+                    refine_rotation(&dense, backward, &flow_camera, &previous_from_current, rotation_sigma);
                 if let Some(fit) = &self.last_rotation_fit {
                     previous_from_current.rotation = fit.rotation;
                 }
@@ -582,7 +674,8 @@ impl MotionEstimator for NetworkEstimator {
             level_view: self.priors.level_view,
             ..NetworkPriors::for_mount(base_from_camera)
         };
-        self.road = RoadNormalTracker::new(self.priors.ground_up_in_camera);
+        self.road.settle();
+        self.road = RoadTrackerWorker::new(self.priors.ground_up_in_camera);
         self.length.clear();
     }
 

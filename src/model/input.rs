@@ -207,6 +207,21 @@ pub fn batch(pairs: &[PairInput], device: &burn::tensor::Device) -> crate::model
     }
 }
 
+/// The first frame's depth prior `[1, 1, H, W]` and the intrinsics `[1, 4]` of one pair on
+/// `device`: what [`crate::model::OpenVoNet::context_tokens`] takes.
+pub fn context_input(
+    depth_previous: &[f32],
+    camera: &GridCamera,
+    device: &burn::tensor::Device,
+) -> (burn::tensor::Tensor<4>, burn::tensor::Tensor<2>) {
+    use burn::tensor::Tensor;
+    let intrinsics = [camera.fx, camera.fy, camera.cx, camera.cy];
+    (
+        Tensor::<1>::from_floats(depth_previous, device).reshape([1, 1, GRID_HEIGHT, GRID_WIDTH]),
+        Tensor::<1>::from_floats(intrinsics.as_slice(), device).reshape([1, 4]),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,4 +7,4 @@ pub mod level_view;
 pub mod loss;
 pub mod net;
 
-pub use net::{NetInput, NetOutput, OpenVoConfig, OpenVoNet};
+pub use net::{ContextTokens, NetInput, NetOutput, OpenVoConfig, OpenVoNet};

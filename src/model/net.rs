@@ -219,6 +219,11 @@ pub struct NetOutput {
     pub log_variance: Tensor<2>,
 }
 
+/// The geometry-aware context tokens of a pair ([`OpenVoNet::context_tokens`]; none in the
+/// ablation without the context encoder).
+#[derive(Debug, Clone)]
+pub struct ContextTokens(Option<Tensor<3>>);
+
 /// The network.
 #[derive(Module, Debug)]
 pub struct OpenVoNet {
@@ -262,13 +267,60 @@ fn to_tokens(x: Tensor<4>) -> Tensor<3> {
 }
 
 impl OpenVoNet {
-    /// Runs the network.
+    /// Runs the network, one branch after the other (training: the autodiff graph is built in
+    /// one order, so a seeded run repeats exactly).
     pub fn forward(&self, input: NetInput) -> NetOutput {
-        let [b, _, h, w] = input.flow.dims();
-        let rays = ray_field(input.intrinsics.clone(), h, w);
+        let rays = self.rays(&input);
+        let flow_tokens = self.flow_branch(&input, rays.clone());
+        let flow3d_tokens = self.flow3d_branch(&input);
+        let context = self.context_branch(input.depth_previous.clone(), rays);
+        self.decode(flow_tokens, flow3d_tokens, context)
+    }
 
-        // Time-aware flow tokens: flow features, FiLM from PE(Δt), self-attention.
-        let flow_in = Tensor::cat(vec![input.flow.clone() / FLOW_SCALE, rays.clone()], 1);
+    /// Runs the network with its three branches (time-aware flow, 3D flow, context) side by
+    /// side on the thread pool: the same arithmetic as [`OpenVoNet::forward`], for inference.
+    /// Most of the branches' operations are too small to spread over cores on their own.
+    pub fn infer(&self, input: NetInput) -> NetOutput {
+        let rays = self.rays(&input);
+        let (flow_tokens, (flow3d_tokens, context)) = rayon::join(
+            || self.flow_branch(&input, rays.clone()),
+            || {
+                rayon::join(
+                    || self.flow3d_branch(&input),
+                    || self.context_branch(input.depth_previous.clone(), rays.clone()),
+                )
+            },
+        );
+        self.decode(flow_tokens, flow3d_tokens, context)
+    }
+
+    /// The geometry-aware context tokens for the first frame's depth prior `depth_previous`
+    /// `[B, 1, H, W]` seen with `intrinsics` `[B, 4]`: they need no flow, so an estimator can
+    /// compute them while the pair's flow is being found ([`OpenVoNet::infer_with_context`]).
+    pub fn context_tokens(&self, depth_previous: Tensor<4>, intrinsics: Tensor<2>) -> ContextTokens {
+        let [_, _, h, w] = depth_previous.dims();
+        ContextTokens(self.context_branch(depth_previous, ray_field(intrinsics, h, w)))
+    }
+
+    /// [`OpenVoNet::infer`] with the context tokens computed beforehand (from `input`'s first
+    /// depth prior and intrinsics): the two flow branches side by side, then the decoder.
+    pub fn infer_with_context(&self, input: NetInput, context: ContextTokens) -> NetOutput {
+        let rays = self.rays(&input);
+        let (flow_tokens, flow3d_tokens) =
+            rayon::join(|| self.flow_branch(&input, rays), || self.flow3d_branch(&input));
+        self.decode(flow_tokens, flow3d_tokens, context.0)
+    }
+
+    /// The ray field of the grid `[B, 2, H, W]`.
+    fn rays(&self, input: &NetInput) -> Tensor<4> {
+        let [_, _, h, w] = input.flow.dims();
+        ray_field(input.intrinsics.clone(), h, w)
+    }
+
+    /// Time-aware flow tokens: flow features, FiLM from PE(Δt), self-attention.
+    fn flow_branch(&self, input: &NetInput, rays: Tensor<4>) -> Tensor<3> {
+        let b = input.flow.dims()[0];
+        let flow_in = Tensor::cat(vec![input.flow.clone() / FLOW_SCALE, rays], 1);
         let mut features = self.flow_stem.forward(flow_in);
         if self.use_time {
             let pe = time_encoding(input.dt_s.clone(), self.time_frequencies);
@@ -277,38 +329,52 @@ impl OpenVoNet {
             let beta = self.film_beta.forward(pe).reshape([b, d, 1, 1]);
             features = features.clone() * (alpha + 1.0) + beta;
         }
-        let flow_tokens =
-            self.flow_blocks.forward(TransformerEncoderInput::new(to_tokens(features) + self.flow_pos.val()));
+        self.flow_blocks.forward(TransformerEncoderInput::new(to_tokens(features) + self.flow_pos.val()))
+    }
 
-        // 2D-guided 3D flow tokens, summed with the flow tokens.
-        let time_aware = if self.use_flow3d {
-            let (s, mask) = flow_3d(
-                input.flow.clone(),
-                input.depth_previous.clone(),
-                input.depth_current,
-                input.intrinsics.clone(),
-            );
-            let s = s.clamp(-FLOW3D_CLAMP, FLOW3D_CLAMP) / METRIC_SCALE;
-            let tokens = to_tokens(self.flow3d_stem.forward(Tensor::cat(vec![s, mask], 1))) + self.flow3d_pos.val();
-            flow_tokens + self.flow3d_blocks.forward(TransformerEncoderInput::new(tokens))
-        } else {
-            flow_tokens
+    /// 2D-guided 3D flow tokens (`None` in the ablation without them).
+    fn flow3d_branch(&self, input: &NetInput) -> Option<Tensor<3>> {
+        if !self.use_flow3d {
+            return None;
+        }
+        let (s, mask) = flow_3d(
+            input.flow.clone(),
+            input.depth_previous.clone(),
+            input.depth_current.clone(),
+            input.intrinsics.clone(),
+        );
+        let s = s.clamp(-FLOW3D_CLAMP, FLOW3D_CLAMP) / METRIC_SCALE;
+        let tokens = to_tokens(self.flow3d_stem.forward(Tensor::cat(vec![s, mask], 1))) + self.flow3d_pos.val();
+        Some(self.flow3d_blocks.forward(TransformerEncoderInput::new(tokens)))
+    }
+
+    /// Geometry-aware context tokens over rays, points M = D·r and the first frame's depth
+    /// (`None` in the ablation without them).
+    fn context_branch(&self, depth: Tensor<4>, rays: Tensor<4>) -> Option<Tensor<3>> {
+        if !self.use_context {
+            return None;
+        }
+        let known = depth.clone().greater_elem(0.0).float();
+        let points = Tensor::cat(vec![rays.clone() * depth.clone().repeat_dim(1, 2), depth.clone()], 1) / METRIC_SCALE;
+        let x = Tensor::cat(vec![rays, points, depth / METRIC_SCALE, known], 1);
+        let tokens = to_tokens(self.context_stem.forward(x)) + self.context_pos.val();
+        Some(self.context_blocks.forward(TransformerEncoderInput::new(tokens)))
+    }
+
+    /// Decoder: the 3D-flow tokens summed with the flow tokens, fused with the context tokens,
+    /// self-attention, then the heads.
+    fn decode(
+        &self,
+        flow_tokens: Tensor<3>,
+        flow3d_tokens: Option<Tensor<3>>,
+        context: Option<Tensor<3>>,
+    ) -> NetOutput {
+        let b = flow_tokens.dims()[0];
+        let time_aware = match flow3d_tokens {
+            Some(tokens) => flow_tokens + tokens,
+            None => flow_tokens,
         };
-
-        // Geometry-aware context: rays, points M = D·r, depth.
-        let context = if self.use_context {
-            let depth = input.depth_previous;
-            let known = depth.clone().greater_elem(0.0).float();
-            let points =
-                Tensor::cat(vec![rays.clone() * depth.clone().repeat_dim(1, 2), depth.clone()], 1) / METRIC_SCALE;
-            let x = Tensor::cat(vec![rays, points, depth / METRIC_SCALE, known], 1);
-            let tokens = to_tokens(self.context_stem.forward(x)) + self.context_pos.val();
-            self.context_blocks.forward(TransformerEncoderInput::new(tokens))
-        } else {
-            time_aware.zeros_like()
-        };
-
-        // Decoder: fused tokens → heads.
+        let context = context.unwrap_or_else(|| time_aware.zeros_like());
         let fused = self.fuse.forward(Tensor::cat(vec![time_aware, context], 2));
         let fused = self.decoder_blocks.forward(TransformerEncoderInput::new(fused));
         let summary = self.squeeze.forward(fused);
@@ -359,5 +425,31 @@ mod tests {
         // Zero-initialised FiLM: Δt has no effect before training.
         let diff = (a.translation - b.translation).abs().max().into_scalar::<f32>() as f64;
         assert!(diff < 1e-6, "untrained time layers changed the output by {diff}");
+    }
+
+    #[test]
+    fn inference_with_the_branches_side_by_side_or_the_context_first_is_the_forward_pass() {
+        let dev = Device::flex();
+        let config = OpenVoConfig::tiny();
+        let net = config.init(&dev);
+        let (h, w) = (config.grid_height, config.grid_width);
+        let ramp = |c: usize, scale: f32| {
+            let values: Vec<f32> = (0..c * h * w).map(|i| scale * ((i % 97) as f32 / 97.0 + 0.5)).collect();
+            Tensor::<1>::from_floats(values.as_slice(), &dev).reshape([1, c, h, w])
+        };
+        let input = NetInput {
+            flow: ramp(2, 3.0),
+            depth_previous: ramp(1, 8.0),
+            depth_current: ramp(1, 7.5),
+            intrinsics: Tensor::<1>::from_floats([80.0f32, 80.0, 79.5, 47.5].as_slice(), &dev).reshape([1, 4]),
+            dt_s: Tensor::<2>::ones([1, 1], &dev) * 0.1,
+        };
+        let context = net.context_tokens(input.depth_previous.clone(), input.intrinsics.clone());
+        let a = net.forward(input.clone());
+        for b in [net.infer(input.clone()), net.infer_with_context(input, context)] {
+            assert_eq!(a.fisher.clone().into_data(), b.fisher.into_data());
+            assert_eq!(a.translation.clone().into_data(), b.translation.into_data());
+            assert_eq!(a.log_variance.clone().into_data(), b.log_variance.into_data());
+        }
     }
 }

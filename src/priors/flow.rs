@@ -230,6 +230,16 @@ pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
     Ok(flow)
 }
 
+/// The flow from `p0` to `p1` and back ([`dense_flow_between`] each way), the two side by side
+/// on the thread pool: much of a flow's work is in stages too small to spread over cores.
+pub fn flow_both_ways(
+    p0: &[ImageF32],
+    p1: &[ImageF32],
+    params: &FlowParams,
+) -> (Result<FlowField, FlowError>, Result<FlowField, FlowError>) {
+    rayon::join(|| dense_flow_between(p0, p1, params), || dense_flow_between(p1, p0, params))
+}
+
 /// Mean end-point error between two flows over pixels where `mask` is true (all when `None`).
 pub fn end_point_error(a: &FlowField, b: &FlowField, mask: Option<&[bool]>) -> f64 {
     let mut sum = 0.0f64;

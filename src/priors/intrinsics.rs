@@ -23,7 +23,7 @@ use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::core::frame::GrayImage;
 use crate::geometry::rng::SplitMix64;
-use crate::priors::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
+use crate::priors::flow::{consistent_matches, flow_both_ways, flow_pyramid, resize_to_width, FlowParams};
 use crate::priors::pyramid::ImageF32;
 
 /// Candidate horizontal fields of view span this range, degrees.
@@ -150,8 +150,7 @@ impl FocalSearch {
     /// Adds the consecutive frames of pyramids `p0`, `p1` ([`FocalSearch::pyramid`]): computes
     /// their flow and adds the road correspondences. Returns whether the pair had enough road.
     pub fn add_pyramids(&mut self, p0: &[ImageF32], p1: &[ImageF32]) -> bool {
-        let (Ok(fwd), Ok(bwd)) = (dense_flow_between(p0, p1, &SEARCH_FLOW), dense_flow_between(p1, p0, &SEARCH_FLOW))
-        else {
+        let (Ok(fwd), Ok(bwd)) = flow_both_ways(p0, p1, &SEARCH_FLOW) else {
             return false;
         };
         let s = self.width as f64 / p0[0].width as f64;

@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
-use super::flow::{consistent_matches, dense_flow_between, flow_pyramid, resize_to_width, FlowParams};
+use super::flow::{consistent_matches, flow_both_ways, flow_pyramid, resize_to_width, FlowParams};
 use super::intrinsics::{angles_of, down_of, fit_road_pair};
 use super::pyramid::ImageF32;
 use crate::core::camera::PinholeCamera;
@@ -253,9 +253,7 @@ impl RoadNormalTracker {
             Some(h) => flow_pyramid(warp(&base, |p| apply(h, to_camera(p)).map(from_camera)), &FlowParams::MEDIUM),
             None => flow_pyramid(base, &FlowParams::MEDIUM),
         };
-        let (Ok(fwd), Ok(bwd)) =
-            (dense_flow_between(&p0, &p1, &FlowParams::MEDIUM), dense_flow_between(&p1, &p0, &FlowParams::MEDIUM))
-        else {
+        let (Ok(fwd), Ok(bwd)) = flow_both_ways(&p0, &p1, &FlowParams::MEDIUM) else {
             return false;
         };
         let matches: Vec<(Vector2<f64>, Vector2<f64>)> = consistent_matches(&fwd, &bwd, 6, 0.75)

@@ -41,6 +41,12 @@ OUT=$(mktemp)
   echo
   benches/reversing.sh "$BIN"
   echo
+  echo "## A camera looking backwards (\`benches/rear_camera.sh\`)"
+  echo
+  echo "Held-out drives seen by a front and a rear camera on the same route."
+  echo
+  benches/rear_camera.sh "$BIN"
+  echo
   echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
   echo
   echo "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."

@@ -207,6 +207,9 @@ struct SynthCommon {
     /// Camera roll, degrees.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     camera_roll_deg: f64,
+    /// Camera yaw, degrees, positive to the left (180: looking backwards).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    camera_yaw_deg: f64,
     /// Principal point offset from the image centre, pixels: DX,DY.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     principal_offset: Vec<f64>,
@@ -262,6 +265,7 @@ impl SynthCommon {
         c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
         c.mount.pitch = self.camera_pitch_deg.to_radians();
         c.mount.roll = self.camera_roll_deg.to_radians();
+        c.mount.yaw = self.camera_yaw_deg.to_radians();
         c.route = match &self.route {
             None => RouteSource::Model(VehicleModel { max_speed: self.max_speed, ..Default::default() }),
             Some(path) => {
@@ -344,7 +348,11 @@ struct RunArgs {
     /// Camera pitch, degrees, positive looking down (default: a bag's TF, else 0).
     #[arg(long)]
     camera_pitch_deg: Option<f64>,
-    /// Bags without --camera-height / --camera-pitch-deg: the mount is the bag's transform
+    /// Camera yaw, degrees, positive to the left (180: a camera looking backwards; default: a
+    /// bag's TF, else 0).
+    #[arg(long, allow_hyphen_values = true)]
+    camera_yaw_deg: Option<f64>,
+    /// Bags without --camera-height / --camera-pitch-deg / --camera-yaw-deg: the mount is the bag's transform
     /// (/tf_static, /tf) from this frame, whose origin is on the ground, to the images' frame.
     #[arg(long, default_value = "base_link")]
     base_frame: String,
@@ -712,9 +720,10 @@ fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
 
 fn run_offline(args: RunArgs) -> Result<()> {
     use openvo::runner::{run_input, CameraPriors, RunOptions};
-    let mount_given = args.camera_height.is_some() || args.camera_pitch_deg.is_some();
+    let mount_given = args.camera_height.is_some() || args.camera_pitch_deg.is_some() || args.camera_yaw_deg.is_some();
     let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height.unwrap_or(1.65));
     mount.pitch = args.camera_pitch_deg.unwrap_or(0.0).to_radians();
+    mount.yaw = args.camera_yaw_deg.unwrap_or(0.0).to_radians();
     let options = RunOptions {
         mount,
         camera: CameraPriors { hfov_deg: args.hfov, fx: args.fx, calib: args.calib.clone() },
@@ -866,6 +875,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         estimator: args.estimator,
         weights: args.weights,
         camera_pitch_deg: Some(args.common.camera_pitch_deg),
+        camera_yaw_deg: Some(args.common.camera_yaw_deg),
         base_frame: "base_link".into(),
         hfov: None,
         fx: None,

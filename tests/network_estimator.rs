@@ -185,6 +185,7 @@ fn weights_from_a_missing_file_are_a_clear_error() {
             measure_road_scale: true,
             refine_rotation: true,
             level_view: true,
+            looks_backwards: false,
         },
     )
     .err()
@@ -390,4 +391,32 @@ fn a_car_reversing_is_measured_backwards() {
     assert!(pair.starts_with("backwards in time"), "{pair}");
     // Without the check the network drove 5-8 times the distance forward (ATE of tens of metres).
     assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.3} m on {:.2} m", report.ate_m, report.path_length_m);
+}
+
+#[test]
+fn a_camera_looking_backwards_is_shown_its_pairs_backwards_in_time() {
+    // A held-out drive at 5 Hz seen by a camera looking backwards: to the network, trained on
+    // front cameras, each pair looks like a car reversing.
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = 50;
+    config.fps = 5.0;
+    config.hfov_deg = 80.0;
+    config.mount.yaw = std::f64::consts::PI;
+    let seq = Sequence::new(config).unwrap();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    assert!(priors.looks_backwards, "a mount turned 180° looks backwards");
+    let front = openvo::core::geometry::CameraMount::forward_at_height(1.65).base_from_camera();
+    assert!(!NetworkPriors::for_mount(&front).looks_backwards);
+    let (report, estimator) = drive(&seq, priors.clone(), None);
+    let (in_time_order, _) = drive(&seq, NetworkPriors { looks_backwards: false, ..priors }, None);
+    let diagnostics = estimator.prior_diagnostics();
+    let pair = &diagnostics.iter().find(|(k, _)| k == "network_pair").expect("pair diagnostics").1;
+    eprintln!(
+        "camera looking backwards: path {:.1} m, shown backwards in time: ATE {:.2} m, s_err {:.3}; \
+         in time order: ATE {:.2} m ({pair})",
+        report.path_length_m, report.ate_m, report.s_err, in_time_order.ate_m
+    );
+    assert!(pair.starts_with("backwards in time: the camera looks backwards"), "{pair}");
+    assert!(report.ate_m < 0.03 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+    assert!(report.ate_m < 0.5 * in_time_order.ate_m, "{:.2} m against {:.2} m", report.ate_m, in_time_order.ate_m);
 }

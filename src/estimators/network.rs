@@ -80,6 +80,10 @@ pub struct NetworkPriors {
     /// a camera pitched or rolled beyond the training mounts' ±4° / ±2° is seen as level. Only
     /// with the road-plane depth prior.
     pub level_view: bool,
+    /// The camera looks backwards (its optical axis against the vehicle's forward direction):
+    /// each pair is shown to the network backwards in time, so that the vehicle driving forward
+    /// looks to it like a front camera's drive, the only kind it was trained on.
+    pub looks_backwards: bool,
 }
 
 impl NetworkPriors {
@@ -92,6 +96,7 @@ impl NetworkPriors {
             measure_road_scale: true,
             refine_rotation: true,
             level_view: true,
+            looks_backwards: (base_from_camera.rotation * Vector3::z()).x < 0.0,
         }
     }
 }
@@ -185,10 +190,12 @@ struct PlanePrior {
 /// The flow pyramids of a pair's two frames: (stamp, size, pyramid), the previous frame first.
 type PairPyramids = Vec<(i64, (u32, u32), Vec<ImageF32>)>;
 
-/// The flow of the pair in `pyramids` from its current frame back to its previous one, if it
-/// could be computed.
-fn backward_flow(pyramids: &PairPyramids) -> Option<FlowField> {
-    dense_flow_between(&pyramids[1].2, &pyramids[0].2, &NETWORK_FLOW).ok()
+/// The flow of the pair in `pyramids` (the previous frame first) forwards in time
+/// (`backwards` false) or from its current frame back to its previous one, if it could be
+/// computed.
+fn pair_flow(pyramids: &PairPyramids, backwards: bool) -> Option<FlowField> {
+    let (from, to) = if backwards { (1, 0) } else { (0, 1) };
+    dense_flow_between(&pyramids[from].2, &pyramids[to].2, &NETWORK_FLOW).ok()
 }
 
 /// A pair whose flow on the grid has a median magnitude under this (grid pixels), and whose
@@ -425,12 +432,13 @@ impl NetworkEstimator {
         Ok(step)
     }
 
-    /// The pair measured backwards in time (the current frame first, which looks like driving
-    /// forward) and the step inverted, where the road's flow says the camera went against the
-    /// network's step `seen` ([`check_travel`]; `already_reversing`: the last pair was measured
-    /// so) and the inverted step agrees. `input` is the pair as the network saw it (levelled by
-    /// `level`, the road's up `up_seen` there); the pyramids of the pair are in the cache; the
-    /// backward flow is kept in `backward` for the rotation refinement.
+    /// The pair measured the other way round in time (for a front camera reversing, the current
+    /// frame first, which looks like driving forward) and the step inverted, where the road's
+    /// flow says the camera went against the network's step `seen` ([`check_travel`];
+    /// `already_reversing`: the last pair was measured so) and the inverted step agrees. `input`
+    /// is the pair as the network saw it (levelled by `level`, the road's up `up_seen` there);
+    /// the pyramids of the pair are in the cache; the flow the other way round is kept in
+    /// `other_way` for the rotation refinement.
     fn measured_backwards(
         &self,
         input: &PairInput,
@@ -438,7 +446,7 @@ impl NetworkEstimator {
         level: Option<&Rotation3<f64>>,
         up_seen: &Vector3<f64>,
         already_reversing: bool,
-        backward: &mut Option<FlowField>,
+        other_way: &mut Option<FlowField>,
     ) -> Result<Option<NetworkStep>, EstimateError> {
         if seen.translation.norm() <= MIN_ROAD_STEP_M {
             return Ok(None);
@@ -450,16 +458,18 @@ impl NetworkEstimator {
         if !check(seen).is_some_and(|c| c.says_reversed(already_reversing)) {
             return Ok(None);
         }
-        if backward.is_none() {
-            *backward = backward_flow(&self.cache);
+        if other_way.is_none() {
+            // The other way round from the order shown (a camera looking backwards is shown its
+            // pairs backwards in time).
+            *other_way = pair_flow(&self.cache, !self.priors.looks_backwards);
         }
-        let Some(backward) = backward.as_ref().map(flow_to_grid) else {
+        let Some(other_way) = other_way.as_ref().map(flow_to_grid) else {
             return Ok(None);
         };
         let reversed_input = PairInput {
             flow: match level {
-                Some(q) => rotate_grid_flow(&backward, &input.camera, q),
-                None => backward,
+                Some(q) => rotate_grid_flow(&other_way, &input.camera, q),
+                None => other_way,
             },
             depth_previous: input.depth_current.clone(),
             depth_current: input.depth_previous.clone(),
@@ -519,11 +529,15 @@ impl MotionEstimator for NetworkEstimator {
             self.depth_model.is_none().then(|| self.plane_prior(&up, &grid_camera, self.priors.level_view));
         let p0 = self.pyramid(previous, &crop);
         let (net, device) = (&self.net, &self.device);
-        let ((p1, dense), context) = rayon::join(
+        // A camera looking backwards sees a car driving forward as a front camera sees one
+        // reversing: its pairs are shown to the network backwards in time, which it knows.
+        let time_reversed = self.priors.looks_backwards;
+        let ((p1, shown), context) = rayon::join(
             || {
                 let p1 = flow_input_pyramid(&current.image, &crop);
-                let dense = dense_flow_between(&p0, &p1, &NETWORK_FLOW);
-                (p1, dense)
+                let (from, to) = if time_reversed { (&p1, &p0) } else { (&p0, &p1) };
+                let shown = dense_flow_between(from, to, &NETWORK_FLOW);
+                (p1, shown)
             },
             || {
                 early_prior.as_ref().map(|prior| {
@@ -532,14 +546,17 @@ impl MotionEstimator for NetworkEstimator {
                 })
             },
         );
-        let dense = dense.map_err(|e| EstimateError::TrackingFailed(e.to_string()));
-        self.flow_confidence = dense.as_ref().ok().map(|d| photometric_consistency(&p0[0], &p1[0], d, FLOW_TOLERANCE));
+        let shown = shown.map_err(|e| EstimateError::TrackingFailed(e.to_string()));
+        let (first, second) = if time_reversed { (&p1[0], &p0[0]) } else { (&p0[0], &p1[0]) };
+        self.flow_confidence = shown.as_ref().ok().map(|d| photometric_consistency(first, second, d, FLOW_TOLERANCE));
         // The road measurement needs both windows after the pyramids go to the cache.
         let road_images =
             (self.priors.measure_road_scale && self.depth_model.is_none()).then(|| (p0[0].clone(), p1[0].clone()));
         self.cache = vec![(previous.stamp_ns, (w, h), p0), (current.stamp_ns, (w, h), p1)];
-        let dense = dense?;
-        let flow = flow_to_grid(&dense);
+        let shown = shown?;
+        let flow = flow_to_grid(&shown);
+        // The pair's flow forwards and backwards in time, as far as they are computed.
+        let (mut forward, mut backward) = if time_reversed { (None, Some(shown)) } else { (Some(shown), None) };
         let still = median_flow(&flow) < STANDING_FLOW_PX;
         let model_depth = self.model_depth(previous, current, &crop);
         // The network sees the pair from a camera turned level with the road (the road-plane
@@ -559,14 +576,17 @@ impl MotionEstimator for NetworkEstimator {
             PairInput { flow: flow_seen, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
         let mut seen = self.run_network(&input, context)?;
         // The network knows only forward driving: where the road's flow says the camera went the
-        // other way, the pair is measured backwards in time.
+        // other way, the pair is measured the other way round in time.
         let already_reversing = std::mem::take(&mut self.last_reversed);
-        let mut backward = None;
+        let other_way = if time_reversed { &mut forward } else { &mut backward };
         if let Some(reversed) =
-            self.measured_backwards(&input, &seen, level.as_ref(), &up_seen, already_reversing, &mut backward)?
+            self.measured_backwards(&input, &seen, level.as_ref(), &up_seen, already_reversing, other_way)?
         {
             seen = reversed;
             self.last_reversed = true;
+        }
+        if time_reversed {
+            seen = seen.inverse();
         }
         // Back from the level camera: the step conjugated by the levelling rotation q (real =
         // qᵀ · virtual), the Fisher parameter with it (A_real = qᵀ A q), the variances turned.
@@ -606,16 +626,26 @@ impl MotionEstimator for NetworkEstimator {
             // An unbounded variance head (not seen, but not excluded) leaves the road's length.
             let network_sigma = (along_variance.sqrt() / length).min(MAX_NETWORK_SIGMA);
             let turn_sigma = direction_sigma(&network_covariance, &along, length);
-            // The backward flow the refinement needs, beside the road measurement.
+            // The flow the refinement still needs (backward, or forward for a camera looking
+            // backwards), beside the road measurement.
             let pyramids = &self.cache;
-            let (road, flow_back) = rayon::join(
+            let missing = match (&forward, &backward) {
+                (None, _) => Some(false),
+                (_, None) => Some(true),
+                _ => None,
+            };
+            let (road, missing_flow) = rayon::join(
                 || {
                     let (previous, current) = (&previous_window, &current_window);
                     measure_on_road(previous, current, &view, &previous_from_current, turn_sigma, recent_factor)
                 },
-                || (backward.is_none() && refine).then(|| backward_flow(pyramids)).flatten(),
+                || missing.filter(|_| refine).and_then(|backwards| pair_flow(pyramids, backwards)),
             );
-            backward = backward.or(flow_back);
+            match missing {
+                Some(false) => forward = missing_flow,
+                Some(true) => backward = missing_flow,
+                None => {}
+            }
             let correction = self.length.correct(road, network_sigma);
             let corrected_length = length * correction.factor;
             let mut translation_covariance = correction.corrected_covariance(&network_covariance, &along, length);
@@ -639,12 +669,11 @@ impl MotionEstimator for NetworkEstimator {
         // with the network's direction, the rotation took up that direction's error (held-out
         // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
         if refine {
-            if backward.is_none() {
-                backward = backward_flow(&self.cache);
-            }
-            if let Some(backward) = &backward {
+            forward = forward.or_else(|| pair_flow(&self.cache, false));
+            backward = backward.or_else(|| pair_flow(&self.cache, true));
+            if let (Some(forward), Some(backward)) = (&forward, &backward) {
                 self.last_rotation_fit =
-                    refine_rotation(&dense, backward, &flow_camera, &previous_from_current, rotation_sigma);
+                    refine_rotation(forward, backward, &flow_camera, &previous_from_current, rotation_sigma);
                 if let Some(fit) = &self.last_rotation_fit {
                     previous_from_current.rotation = fit.rotation;
                 }
@@ -706,10 +735,15 @@ impl MotionEstimator for NetworkEstimator {
             (Some(q), true) => format!("turned level with the road by {:.2} deg", q.angle().to_degrees()),
         };
         out.push(("network_view".into(), view));
-        let order = if self.last_reversed {
-            "backwards in time: the road's flow has the camera going against the network's direction (reversing)"
-        } else {
-            "in time order"
+        let order = match (self.priors.looks_backwards, self.last_reversed) {
+            (false, false) => "in time order",
+            (false, true) => {
+                "backwards in time: the road's flow has the camera going against the network's direction (reversing)"
+            }
+            (true, false) => "backwards in time: the camera looks backwards",
+            (true, true) => {
+                "in time order: the camera looks backwards, and the road's flow has it going against the network's direction (reversing)"
+            }
         };
         out.push(("network_pair".into(), order.into()));
         out

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# A camera looking backwards (mount yaw 180 deg, `--camera-yaw-deg 180`): held-out synthetic
+# drives seen by a front and a rear camera on the same route, the OpenVO network (default; a
+# rear camera's pairs shown to it backwards in time) and the geometric estimator, as markdown
+# table rows for BENCHMARKS.md.
+#   cruise 10 Hz   world 131, 300 frames (30 s), 80 deg FoV
+#   cruise 2.5 Hz  world 133, 120 frames (48 s), 80 deg FoV
+#   park           world 131, 70 deg FoV: 6 s forward at 5 m/s, brake, stand, back up at 2 m/s for
+#                  9 s through a curve (radius 25 m), stop (the route of benches/reversing.sh)
+# Usage: benches/rear_camera.sh [OPENVO_BINARY]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=${1:-target/release/openvo}
+[ -x "$BIN" ] || cargo build --release
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+
+# The park route: KITTI camera poses at 10 Hz (as benches/reversing.sh writes them).
+python3 - "$TMP/park.txt" <<'EOF'
+import math, sys
+dt, x, z, heading = 0.1, 0.0, 0.0, 0.0
+def pose():
+    c, s = math.cos(heading), math.sin(heading)
+    return " ".join("%.9e" % v for v in [c, 0, s, x, 0, 1, 0, 0, -s, 0, c, z])
+rows = [pose()]
+for seconds, v0, v1, curvature in [(6, 5, 5, 0.01), (2, 5, 0, 0), (1, 0, 0, 0), (1.5, 0, -2, 0), (6, -2, -2, -0.04),
+                                   (1.5, -2, 0, 0), (2, 0, 0, 0)]:
+    n = int(round(seconds / dt))
+    for i in range(n):
+        v = v0 + (v1 - v0) * (i + 0.5) / n
+        heading += v * curvature * dt
+        x += v * dt * math.sin(heading)
+        z += v * dt * math.cos(heading)
+        rows.append(pose())
+open(sys.argv[1], "w").write("\n".join(rows) + "\n")
+EOF
+
+metric() {
+  python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"
+}
+
+# label | synth options | FoV
+CASES=(
+  "cruise 10 Hz|--seed 131 --frames 300 --fps 10|80"
+  "cruise 2.5 Hz|--seed 133 --frames 120 --fps 2.5|80"
+  "park|--seed 131 --route $TMP/park.txt --frames $(wc -l <"$TMP/park.txt")|70"
+)
+echo "| drive | camera | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
+echo "|---|---|---|---|---|---|---|---|"
+for c in "${CASES[@]}"; do
+  IFS='|' read -r label options hfov <<<"$c"
+  for yaw in 0 180; do
+    camera=$([ "$yaw" = 0 ] && echo front || echo rear)
+    # shellcheck disable=SC2086
+    "$BIN" synth --out "$TMP/s" $options --hfov "$hfov" --camera-yaw-deg "$yaw" 2>/dev/null
+    for est in network geometric; do
+      out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov "$hfov" --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
+      echo "| $label | $camera | $est | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+    done
+    rm -rf "$TMP/s"
+  done
+done

@@ -15,25 +15,8 @@ BIN=${1:-target/release/openvo}
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 
-# The park route: KITTI camera poses at 10 Hz (as benches/reversing.sh writes them).
-python3 - "$TMP/park.txt" <<'EOF'
-import math, sys
-dt, x, z, heading = 0.1, 0.0, 0.0, 0.0
-def pose():
-    c, s = math.cos(heading), math.sin(heading)
-    return " ".join("%.9e" % v for v in [c, 0, s, x, 0, 1, 0, 0, -s, 0, c, z])
-rows = [pose()]
-for seconds, v0, v1, curvature in [(6, 5, 5, 0.01), (2, 5, 0, 0), (1, 0, 0, 0), (1.5, 0, -2, 0), (6, -2, -2, -0.04),
-                                   (1.5, -2, 0, 0), (2, 0, 0, 0)]:
-    n = int(round(seconds / dt))
-    for i in range(n):
-        v = v0 + (v1 - v0) * (i + 0.5) / n
-        heading += v * curvature * dt
-        x += v * dt * math.sin(heading)
-        z += v * dt * math.cos(heading)
-        rows.append(pose())
-open(sys.argv[1], "w").write("\n".join(rows) + "\n")
-EOF
+# The park route of benches/reversing.sh.
+python3 benches/route.py "6,5,5,0.01;2,5,0,0;1,0,0,0;1.5,0,-2,0;6,-2,-2,-0.04;1.5,-2,0,0;2,0,0,0" "$TMP/park.txt"
 
 metric() {
   python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"

@@ -14,27 +14,6 @@ BIN=${1:-target/release/openvo}
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 
-# route PHASES OUT: KITTI camera poses at 10 Hz from "seconds,speed_from,speed_to,curvature;..."
-route() {
-  python3 - "$1" "$2" <<'EOF'
-import math, sys
-dt, x, z, heading = 0.1, 0.0, 0.0, 0.0
-def pose():
-    c, s = math.cos(heading), math.sin(heading)
-    return " ".join("%.9e" % v for v in [c, 0, s, x, 0, 1, 0, 0, -s, 0, c, z])
-rows = [pose()]
-for phase in sys.argv[1].split(";"):
-    seconds, v0, v1, curvature = map(float, phase.split(","))
-    n = int(round(seconds / dt))
-    for i in range(n):
-        v = v0 + (v1 - v0) * (i + 0.5) / n
-        heading += v * curvature * dt
-        x += v * dt * math.sin(heading)
-        z += v * dt * math.cos(heading)
-        rows.append(pose())
-open(sys.argv[2], "w").write("\n".join(rows) + "\n")
-EOF
-}
 
 metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"; }
 
@@ -47,7 +26,7 @@ echo "| drive | estimator | path m | ATE m | s_err | RPE rotation deg/frame |"
 echo "|---|---|---|---|---|---|"
 for c in "${CASES[@]}"; do
   IFS='|' read -r label phases seed hfov <<<"$c"
-  route "$phases" "$TMP/route.txt"
+  python3 benches/route.py "$phases" "$TMP/route.txt"
   frames=$(wc -l <"$TMP/route.txt")
   "$BIN" synth --out "$TMP/s" --seed "$seed" --route "$TMP/route.txt" --frames "$frames" --hfov "$hfov" 2>/dev/null
   for est in network geometric; do

@@ -218,8 +218,7 @@ impl RoadNormalTracker {
     /// Returns whether a pair was added.
     pub fn observe(&mut self, stamp_ns: i64, image: &GrayImage, camera: &PinholeCamera) -> bool {
         let size = (image.width, image.height);
-        let due = self.last_sample_ns.is_none_or(|t| (stamp_ns - t) as f64 * 1e-9 >= SAMPLE_PERIOD_S);
-        if !due || (camera.width, camera.height) != size {
+        if !self.is_due(stamp_ns) || (camera.width, camera.height) != size {
             self.armed = None;
             return false;
         }
@@ -269,6 +268,12 @@ impl RoadNormalTracker {
             .collect();
         let huber = (image.width as f64 / FLOW_WIDTH as f64).max(1.0);
         self.add_matches(&matches, camera.fx, huber, (image.width as f64, image.height as f64 * aspect))
+    }
+
+    /// Whether a frame stamped `stamp_ns` is one [`Self::observe`] measures (a
+    /// [`SAMPLE_PERIOD_S`] after the last measurement); the others it only lets go.
+    pub fn is_due(&self, stamp_ns: i64) -> bool {
+        self.last_sample_ns.is_none_or(|t| (stamp_ns - t) as f64 * 1e-9 >= SAMPLE_PERIOD_S)
     }
 
     /// The estimate: the median of the recent straight pairs once there are [`MIN_PAIRS`], else

@@ -87,9 +87,14 @@ impl RoadTrackerWorker {
         self.estimate
     }
 
-    /// Measures the next frame of the stream ([`RoadNormalTracker::observe`]) on a worker.
+    /// Measures the next frame of the stream ([`RoadNormalTracker::observe`]) on a worker; a
+    /// frame the tracker does not sample is let go here, with no thread.
     pub fn observe(&mut self, stamp_ns: i64, image: &GrayImage, camera: &PinholeCamera) {
-        self.settled();
+        let tracker = self.settled();
+        if !tracker.is_due(stamp_ns) {
+            tracker.observe(stamp_ns, image, camera);
+            return;
+        }
         let Some(mut tracker) = self.tracker.take() else { return };
         let (image, camera) = (image.clone(), *camera);
         let spawned = std::thread::Builder::new().name("openvo-road".into()).spawn(move || {

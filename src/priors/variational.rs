@@ -4,8 +4,10 @@
 //! gradient-constancy term (γ) and a total-variation smoothness term (α), all with the robust
 //! penaliser √(s² + ε²), by lagged fixed-point iterations of red–black SOR.
 //!
-//! The increment is kept in a checkerboard layout (the pixels with even and odd `x + y` in two
-//! arrays), so that each half-sweep updates one colour from the other in parallel over rows.
+//! Everything a sweep reads is kept in a checkerboard layout (the pixels with even and odd
+//! `x + y` in two arrays), one array per quantity, so that each half-sweep and each fixed-point
+//! iteration's linearisation is an element-wise loop over contiguous rows, which the compiler
+//! turns into vector instructions: the same arithmetic, in the same order, as pixel by pixel.
 
 use super::flow::FlowField;
 use super::pyramid::{for_rows, for_rows2, ImageF32};
@@ -44,23 +46,32 @@ impl VariationalParams {
 const EPS2: f32 = 1e-6;
 const ZETA2: f32 = 1e-2;
 
+/// Central differences along rows (one-sided at the ends), halved.
 fn derivative_x(img: &[f32], w: usize, h: usize) -> Vec<f32> {
     let mut out = vec![0.0f32; w * h];
     for_rows(&mut out, w, |y, row| {
         let src = &img[y * w..(y + 1) * w];
-        for x in 0..w {
-            row[x] = 0.5 * (src[(x + 1).min(w - 1)] - src[x.saturating_sub(1)]);
+        row[0] = 0.5 * (src[1.min(w - 1)] - src[0]);
+        if w > 2 {
+            for (d, (next, previous)) in row[1..w - 1].iter_mut().zip(src[2..].iter().zip(&src[..w - 2])) {
+                *d = 0.5 * (next - previous);
+            }
+        }
+        if w > 1 {
+            row[w - 1] = 0.5 * (src[w - 1] - src[w - 2]);
         }
     });
     out
 }
 
+/// Central differences along columns (one-sided at the ends), halved.
 fn derivative_y(img: &[f32], w: usize, h: usize) -> Vec<f32> {
     let mut out = vec![0.0f32; w * h];
     for_rows(&mut out, w, |y, row| {
         let (up, down) = (y.saturating_sub(1), (y + 1).min(h - 1));
-        for x in 0..w {
-            row[x] = 0.5 * (img[down * w + x] - img[up * w + x]);
+        let (above, below) = (&img[up * w..(up + 1) * w], &img[down * w..(down + 1) * w]);
+        for (d, (b, a)) in row.iter_mut().zip(below.iter().zip(above)) {
+            *d = 0.5 * (b - a);
         }
     });
     out
@@ -80,86 +91,179 @@ struct DataTerm {
     iyz: f32,
 }
 
-fn data_terms(i0: &ImageF32, i1: &ImageF32, flow: &FlowField) -> Vec<DataTerm> {
-    let (w, h) = (i0.width, i0.height);
-    let (i0x, i0y) = (derivative_x(&i0.data, w, h), derivative_y(&i0.data, w, h));
-    let (i0xx, i0xy, i0yy) = (derivative_x(&i0x, w, h), derivative_y(&i0x, w, h), derivative_y(&i0y, w, h));
-    let (i1x, i1y) = (derivative_x(&i1.data, w, h), derivative_y(&i1.data, w, h));
-    let (i1xx, i1xy, i1yy) = (derivative_x(&i1x, w, h), derivative_y(&i1x, w, h), derivative_y(&i1y, w, h));
-    let i1_fields = [&i1.data, &i1x, &i1y, &i1xx, &i1xy, &i1yy];
-    let mut terms = vec![DataTerm::default(); w * h];
-    for_rows(&mut terms, w, |y, row| {
-        for (x, term) in row.iter_mut().enumerate() {
-            let i = y * w + x;
-            let (tx, ty) = (x as f32 + flow.u[i], y as f32 + flow.v[i]);
-            if !(tx >= 0.0 && ty >= 0.0 && tx <= (w - 1) as f32 && ty <= (h - 1) as f32) {
-                continue;
-            }
-            // One set of bilinear weights for I1 and all its derivatives.
-            let (x0, y0) = (tx as usize, ty as usize);
-            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-            let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
-            let (a, b, c, d) = (y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1);
-            let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
-            let [wi, wx, wy, wxx, wxy, wyy] = i1_fields.map(|f| wa * f[a] + wb * f[b] + wc * f[c] + wd * f[d]);
-            *term = DataTerm {
-                ix: 0.5 * (i0x[i] + wx),
-                iy: 0.5 * (i0y[i] + wy),
-                iz: wi - i0.data[i],
-                ixx: 0.5 * (i0xx[i] + wxx),
-                ixy: 0.5 * (i0xy[i] + wxy),
-                iyy: 0.5 * (i0yy[i] + wyy),
-                ixz: wx - i0x[i],
-                iyz: wy - i0y[i],
-            };
-        }
-    });
-    terms
+/// The derivatives the data terms need: of I0, and of I1 (sampled where the flow takes each
+/// pixel).
+struct Derivatives<'a> {
+    i0: &'a ImageF32,
+    i0x: Vec<f32>,
+    i0y: Vec<f32>,
+    i0xx: Vec<f32>,
+    i0xy: Vec<f32>,
+    i0yy: Vec<f32>,
+    /// I1 and its derivatives x, y, xx, xy, yy.
+    i1: [Vec<f32>; 6],
 }
 
-/// A field in checkerboard layout: `colour[c][y * half + k]` is pixel `x = 2k + ((y + c) % 2)`.
-struct Checker<T> {
-    w: usize,
-    half: usize,
-    colour: [Vec<T>; 2],
-}
-
-impl<T: Copy + Default + Send + Sync> Checker<T> {
-    fn filled(w: usize, h: usize, value: T) -> Self {
-        let half = w.div_ceil(2);
-        Checker { w, half, colour: [vec![value; half * h], vec![value; half * h]] }
+impl<'a> Derivatives<'a> {
+    fn new(i0: &'a ImageF32, i1: &ImageF32) -> Self {
+        let (w, h) = (i0.width, i0.height);
+        let (i0x, i0y) = (derivative_x(&i0.data, w, h), derivative_y(&i0.data, w, h));
+        let (i0xx, i0xy, i0yy) = (derivative_x(&i0x, w, h), derivative_y(&i0x, w, h), derivative_y(&i0y, w, h));
+        let (i1x, i1y) = (derivative_x(&i1.data, w, h), derivative_y(&i1.data, w, h));
+        let (i1xx, i1xy, i1yy) = (derivative_x(&i1x, w, h), derivative_y(&i1x, w, h), derivative_y(&i1y, w, h));
+        Derivatives { i0, i0x, i0y, i0xx, i0xy, i0yy, i1: [i1.data.clone(), i1x, i1y, i1xx, i1xy, i1yy] }
     }
 
+    /// The data term of pixel `(x, y)` under `flow`.
     #[inline]
-    fn get(&self, x: usize, y: usize) -> T {
-        self.colour[(x + y) % 2][y * self.half + x / 2]
+    fn term(&self, x: usize, y: usize, flow: &FlowField) -> DataTerm {
+        let (w, h) = (self.i0.width, self.i0.height);
+        let i = y * w + x;
+        let (tx, ty) = (x as f32 + flow.u[i], y as f32 + flow.v[i]);
+        if !(tx >= 0.0 && ty >= 0.0 && tx <= (w - 1) as f32 && ty <= (h - 1) as f32) {
+            return DataTerm::default();
+        }
+        // One set of bilinear weights for I1 and all its derivatives.
+        let (x0, y0) = (tx as usize, ty as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
+        let (a, b, c, d) = (y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1);
+        let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
+        let [wi, wx, wy, wxx, wxy, wyy] = std::array::from_fn(|k| {
+            let f = &self.i1[k];
+            wa * f[a] + wb * f[b] + wc * f[c] + wd * f[d]
+        });
+        DataTerm {
+            ix: 0.5 * (self.i0x[i] + wx),
+            iy: 0.5 * (self.i0y[i] + wy),
+            iz: wi - self.i0.data[i],
+            ixx: 0.5 * (self.i0xx[i] + wxx),
+            ixy: 0.5 * (self.i0xy[i] + wxy),
+            iyy: 0.5 * (self.i0yy[i] + wyy),
+            ixz: wx - self.i0x[i],
+            iyz: wy - self.i0y[i],
+        }
+    }
+}
+
+/// The checkerboard layout of a `w × h` field: colour `c` holds the pixels with `(x + y) % 2 ==
+/// c`, row by row in `half` slots (the last one unused in the rows with fewer pixels of it).
+#[derive(Clone, Copy)]
+struct Layout {
+    w: usize,
+    h: usize,
+    half: usize,
+}
+
+impl Layout {
+    fn new(w: usize, h: usize) -> Self {
+        Layout { w, h, half: w.div_ceil(2) }
     }
 
-    fn to_dense(&self, h: usize) -> Vec<T> {
-        let mut out = vec![T::default(); self.w * h];
-        for_rows(&mut out, self.w, |y, row| {
+    /// The column of the first pixel of `colour` in row `y`.
+    #[inline]
+    fn offset(&self, colour: usize, y: usize) -> usize {
+        (y + colour) % 2
+    }
+
+    /// The pixels of `colour` in row `y`.
+    #[inline]
+    fn count(&self, colour: usize, y: usize) -> usize {
+        if self.offset(colour, y) == 0 {
+            self.w.div_ceil(2)
+        } else {
+            self.w / 2
+        }
+    }
+
+    /// Both colours, zero.
+    fn zeros(&self) -> [Vec<f32>; 2] {
+        [vec![0.0; self.half * self.h], vec![0.0; self.half * self.h]]
+    }
+
+    /// The dense `w × h` field of both colours.
+    fn to_dense(self, field: &[Vec<f32>; 2]) -> Vec<f32> {
+        let mut out = vec![0.0f32; self.w * self.h];
+        for (y, row) in out.chunks_mut(self.w).enumerate() {
             for (x, v) in row.iter_mut().enumerate() {
-                *v = self.colour[(x + y) % 2][y * self.half + x / 2];
+                *v = field[(x + y) % 2][y * self.half + x / 2];
             }
-        });
+        }
         out
     }
 }
 
-/// The linear equations of one pixel in one fixed-point iteration, for SOR: the edge weights to
-/// its four neighbours (zero where there is none), the reciprocal diagonals, the coupling and the
-/// constant parts of the right-hand sides.
-#[derive(Clone, Copy, Default)]
-struct PixelSystem {
-    left: f32,
-    right: f32,
-    up: f32,
-    down: f32,
-    inv_u: f32,
-    inv_v: f32,
-    a12: f32,
-    rhs_u: f32,
-    rhs_v: f32,
+/// Quantities of one colour, `count` planes of `half` slots per row: row `y`'s plane `p` is
+/// `data[(y · count + p) · half ..][..half]`, so that a row's planes are one chunk (for rows in
+/// parallel) and each plane a contiguous slice (for vector instructions).
+struct Planes {
+    count: usize,
+    half: usize,
+    data: Vec<f32>,
+}
+
+impl Planes {
+    fn zeros(count: usize, layout: &Layout) -> Self {
+        Planes { count, half: layout.half, data: vec![0.0; count * layout.half * layout.h] }
+    }
+
+    /// Row `y`'s planes.
+    fn row(&self, y: usize) -> &[f32] {
+        let len = self.count * self.half;
+        &self.data[y * len..(y + 1) * len]
+    }
+}
+
+/// Planes of [`fixed_terms`], fixed over a refinement: the data terms (`ix, iy, iz, ixx, ixy,
+/// iyy, ixz, iyz`), each constancy term's normaliser `n` and `ε²·n²` (brightness, x-gradient,
+/// y-gradient), and the differences of the flow being refined to its left, right, upper and
+/// lower neighbours (`f[j] − f[i]`, of `u` then of `v`; the pixel's own value where a neighbour
+/// is missing, whose edge weight is zero).
+mod fixed {
+    /// The eight data terms.
+    pub const DATA: usize = 0;
+    /// `n`, `ε²n²` of each constancy term.
+    pub const NORM: usize = 8;
+    /// `u`'s four differences, then `v`'s.
+    pub const PULL: usize = 14;
+    /// All of them.
+    pub const COUNT: usize = 22;
+}
+
+/// Planes of one fixed-point iteration's equations, for SOR: the edge weights to the left,
+/// right, upper and lower neighbours (zero where there is none), the reciprocal diagonals of
+/// `u` and `v`, their coupling `a12`, and the right-hand sides of `u` and `v`.
+const SYSTEM_PLANES: usize = 9;
+
+/// The fixed planes ([`fixed`]) of `colour`.
+fn fixed_terms(layout: &Layout, colour: usize, derivatives: &Derivatives<'_>, flow: &FlowField) -> Planes {
+    let (w, n) = (layout.w, layout.w * layout.h);
+    let mut out = Planes::zeros(fixed::COUNT, layout);
+    let half = layout.half;
+    for_rows(&mut out.data, fixed::COUNT * half, |y, row| {
+        let offset = layout.offset(colour, y);
+        for k in 0..layout.count(colour, y) {
+            let (x, i) = (2 * k + offset, y * w + 2 * k + offset);
+            let t = derivatives.term(x, y, flow);
+            let mut set = |plane: usize, value: f32| row[plane * half + k] = value;
+            for (plane, value) in [t.ix, t.iy, t.iz, t.ixx, t.ixy, t.iyy, t.ixz, t.iyz].into_iter().enumerate() {
+                set(fixed::DATA + plane, value);
+            }
+            let norms = [t.ix * t.ix + t.iy * t.iy, t.ixx * t.ixx + t.ixy * t.ixy, t.ixy * t.ixy + t.iyy * t.iyy]
+                .map(|s| s + ZETA2);
+            for (term, norm) in norms.into_iter().enumerate() {
+                set(fixed::NORM + 2 * term, norm);
+                set(fixed::NORM + 2 * term + 1, EPS2 * norm * norm);
+            }
+            let neighbours = [i.saturating_sub(1), (i + 1).min(n - 1), i.saturating_sub(w), (i + w).min(n - 1)];
+            for (c, f) in [&flow.u, &flow.v].into_iter().enumerate() {
+                for (side, j) in neighbours.into_iter().enumerate() {
+                    set(fixed::PULL + 4 * c + side, f[j] - f[i]);
+                }
+            }
+        }
+    });
+    out
 }
 
 /// Refines `flow` (from `i0` to `i1`) in place.
@@ -168,153 +272,191 @@ pub(super) fn refine(i0: &ImageF32, i1: &ImageF32, flow: &mut FlowField, p: &Var
     if p.fixed_point_iterations == 0 || w < 3 || h < 3 {
         return;
     }
-    let terms = data_terms(i0, i1, flow);
-    let mut du = Checker::filled(w, h, 0.0f32);
-    let mut dv = Checker::filled(w, h, 0.0f32);
-    let mut systems = Checker::filled(w, h, PixelSystem::default());
+    let layout = Layout::new(w, h);
+    let derivatives = Derivatives::new(i0, i1);
+    let fixed = [0, 1].map(|colour| fixed_terms(&layout, colour, &derivatives, flow));
+    drop(derivatives);
+    let mut du = layout.zeros();
+    let mut dv = layout.zeros();
+    let mut systems = [0, 1].map(|_| Planes::zeros(SYSTEM_PLANES, &layout));
     let mut smooth = vec![0.0f32; w * h];
     for _ in 0..p.fixed_point_iterations {
         // Smoothness weight of the edges to the right of and below each pixel, from the forward
         // differences of the whole flow.
+        let mut u = layout.to_dense(&du);
+        let mut v = layout.to_dense(&dv);
+        for (a, b) in u.iter_mut().zip(&flow.u) {
+            *a += b;
+        }
+        for (a, b) in v.iter_mut().zip(&flow.v) {
+            *a += b;
+        }
         let half_alpha = 0.5 * p.alpha;
         for_rows(&mut smooth, w, |y, row| {
             let yd = (y + 1).min(h - 1);
-            for (x, weight) in row.iter_mut().enumerate() {
-                let (i, xr) = (y * w + x, (x + 1).min(w - 1));
-                let (ir, id) = (y * w + xr, yd * w + x);
-                let (u0, v0) = (flow.u[i] + du.get(x, y), flow.v[i] + dv.get(x, y));
-                let ux = flow.u[ir] + du.get(xr, y) - u0;
-                let uy = flow.u[id] + du.get(x, yd) - u0;
-                let vx = flow.v[ir] + dv.get(xr, y) - v0;
-                let vy = flow.v[id] + dv.get(x, yd) - v0;
-                *weight = half_alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
+            let (u0, v0) = (&u[y * w..(y + 1) * w], &v[y * w..(y + 1) * w]);
+            let (ud, vd) = (&u[yd * w..(yd + 1) * w], &v[yd * w..(yd + 1) * w]);
+            let weight =
+                |ux: f32, uy: f32, vx: f32, vy: f32| half_alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
+            for x in 0..w - 1 {
+                row[x] = weight(u0[x + 1] - u0[x], ud[x] - u0[x], v0[x + 1] - v0[x], vd[x] - v0[x]);
             }
+            let x = w - 1;
+            // The last column has no right neighbour: its differences along x are zero.
+            row[x] = weight(0.0, ud[x] - u0[x], 0.0, vd[x] - v0[x]);
         });
-        let half = systems.half;
-        for (colour, field) in systems.colour.iter_mut().enumerate() {
-            for_rows(field, half, |y, row| {
-                let offset = (y + colour) % 2;
-                for (k, sys) in row.iter_mut().enumerate() {
-                    let x = 2 * k + offset;
-                    if x < w {
-                        *sys =
-                            pixel_system(x, y, w, h, &terms[y * w + x], du.get(x, y), dv.get(x, y), &smooth, flow, p);
-                    }
-                }
-            });
+        for (colour, (fixed, system)) in fixed.iter().zip(systems.iter_mut()).enumerate() {
+            linearise(&layout, colour, fixed, &du[colour], &dv[colour], &smooth, system, p);
         }
         for _ in 0..p.sor_iterations {
-            for colour in 0..2 {
-                sor_half_sweep(colour, &mut du, &mut dv, &systems, h, p.omega);
+            for (colour, system) in systems.iter().enumerate() {
+                sor_half_sweep(&layout, colour, &mut du, &mut dv, system, p.omega);
             }
         }
     }
-    let (du, dv) = (du.to_dense(h), dv.to_dense(h));
+    let (du, dv) = (layout.to_dense(&du), layout.to_dense(&dv));
     for i in 0..w * h {
         flow.u[i] += du[i];
         flow.v[i] += dv[i];
     }
 }
 
-/// The equations of pixel `(x, y)` at the increment `(a, b)` of the current fixed-point iteration.
+/// The equations ([`SYSTEM_PLANES`]) of the pixels of `colour` at the increment `(du, dv)` of the
+/// current fixed-point iteration, `smooth` the dense edge weights.
 #[allow(clippy::too_many_arguments)]
-#[inline]
-fn pixel_system(
-    x: usize,
-    y: usize,
-    w: usize,
-    h: usize,
-    t: &DataTerm,
-    a: f32,
-    b: f32,
+fn linearise(
+    layout: &Layout,
+    colour: usize,
+    fixed: &Planes,
+    du: &[f32],
+    dv: &[f32],
     smooth: &[f32],
-    flow: &FlowField,
+    systems: &mut Planes,
     p: &VariationalParams,
-) -> PixelSystem {
+) {
+    let (w, h, half) = (layout.w, layout.h, layout.half);
     // ψ'(r²/n)/n for each normalised constancy term, as one reciprocal square root:
     // (w/2) / (√(r²/n + ε²) · n) = (w/2) / √(r²·n + ε²·n²).
-    let robust = |weight: f32, r: f32, n: f32| 0.5 * weight / (r * r * n + EPS2 * n * n).sqrt();
-    let rd = t.iz + t.ix * a + t.iy * b;
-    let wd = robust(p.delta, rd, t.ix * t.ix + t.iy * t.iy + ZETA2);
-    let rgx = t.ixz + t.ixx * a + t.ixy * b;
-    let wgx = robust(p.gamma, rgx, t.ixx * t.ixx + t.ixy * t.ixy + ZETA2);
-    let rgy = t.iyz + t.ixy * a + t.iyy * b;
-    let wgy = robust(p.gamma, rgy, t.ixy * t.ixy + t.iyy * t.iyy + ZETA2);
-    let a11 = wd * t.ix * t.ix + wgx * t.ixx * t.ixx + wgy * t.ixy * t.ixy;
-    let a12 = wd * t.ix * t.iy + wgx * t.ixx * t.ixy + wgy * t.ixy * t.iyy;
-    let a22 = wd * t.iy * t.iy + wgx * t.ixy * t.ixy + wgy * t.iyy * t.iyy;
-    // The system is written for the increment, so the data constants are the residuals at zero
-    // increment.
-    let b1 = -(wd * t.iz * t.ix + wgx * t.ixz * t.ixx + wgy * t.iyz * t.ixy);
-    let b2 = -(wd * t.iz * t.iy + wgx * t.ixz * t.ixy + wgy * t.iyz * t.iyy);
-    let i = y * w + x;
-    let left = if x > 0 { smooth[i - 1] } else { 0.0 };
-    let right = if x + 1 < w { smooth[i] } else { 0.0 };
-    let up = if y > 0 { smooth[i - w] } else { 0.0 };
-    let down = if y + 1 < h { smooth[i] } else { 0.0 };
-    // Σ weight · (neighbour − pixel) of the current flow (the increment's part is SOR's).
-    let pull = |f: &[f32]| {
-        let c = f[i];
-        let at = |j: usize| f[j] - c;
-        left * at(i.saturating_sub(1))
-            + right * at((i + 1).min(w * h - 1))
-            + up * at(i.saturating_sub(w))
-            + down * at((i + w).min(w * h - 1))
-    };
-    let sum = left + right + up + down;
-    PixelSystem {
-        left,
-        right,
-        up,
-        down,
-        inv_u: 1.0 / (a11 + sum),
-        inv_v: 1.0 / (a22 + sum),
-        a12,
-        rhs_u: b1 + pull(&flow.u),
-        rhs_v: b2 + pull(&flow.v),
-    }
+    let robust = |weight: f32, r: f32, n: f32, en: f32| 0.5 * weight / (r * r * n + en).sqrt();
+    for_rows(&mut systems.data, SYSTEM_PLANES * half, |y, out| {
+        let (offset, count) = (layout.offset(colour, y), layout.count(colour, y));
+        let mut planes = out.chunks_mut(half).map(|plane| &mut plane[..count]);
+        let [left, right, up, down, inv_u, inv_v, a12_out, rhs_u, rhs_v] =
+            std::array::from_fn(|_| planes.next().expect("nine planes"));
+        // The edge weights (those to the right and below are the pixel's own).
+        for k in 0..count {
+            let (x, i) = (2 * k + offset, y * w + 2 * k + offset);
+            left[k] = if x > 0 { smooth[i - 1] } else { 0.0 };
+            right[k] = if x + 1 < w { smooth[i] } else { 0.0 };
+            up[k] = if y > 0 { smooth[i - w] } else { 0.0 };
+            down[k] = if y + 1 < h { smooth[i] } else { 0.0 };
+        }
+        let row = fixed.row(y);
+        let plane = |p: usize| &row[p * half..p * half + count];
+        let [ix, iy, iz, ixx, ixy, iyy, ixz, iyz] = std::array::from_fn(|p| plane(fixed::DATA + p));
+        let [nd, end, ngx, engx, ngy, engy] = std::array::from_fn(|p| plane(fixed::NORM + p));
+        let [pul, pur, puu, pud, pvl, pvr, pvu, pvd] = std::array::from_fn(|p| plane(fixed::PULL + p));
+        let (a, b) = (&du[y * half..y * half + count], &dv[y * half..y * half + count]);
+        for k in 0..count {
+            let rd = iz[k] + ix[k] * a[k] + iy[k] * b[k];
+            let wd = robust(p.delta, rd, nd[k], end[k]);
+            let rgx = ixz[k] + ixx[k] * a[k] + ixy[k] * b[k];
+            let wgx = robust(p.gamma, rgx, ngx[k], engx[k]);
+            let rgy = iyz[k] + ixy[k] * a[k] + iyy[k] * b[k];
+            let wgy = robust(p.gamma, rgy, ngy[k], engy[k]);
+            let a11 = wd * ix[k] * ix[k] + wgx * ixx[k] * ixx[k] + wgy * ixy[k] * ixy[k];
+            let a12 = wd * ix[k] * iy[k] + wgx * ixx[k] * ixy[k] + wgy * ixy[k] * iyy[k];
+            let a22 = wd * iy[k] * iy[k] + wgx * ixy[k] * ixy[k] + wgy * iyy[k] * iyy[k];
+            // The system is written for the increment, so the data constants are the residuals at
+            // zero increment.
+            let b1 = -(wd * iz[k] * ix[k] + wgx * ixz[k] * ixx[k] + wgy * iyz[k] * ixy[k]);
+            let b2 = -(wd * iz[k] * iy[k] + wgx * ixz[k] * ixy[k] + wgy * iyz[k] * iyy[k]);
+            let (l, r, u, d) = (left[k], right[k], up[k], down[k]);
+            let sum = l + r + u + d;
+            inv_u[k] = 1.0 / (a11 + sum);
+            inv_v[k] = 1.0 / (a22 + sum);
+            a12_out[k] = a12;
+            // Σ weight · (neighbour − pixel) of the flow being refined (the increment's is SOR's).
+            rhs_u[k] = b1 + (l * pul[k] + r * pur[k] + u * puu[k] + d * pud[k]);
+            rhs_v[k] = b2 + (l * pvl[k] + r * pvr[k] + u * pvu[k] + d * pvd[k]);
+        }
+    });
 }
 
-/// Row `y` of a checkerboard colour.
-fn checker_row(field: &[f32], half: usize, y: usize) -> &[f32] {
+/// Updates the pixels of `colour` from their neighbours (all of the other colour).
+fn sor_half_sweep(
+    layout: &Layout,
+    colour: usize,
+    du: &mut [Vec<f32>; 2],
+    dv: &mut [Vec<f32>; 2],
+    systems: &Planes,
+    omega: f32,
+) {
+    let (h, half) = (layout.h, layout.half);
+    let [du_a, du_b] = du;
+    let [dv_a, dv_b] = dv;
+    let (du_mine, du_other, dv_mine, dv_other) =
+        if colour == 0 { (du_a, &*du_b, dv_a, &*dv_b) } else { (du_b, &*du_a, dv_b, &*dv_a) };
+    for_rows2(du_mine, dv_mine, half, half, |y, ru, rv| {
+        let (offset, count) = (layout.offset(colour, y), layout.count(colour, y));
+        // Missing neighbours have weight zero, so any row stands in for them.
+        let (up, down) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        let (ou, ouu, oud) = (row_of(du_other, half, y), row_of(du_other, half, up), row_of(du_other, half, down));
+        let (ov, ovu, ovd) = (row_of(dv_other, half, y), row_of(dv_other, half, up), row_of(dv_other, half, down));
+        let row = systems.row(y);
+        // The other colour's columns left and right of slot k are k − 1 and k where this row
+        // starts at column 0, k and k + 1 where it starts at 1 (clamped: the weight is zero there).
+        let spans: [(std::ops::Range<usize>, usize, usize); 2] = if offset == 0 {
+            [(0..1, 0, 0), (1..count, 0, 1)]
+        } else {
+            let m = count.min(half - 1);
+            [(0..m, 0, 1), (m..count, m, m)]
+        };
+        for (slots, left_start, right_start) in spans {
+            let n = slots.len();
+            let plane = |p: usize| &row[p * half + slots.start..p * half + slots.end];
+            let sys: [&[f32]; SYSTEM_PLANES] = std::array::from_fn(plane);
+            let (uu, ud) = (&ouu[slots.clone()], &oud[slots.clone()]);
+            let (vu, vd) = (&ovu[slots.clone()], &ovd[slots.clone()]);
+            sor_span(
+                &sys,
+                [&ou[left_start..left_start + n], &ou[right_start..right_start + n], uu, ud],
+                [&ov[left_start..left_start + n], &ov[right_start..right_start + n], vu, vd],
+                &mut ru[slots.clone()],
+                &mut rv[slots],
+                omega,
+            );
+        }
+    });
+}
+
+/// Row `y` of a colour of `half` slots a row.
+fn row_of(field: &[f32], half: usize, y: usize) -> &[f32] {
     &field[y * half..(y + 1) * half]
 }
 
-/// Updates the pixels of one colour from their neighbours (all of the other colour).
-fn sor_half_sweep(
-    colour: usize,
-    du: &mut Checker<f32>,
-    dv: &mut Checker<f32>,
-    systems: &Checker<PixelSystem>,
-    h: usize,
+/// One SOR update of the slots in `ru`, `rv` (their equations `sys`, the other colour's
+/// increments left, right, up and down of each in `nu`, `nv`).
+#[inline(always)]
+fn sor_span(
+    sys: &[&[f32]; SYSTEM_PLANES],
+    nu: [&[f32]; 4],
+    nv: [&[f32]; 4],
+    ru: &mut [f32],
+    rv: &mut [f32],
     omega: f32,
 ) {
-    let (w, half) = (du.w, du.half);
-    let [du_a, du_b] = &mut du.colour;
-    let [dv_a, dv_b] = &mut dv.colour;
-    let (du_mine, du_other, dv_mine, dv_other) =
-        if colour == 0 { (du_a, &*du_b, dv_a, &*dv_b) } else { (du_b, &*du_a, dv_b, &*dv_a) };
-    let systems = &systems.colour[colour];
-    for_rows2(du_mine, dv_mine, half, half, |y, ru, rv| {
-        let offset = (y + colour) % 2;
-        // Missing neighbours have weight zero, so any row stands in for them.
-        let (up, down) = (y.saturating_sub(1), (y + 1).min(h - 1));
-        let (ou, ouu, oud) =
-            (checker_row(du_other, half, y), checker_row(du_other, half, up), checker_row(du_other, half, down));
-        let (ov, ovu, ovd) =
-            (checker_row(dv_other, half, y), checker_row(dv_other, half, up), checker_row(dv_other, half, down));
-        let sys_row = &systems[y * half..(y + 1) * half];
-        let count = if offset == 0 { w.div_ceil(2) } else { w / 2 };
-        for k in 0..count {
-            // Columns of the left and right neighbours in the other colour's row.
-            let (kl, kr) = if offset == 0 { (k.saturating_sub(1), k) } else { (k, (k + 1).min(half - 1)) };
-            let s = &sys_row[k];
-            let su = s.rhs_u + s.left * ou[kl] + s.right * ou[kr] + s.up * ouu[k] + s.down * oud[k];
-            let new_u = (su - s.a12 * rv[k]) * s.inv_u;
-            ru[k] = (1.0 - omega) * ru[k] + omega * new_u;
-            let sv = s.rhs_v + s.left * ov[kl] + s.right * ov[kr] + s.up * ovu[k] + s.down * ovd[k];
-            let new_v = (sv - s.a12 * ru[k]) * s.inv_v;
-            rv[k] = (1.0 - omega) * rv[k] + omega * new_v;
-        }
-    });
+    let n = ru.len();
+    let rv = &mut rv[..n];
+    let [left, right, up, down, inv_u, inv_v, a12, rhs_u, rhs_v] = sys.map(|s| &s[..n]);
+    let [ul, ur, uu, ud] = nu.map(|s| &s[..n]);
+    let [vl, vr, vu, vd] = nv.map(|s| &s[..n]);
+    for k in 0..n {
+        let su = rhs_u[k] + left[k] * ul[k] + right[k] * ur[k] + up[k] * uu[k] + down[k] * ud[k];
+        let new_u = (su - a12[k] * rv[k]) * inv_u[k];
+        ru[k] = (1.0 - omega) * ru[k] + omega * new_u;
+        let sv = rhs_v[k] + left[k] * vl[k] + right[k] * vr[k] + up[k] * vu[k] + down[k] * vd[k];
+        let new_v = (sv - a12[k] * ru[k]) * inv_v[k];
+        rv[k] = (1.0 - omega) * rv[k] + omega * new_v;
+    }
 }

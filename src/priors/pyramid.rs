@@ -89,7 +89,18 @@ const PARALLEL_MIN: usize = 16_384;
 
 /// Calls `f(y, row)` for every row of `width` values of `data`, in parallel when it is large.
 pub(crate) fn for_rows<T: Send>(data: &mut [T], width: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
-    if data.len() >= PARALLEL_MIN {
+    for_rows_of(data, width, data.len(), f)
+}
+
+/// [`for_rows`], in parallel when `work` (the values the rows stand for, where a row holds
+/// several fields' worth) is large.
+pub(crate) fn for_rows_of<T: Send>(
+    data: &mut [T],
+    width: usize,
+    work: usize,
+    f: impl Fn(usize, &mut [T]) + Sync + Send,
+) {
+    if work >= PARALLEL_MIN {
         data.par_chunks_mut(width).enumerate().for_each(|(y, row)| f(y, row));
     } else {
         data.chunks_mut(width).enumerate().for_each(|(y, row)| f(y, row));

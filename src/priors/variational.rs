@@ -10,7 +10,7 @@
 //! turns into vector instructions: the same arithmetic, in the same order, as pixel by pixel.
 
 use super::flow::FlowField;
-use super::pyramid::{for_rows, for_rows2, ImageF32};
+use super::pyramid::{for_rows, for_rows2, for_rows_of, ImageF32};
 
 /// Weights and iteration counts of the refinement.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -240,27 +240,29 @@ fn fixed_terms(layout: &Layout, colour: usize, derivatives: &Derivatives<'_>, fl
     let (w, n) = (layout.w, layout.w * layout.h);
     let mut out = Planes::zeros(fixed::COUNT, layout);
     let half = layout.half;
-    for_rows(&mut out.data, fixed::COUNT * half, |y, row| {
-        let offset = layout.offset(colour, y);
-        for k in 0..layout.count(colour, y) {
+    // In parallel as the data terms were over the pixels (a row's planes are many fields' worth).
+    for_rows_of(&mut out.data, fixed::COUNT * half, n, |y, row| {
+        let (offset, count) = (layout.offset(colour, y), layout.count(colour, y));
+        let mut planes = row.chunks_mut(half).map(|plane| &mut plane[..count]);
+        let planes: [&mut [f32]; fixed::COUNT] = std::array::from_fn(|_| planes.next().expect("all planes"));
+        let [ix, iy, iz, ixx, ixy, iyy, ixz, iyz, nd, end, ngx, engx, ngy, engy, pul, pur, puu, pud, pvl, pvr, pvu, pvd] =
+            planes;
+        for k in 0..count {
             let (x, i) = (2 * k + offset, y * w + 2 * k + offset);
             let t = derivatives.term(x, y, flow);
-            let mut set = |plane: usize, value: f32| row[plane * half + k] = value;
-            for (plane, value) in [t.ix, t.iy, t.iz, t.ixx, t.ixy, t.iyy, t.ixz, t.iyz].into_iter().enumerate() {
-                set(fixed::DATA + plane, value);
+            (ix[k], iy[k], iz[k], ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]) =
+                (t.ix, t.iy, t.iz, t.ixx, t.ixy, t.iyy, t.ixz, t.iyz);
+            for ((norm, e), s) in [(&mut nd[k], &mut end[k]), (&mut ngx[k], &mut engx[k]), (&mut ngy[k], &mut engy[k])]
+                .into_iter()
+                .zip([t.ix * t.ix + t.iy * t.iy, t.ixx * t.ixx + t.ixy * t.ixy, t.ixy * t.ixy + t.iyy * t.iyy])
+            {
+                *norm = s + ZETA2;
+                *e = EPS2 * *norm * *norm;
             }
-            let norms = [t.ix * t.ix + t.iy * t.iy, t.ixx * t.ixx + t.ixy * t.ixy, t.ixy * t.ixy + t.iyy * t.iyy]
-                .map(|s| s + ZETA2);
-            for (term, norm) in norms.into_iter().enumerate() {
-                set(fixed::NORM + 2 * term, norm);
-                set(fixed::NORM + 2 * term + 1, EPS2 * norm * norm);
-            }
-            let neighbours = [i.saturating_sub(1), (i + 1).min(n - 1), i.saturating_sub(w), (i + w).min(n - 1)];
-            for (c, f) in [&flow.u, &flow.v].into_iter().enumerate() {
-                for (side, j) in neighbours.into_iter().enumerate() {
-                    set(fixed::PULL + 4 * c + side, f[j] - f[i]);
-                }
-            }
+            let (l, r, u, d) = (i.saturating_sub(1), (i + 1).min(n - 1), i.saturating_sub(w), (i + w).min(n - 1));
+            let (fu, fv) = (&flow.u, &flow.v);
+            (pul[k], pur[k], puu[k], pud[k]) = (fu[l] - fu[i], fu[r] - fu[i], fu[u] - fu[i], fu[d] - fu[i]);
+            (pvl[k], pvr[k], pvu[k], pvd[k]) = (fv[l] - fv[i], fv[r] - fv[i], fv[u] - fv[i], fv[d] - fv[i]);
         }
     });
     out
@@ -338,7 +340,7 @@ fn linearise(
     // ψ'(r²/n)/n for each normalised constancy term, as one reciprocal square root:
     // (w/2) / (√(r²/n + ε²) · n) = (w/2) / √(r²·n + ε²·n²).
     let robust = |weight: f32, r: f32, n: f32, en: f32| 0.5 * weight / (r * r * n + en).sqrt();
-    for_rows(&mut systems.data, SYSTEM_PLANES * half, |y, out| {
+    for_rows_of(&mut systems.data, SYSTEM_PLANES * half, half * h, |y, out| {
         let (offset, count) = (layout.offset(colour, y), layout.count(colour, y));
         let mut planes = out.chunks_mut(half).map(|plane| &mut plane[..count]);
         let [left, right, up, down, inv_u, inv_v, a12_out, rhs_u, rhs_v] =

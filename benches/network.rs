@@ -3,7 +3,8 @@
 //! the view levelled alone, the direction-of-travel check alone, the network forward pass alone (batch 1, CPU configuration), the
 //! step's length measured on the road alone, the rotation refinement alone, and the whole
 //! estimator step of each estimator (the network's with and without the road-measured length,
-//! the rotation refinement and the levelled view, and with the frames arriving at 10 Hz).
+//! the rotation refinement and the levelled view, and with the frames arriving at 10 Hz); under
+//! the table, the flow input's fastest of five passes per pair (the least disturbed by the load).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -151,6 +152,19 @@ fn main() {
     let mut network_own_view = step(network_choice.clone().with_level_view(false));
     let mut network_own_length = step(network_choice.with_road_scale(false));
     let mut geometric = step(EstimatorChoice::Geometric);
+    // The flow alone, as undisturbed as this machine allows: each pair's fastest of five passes
+    // (the machine's load moves single runs by up to a third).
+    let mut fastest = vec![f64::INFINITY; frames.len() - 1];
+    for _ in 0..5 {
+        for (k, pair) in frames.windows(2).enumerate() {
+            let t = Instant::now();
+            let (p0, p1) = (flow_input_pyramid(&pair[0].image, &crop), flow_input_pyramid(&pair[1].image, &crop));
+            let t_pyramids = t.elapsed();
+            let t = Instant::now();
+            std::hint::black_box(grid_flow(&p0, &p1).unwrap());
+            fastest[k] = fastest[k].min((t.elapsed() + t_pyramids / 2).as_secs_f64() * 1e3);
+        }
+    }
     println!("latency, {} steps of 640x384 (synthetic seed 201), ms:", frames.len() - 1);
     println!("| stage | p50 | p99 |");
     println!("|---|---|---|");
@@ -177,4 +191,8 @@ fn main() {
     ] {
         println!("| {name} | {:.2} | {:.2} |", percentile(v, 0.5), percentile(v, 0.99));
     }
+    println!(
+        "network input flow (one pyramid + 320×192 flow), each pair's fastest of 5 passes, mean: {:.2} ms",
+        fastest.iter().sum::<f64>() / fastest.len() as f64
+    );
 }

@@ -47,6 +47,12 @@ OUT=$(mktemp)
   echo
   benches/rear_camera.sh "$BIN"
   echo
+  echo "## A camera yawed on its mount (\`benches/camera_yaw.sh\`)"
+  echo
+  echo "One held-out drive seen by the camera turned by each yaw, from straight ahead to sideways."
+  echo
+  benches/camera_yaw.sh "$BIN"
+  echo
   echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
   echo
   echo "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."

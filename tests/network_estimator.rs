@@ -6,6 +6,7 @@ use openvo::core::clock::ClockPolicy;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::core::pipeline::Pipeline;
+use openvo::estimators::geometric::{GeometricConfig, GeometricEstimator};
 use openvo::estimators::network::{NetworkEstimator, NetworkPriors, ROTATION_SIGMA_FLOOR_RAD};
 use openvo::eval::metrics::{evaluate, EvalOptions};
 use openvo::eval::trajectory::Trajectory;
@@ -178,15 +179,7 @@ fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
 fn weights_from_a_missing_file_are_a_clear_error() {
     let err = NetworkEstimator::from_file(
         std::path::Path::new("/nonexistent/model.bpk"),
-        NetworkPriors {
-            camera_height: 1.65,
-            ground_up_in_camera: nalgebra::Vector3::new(0.0, -1.0, 0.0),
-            track_road_normal: true,
-            measure_road_scale: true,
-            refine_rotation: true,
-            level_view: true,
-            looks_backwards: false,
-        },
+        NetworkPriors::for_mount(&openvo::core::geometry::CameraMount::forward_at_height(1.65).base_from_camera()),
     )
     .err()
     .expect("an error");
@@ -419,4 +412,59 @@ fn a_camera_looking_backwards_is_shown_its_pairs_backwards_in_time() {
     assert!(pair.starts_with("backwards in time: the camera looks backwards"), "{pair}");
     assert!(report.ate_m < 0.03 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
     assert!(report.ate_m < 0.5 * in_time_order.ate_m, "{:.2} m against {:.2} m", report.ate_m, in_time_order.ate_m);
+}
+
+#[test]
+fn a_camera_yawed_on_its_mount_is_shown_a_view_facing_the_vehicles_axis() {
+    // A held-out drive at 5 Hz seen by a camera yawed 15° to the left: the network, trained on
+    // cameras looking along the vehicle's axis, is shown the view turned by the yaw.
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = 50;
+    config.fps = 5.0;
+    config.hfov_deg = 80.0;
+    config.mount.yaw = 15f64.to_radians();
+    let seq = Sequence::new(config).unwrap();
+    let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
+    assert!((priors.mount_yaw_deg - 15.0).abs() < 1e-6, "{}", priors.mount_yaw_deg);
+    assert!(!priors.looks_sideways() && !priors.looks_backwards);
+    let (turned, estimator) = drive(&seq, priors.clone(), None);
+    let (unturned, _) = drive(&seq, NetworkPriors { mount_yaw_deg: 0.0, ..priors }, None);
+    let diagnostics = estimator.prior_diagnostics();
+    let view = &diagnostics.iter().find(|(k, _)| k == "network_view").expect("view diagnostics").1;
+    assert!(view.starts_with("turned level with the road and -15.0 deg to face the vehicle's axis"), "{view}");
+    eprintln!(
+        "camera yawed 15°: path {:.1} m, view turned: ATE {:.2} m, s_err {:.3}; as mounted: ATE {:.2} m",
+        turned.path_length_m, turned.ate_m, turned.s_err, unturned.ate_m
+    );
+    assert!(turned.ate_m < 0.03 * turned.path_length_m, "ATE {:.2} m on {:.1} m", turned.ate_m, turned.path_length_m);
+    assert!(turned.ate_m < 0.5 * unturned.ate_m, "{:.2} m against {:.2} m", turned.ate_m, unturned.ate_m);
+}
+
+#[test]
+fn a_camera_looking_sideways_is_measured_by_the_geometric_estimator() {
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = 4;
+    config.mount.yaw = -std::f64::consts::FRAC_PI_2;
+    let seq = Sequence::new(config).unwrap();
+    let base_from_camera = seq.config.mount.base_from_camera();
+    let priors = NetworkPriors::for_mount(&base_from_camera);
+    assert!((priors.mount_yaw_deg + 90.0).abs() < 1e-6, "{}", priors.mount_yaw_deg);
+    assert!(priors.looks_sideways());
+    let mut network = NetworkEstimator::shipped(priors).unwrap();
+    let mut geometric = GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera));
+    let frames = frames(&seq);
+    for pair in frames.windows(2) {
+        let dt = (pair[1].stamp_ns - pair[0].stamp_ns) as f64 * 1e-9;
+        let (a, b) =
+            (network.estimate(&pair[0], &pair[1], dt).unwrap(), geometric.estimate(&pair[0], &pair[1], dt).unwrap());
+        assert_eq!(a.previous_from_current, b.previous_from_current);
+        assert_eq!(a.covariance, b.covariance);
+    }
+    assert!(network.name().contains("geometric"), "{}", network.name());
+    let diagnostics = network.prior_diagnostics();
+    let note = &diagnostics.iter().find(|(k, _)| k == "network").expect("the network's note").1;
+    assert!(note.starts_with("not used: the camera looks 90 deg to the side"), "{note}");
+    // Mounted along the axis again (a TF lookup after start), the network measures again.
+    network.set_mount(&openvo::core::geometry::CameraMount::forward_at_height(1.65).base_from_camera());
+    assert_eq!(network.name(), "openvo-network");
 }

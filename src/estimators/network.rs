@@ -18,7 +18,7 @@ use crate::model::input::{
     batch, context_input, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, GridCamera, PairInput, FLOW_HEIGHT,
     FLOW_WIDTH, GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
 };
-use crate::model::level_view::{levelling_rotation, rotate_grid_flow};
+use crate::model::level_view::{levelling_rotation, rotate_grid_flow, yaw_turn};
 use crate::model::loss::matrices;
 use crate::model::{ContextTokens, OpenVoConfig, OpenVoNet};
 use crate::priors::depth_model::OnnxDepthModel;
@@ -28,7 +28,7 @@ use crate::priors::road::RoadNormalEstimate;
 use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
-use super::geometric::intrinsics;
+use super::geometric::{intrinsics, GeometricConfig, GeometricEstimator};
 use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
 
@@ -84,11 +84,43 @@ pub struct NetworkPriors {
     /// each pair is shown to the network backwards in time, so that the vehicle driving forward
     /// looks to it like a front camera's drive, the only kind it was trained on.
     pub looks_backwards: bool,
+    /// The optical axis's yaw from the vehicle's axis (forward, or backward for a camera looking
+    /// backwards), degrees, left positive, within ±90°. The levelled view also turns by it
+    /// about the road's up, so that a camera yawed on its mount is seen looking straight along
+    /// the axis, as in training (on a held-out drive at 10 Hz, world 131: unturned, 5° of yaw
+    /// made t_err 2.1 → 5.8 %, 10° 9.0 %, 20° 21 %; turned, 2.1 % up to 20°). Beyond
+    /// [`MAX_NETWORK_YAW_DEG`] the camera looks more to the side than along the axis.
+    pub mount_yaw_deg: f64,
+    /// The mount these priors are of (`base_from_camera`).
+    pub base_from_camera: Pose3,
+}
+
+/// A mount yawed less than this (degrees) is taken as along the vehicle's axis: its view is not
+/// turned (a front camera's steps stay as they were to the bit).
+pub const MIN_TURNED_YAW_DEG: f64 = 0.01;
+
+/// A camera yawed further than this from the vehicle's axis (forward or backward), degrees,
+/// looks to the side: the network, trained on cameras along the axis and shown a view turned to
+/// face it (which a camera looking sideways hardly sees), is replaced by the geometric
+/// estimator. On a held-out drive at 10 Hz (world 131, 80°), the network's view turned: t_err
+/// 2.1 % at 0–20° of yaw, 2.7 % at 30°, 5.8 % at 45° (ATE 5.1 m), 9.4 % at 60°, 20 % at 90°;
+/// the geometric estimator's 2.4 % at 45° (ATE 9.4 m), 6.6 % at 60°, 8.1 % and 2.9 % at ±90°
+/// (`benches/camera_yaw.sh`).
+pub const MAX_NETWORK_YAW_DEG: f64 = 50.0;
+
+impl NetworkPriors {
+    /// The camera looks to the side ([`MAX_NETWORK_YAW_DEG`]).
+    pub fn looks_sideways(&self) -> bool {
+        self.mount_yaw_deg.abs() > MAX_NETWORK_YAW_DEG
+    }
 }
 
 impl NetworkPriors {
     /// The priors of a camera mounted at `base_from_camera` (height = its z).
     pub fn for_mount(base_from_camera: &Pose3) -> Self {
+        // The optical axis in the base frame (x forward, z up), and the vehicle's axis it faces.
+        let axis = base_from_camera.rotation * Vector3::z();
+        let facing = Vector3::x() * if axis.x < 0.0 { -1.0 } else { 1.0 };
         NetworkPriors {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: base_from_camera.rotation.inverse() * Vector3::z(),
@@ -96,7 +128,9 @@ impl NetworkPriors {
             measure_road_scale: true,
             refine_rotation: true,
             level_view: true,
-            looks_backwards: (base_from_camera.rotation * Vector3::z()).x < 0.0,
+            looks_backwards: axis.x < 0.0,
+            mount_yaw_deg: (facing.x * axis.y - facing.y * axis.x).atan2(facing.dot(&axis)).to_degrees(),
+            base_from_camera: *base_from_camera,
         }
     }
 }
@@ -263,6 +297,13 @@ pub struct NetworkEstimator {
     last_levelling: Option<Rotation3<f64>>,
     /// Whether the last pair was measured backwards in time (the camera reversing).
     last_reversed: bool,
+    /// What measures the motion of a camera looking to the side instead of the network.
+    sideways: Option<GeometricEstimator>,
+}
+
+/// The geometric estimator for a camera whose `priors` say it looks to the side.
+fn sideways_estimator(priors: &NetworkPriors) -> Option<GeometricEstimator> {
+    priors.looks_sideways().then(|| GeometricEstimator::new(GeometricConfig::for_mount(&priors.base_from_camera)))
 }
 
 /// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
@@ -338,7 +379,6 @@ impl NetworkEstimator {
         NetworkEstimator {
             net: net.valid(),
             device,
-            priors,
             road,
             depth_model: None,
             cache: Vec::new(),
@@ -348,6 +388,8 @@ impl NetworkEstimator {
             last_rotation_fit: None,
             last_levelling: None,
             last_reversed: false,
+            sideways: sideways_estimator(&priors),
+            priors,
         }
     }
 
@@ -402,7 +444,9 @@ impl NetworkEstimator {
     /// The road-plane depth prior of a pair from the road's up direction `up` (the camera's
     /// frame), seen from a camera turned level with the road where `level_view`.
     fn plane_prior(&self, up: &Vector3<f64>, grid_camera: &GridCamera, level_view: bool) -> PlanePrior {
-        let level = levelling_rotation(up).filter(|_| level_view);
+        let yaw = self.priors.mount_yaw_deg;
+        let turn = (yaw.abs() >= MIN_TURNED_YAW_DEG).then(|| yaw_turn(yaw.to_radians()));
+        let level = levelling_rotation(up).filter(|_| level_view).map(|q| turn.map_or(q, |turn| turn * q));
         let up_seen = level.map_or(*up, |q| q * up);
         let depth = road_plane_depth(grid_camera, &up_seen.cast::<f32>(), self.priors.camera_height as f32);
         PlanePrior { level, up_seen, depth }
@@ -491,10 +535,16 @@ impl NetworkEstimator {
 
 impl MotionEstimator for NetworkEstimator {
     fn name(&self) -> &str {
-        "openvo-network"
+        match &self.sideways {
+            Some(_) => "openvo-network (the geometric estimator: camera looking sideways)",
+            None => "openvo-network",
+        }
     }
 
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        if let Some(sideways) = &mut self.sideways {
+            return sideways.estimate(previous, current, dt_s);
+        }
         // A step that is not refined (standing, refused, or a failed pair) reports no refinement.
         self.last_rotation_fit = None;
         let (w, h) = (current.image.width, current.image.height);
@@ -683,6 +733,9 @@ impl MotionEstimator for NetworkEstimator {
     }
 
     fn reset(&mut self) {
+        if let Some(sideways) = &mut self.sideways {
+            sideways.reset();
+        }
         self.cache.clear();
         self.road.forget_motion();
         self.last_reversed = false;
@@ -691,7 +744,10 @@ impl MotionEstimator for NetworkEstimator {
     /// The network is most accurate on pairs about 0.2 s apart (BENCHMARKS.md: 5 Hz against
     /// 10 and 20 Hz), and it was trained on 0.05–0.4 s.
     fn preferred_keyframe_interval_s(&self) -> f64 {
-        NETWORK_KEYFRAME_INTERVAL_S
+        match &self.sideways {
+            Some(sideways) => sideways.preferred_keyframe_interval_s(),
+            None => NETWORK_KEYFRAME_INTERVAL_S,
+        }
     }
 
     /// The new height and road plane; the road tracker starts again from the new mount.
@@ -706,9 +762,22 @@ impl MotionEstimator for NetworkEstimator {
         self.road.settle();
         self.road = RoadTrackerWorker::new(self.priors.ground_up_in_camera);
         self.length.clear();
+        self.sideways = sideways_estimator(&self.priors);
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
+        if let Some(sideways) = &self.sideways {
+            let mut out = sideways.prior_diagnostics();
+            out.push((
+                "network".into(),
+                format!(
+                    "not used: the camera looks {:.0} deg to the side of the vehicle's axis (beyond {MAX_NETWORK_YAW_DEG:.0}), \
+                     the geometric estimator measures the motion",
+                    self.priors.mount_yaw_deg.abs()
+                ),
+            ));
+            return out;
+        }
         let measure = format!("DIS at 320x192: share of pixels the flow explains within {FLOW_TOLERANCE} grey levels");
         let mut out = super::flow_diagnostics(&measure, self.flow_confidence.map(f64::from));
         out.extend(self.depth_diagnostics());
@@ -732,6 +801,11 @@ impl MotionEstimator for NetworkEstimator {
         let view = match (&self.last_levelling, self.priors.level_view && self.depth_model.is_none()) {
             (_, false) => "as mounted (levelling off)".to_string(),
             (None, true) => "n/a".to_string(),
+            (Some(q), true) if self.priors.mount_yaw_deg.abs() >= MIN_TURNED_YAW_DEG => format!(
+                "turned level with the road and {:.1} deg to face the vehicle's axis, {:.2} deg in all",
+                -self.priors.mount_yaw_deg,
+                q.angle().to_degrees()
+            ),
             (Some(q), true) => format!("turned level with the road by {:.2} deg", q.angle().to_degrees()),
         };
         out.push(("network_view".into(), view));

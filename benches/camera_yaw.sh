@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# A camera yawed on its mount (`--camera-yaw-deg`), from straight ahead to looking sideways: a
+# held-out synthetic drive (world 131, 300 frames at 10 Hz, 80 deg FoV) seen by the same camera
+# turned by each yaw, with the default estimator (the OpenVO network shown a view turned to face
+# the vehicle's axis; the geometric estimator beyond 50 deg, where the camera looks more to the
+# side than ahead) and the geometric estimator, as markdown table rows for BENCHMARKS.md.
+# Usage: benches/camera_yaw.sh [OPENVO_BINARY] [YAW ...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=${1:-target/release/openvo}
+[ -x "$BIN" ] || cargo build --release
+shift || true
+YAWS=("$@")
+[ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90)
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+
+metric() {
+  python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"
+}
+
+echo "| camera yaw deg | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
+echo "|---|---|---|---|---|---|---|"
+for yaw in "${YAWS[@]}"; do
+  "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
+  for est in network geometric; do
+    out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
+    echo "| $yaw | $est | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+  done
+  rm -rf "$TMP/s"
+done

@@ -2,8 +2,9 @@
 # A camera yawed on its mount (`--camera-yaw-deg`), from straight ahead to looking sideways: a
 # held-out synthetic drive (world 131, 300 frames at 10 Hz, 80 deg FoV) seen by the same camera
 # turned by each yaw, with the default estimator (the OpenVO network shown a view turned to face
-# the vehicle's axis; the geometric estimator beyond 50 deg, where the camera looks more to the
-# side than ahead) and the geometric estimator, as markdown table rows for BENCHMARKS.md.
+# the vehicle's axis, forward or backward; the geometric estimator beyond 50 deg, where the
+# camera looks more to the side than along it) and the geometric estimator, as markdown table
+# rows for BENCHMARKS.md.
 # Usage: benches/camera_yaw.sh [OPENVO_BINARY] [YAW ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,7 +12,7 @@ BIN=${1:-target/release/openvo}
 [ -x "$BIN" ] || cargo build --release
 shift || true
 YAWS=("$@")
-[ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90)
+[ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 

@@ -29,7 +29,7 @@
       y: 0.0
       roll_deg: 0.0
       pitch_deg: 0.0
-      yaw_deg: 0.0              # left positive; beyond 50: sideways (geometric); 180: looking backwards
+      yaw_deg: 0.0              # left positive; 50-130: sideways (geometric); 180: looking backwards
       hfov_deg: 0.0             # 0: use CameraInfo or estimate
       fx: 0.0
       self_calibration_frames: 150  # frames to estimate the focal length over (0: default 80 deg FoV)

@@ -154,7 +154,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("camera.y", ParamValue::Double(0.0), false, finite, "Left offset of the camera from the base origin, metres."),
     spec!("camera.roll_deg", ParamValue::Double(0.0), false, finite, "Camera roll about its viewing direction, degrees."),
     spec!("camera.pitch_deg", ParamValue::Double(0.0), false, finite, "Camera pitch, positive looking down, degrees."),
-    spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees: the network is shown the view turned by it to face the vehicle's axis; beyond ±50 (looking sideways) the geometric estimator measures the motion; beyond ±90 a camera looking backwards, whose pairs the network is shown backwards in time."),
+    spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees: the network is shown the view turned by it to face the vehicle's axis; between ±50 and ±130 (looking sideways) the geometric estimator measures the motion; beyond ±90 a camera looking backwards, whose pairs the network is shown backwards in time."),
     spec!("camera.hfov_deg", ParamValue::Double(0.0), false, fov, "Horizontal field of view when no CameraInfo arrives, degrees (0: estimate)."),
     spec!("camera.fx", ParamValue::Double(0.0), false, non_negative, "Focal length in pixels when no CameraInfo arrives (0: use hfov_deg or estimate)."),
     spec!("camera.self_calibration_frames", ParamValue::Integer(150), false, non_negative, "With no CameraInfo, fx or hfov_deg: estimate the focal length over up to this many first frames (the road while the car turns) and use it once reliable; until then, and if it never is, the default 80 deg FoV (0: never estimate)."),

@@ -10,12 +10,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
+. benches/common.sh
 KITTI=../shared/data/kitti/06_f0000-0050
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
-
-metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"; }
 
 ESTIMATORS=${OPENVO_ESTIMATORS:-network network-own geometric}
 # The openvo arguments of an estimator name.

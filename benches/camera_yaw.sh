@@ -9,16 +9,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
+. benches/common.sh
 shift || true
 YAWS=("$@")
 [ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
-
-metric() {
-  python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"
-}
 
 echo "| camera yaw deg | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
 echo "|---|---|---|---|---|---|---|"

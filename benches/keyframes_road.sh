@@ -9,9 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
+. benches/common.sh
 CASES=${OPENVO_CASES:-"101 20 60 0;102 20 90 0;103 20 60 0;107 20 60 1.5;104 10 60 0;104 10 60 2;105 10 90 -2;106 5 60 2;101 2.5 60 2;105 2.5 90 -2"}
 run() {
   "$BIN" run "$TMP/s" --estimator network --hfov "$hfov" "$@" --gt "$TMP/s/poses.txt" 2>"$TMP/err" |

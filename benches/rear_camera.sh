@@ -11,16 +11,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
+. benches/common.sh
 
 # The park route of benches/reversing.sh.
 python3 benches/route.py "6,5,5,0.01;2,5,0,0;1,0,0,0;1.5,0,-2,0;6,-2,-2,-0.04;1.5,-2,0,0;2,0,0,0" "$TMP/park.txt"
-
-metric() {
-  python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"
-}
 
 # label | synth options | FoV
 CASES=(

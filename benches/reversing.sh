@@ -10,12 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
-
-
-metric() { python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else f'{d[k]:.3f}' for k in sys.argv[1:]))" "$@"; }
+. benches/common.sh
 
 # label | phases | seed | FoV
 CASES=(

@@ -1,0 +1,11 @@
+# Shared by the bench scripts, sourced from the repository root with BIN set: builds BIN when it
+# is missing, makes TMP (removed on exit) and defines `metric KEY...`, which prints those keys of
+# the `openvo run` JSON report on stdin as a markdown row's cells (3 decimals, integers as they
+# are, n/a for none).
+[ -x "$BIN" ] || cargo build --release
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+
+metric() {
+  python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"
+}

@@ -109,13 +109,6 @@ pub const MIN_TURNED_YAW_DEG: f64 = 0.01;
 pub const MAX_NETWORK_YAW_DEG: f64 = 50.0;
 
 impl NetworkPriors {
-    /// The camera looks to the side ([`MAX_NETWORK_YAW_DEG`]).
-    pub fn looks_sideways(&self) -> bool {
-        self.mount_yaw_deg.abs() > MAX_NETWORK_YAW_DEG
-    }
-}
-
-impl NetworkPriors {
     /// The priors of a camera mounted at `base_from_camera` (height = its z).
     pub fn for_mount(base_from_camera: &Pose3) -> Self {
         // The optical axis in the base frame (x forward, z up), and the vehicle's axis it faces.
@@ -132,6 +125,11 @@ impl NetworkPriors {
             mount_yaw_deg: (facing.x * axis.y - facing.y * axis.x).atan2(facing.dot(&axis)).to_degrees(),
             base_from_camera: *base_from_camera,
         }
+    }
+
+    /// The camera looks to the side ([`MAX_NETWORK_YAW_DEG`]).
+    pub fn looks_sideways(&self) -> bool {
+        self.mount_yaw_deg.abs() > MAX_NETWORK_YAW_DEG
     }
 }
 

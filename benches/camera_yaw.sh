@@ -4,8 +4,11 @@
 # turned by each yaw, with the default estimator (the OpenVO network shown a view turned to face
 # the vehicle's axis, forward or backward; the geometric estimator beyond 50 deg, where the
 # camera looks more to the side than along it) and the geometric estimator, as markdown table
-# rows for BENCHMARKS.md.
+# rows for BENCHMARKS.md. Then the same drive seen by cameras yawed without saying so (declared
+# along the axis): the network with the yaw measured from the direction of travel (the
+# default) and taken as declared (--fixed-camera-yaw).
 # Usage: benches/camera_yaw.sh [OPENVO_BINARY] [YAW ...]
+# (OPENVO_UNDECLARED_YAWS: the undeclared yaws, default "2 5 10 -10 20"; "" for none)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
@@ -13,6 +16,7 @@ BIN=${1:-target/release/openvo}
 shift || true
 YAWS=("$@")
 [ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
+read -r -a UNDECLARED <<<"${OPENVO_UNDECLARED_YAWS-2 5 10 -10 20}"
 
 echo "| camera yaw deg | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
 echo "|---|---|---|---|---|---|---|"
@@ -21,6 +25,15 @@ for yaw in "${YAWS[@]}"; do
   for est in network geometric; do
     out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
     echo "| $yaw | $est | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+  done
+  rm -rf "$TMP/s"
+done
+for yaw in "${UNDECLARED[@]}"; do
+  "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
+  for how in "yaw measured" "--fixed-camera-yaw"; do
+    flag=(); [ "$how" = "yaw measured" ] || flag=(--fixed-camera-yaw)
+    out=$("$BIN" run "$TMP/s" --hfov 80 "${flag[@]}" --gt "$TMP/s/poses.txt" 2>/dev/null)
+    echo "| $yaw, declared 0 | network, $how | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
   done
   rm -rf "$TMP/s"
 done

@@ -16,6 +16,7 @@
     track_road_plane: true      # network: measure the road's tilt for the depth prior
     road_scale: true            # network: measure each step's length and direction on the road
     rotation_refinement: true   # network: refine unsure rotations (large turns) on the flow
+    measure_camera_yaw: true    # network: measure the camera's yaw from the direction of travel
     level_view: true            # network: see each pair from a camera turned level with the road
     keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (network 0.2, geometric 0)
     max_gap_s: 1.0

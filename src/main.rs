@@ -393,6 +393,11 @@ struct RunArgs {
     /// road (a virtual camera at the same centre, its motion turned back).
     #[arg(long)]
     no_level_view: bool,
+    /// Network: take the camera's yaw as given (--camera-yaw-deg, a bag's TF, else 0) instead of
+    /// measuring it from the direction of travel on straight road (used once known within 0.25
+    /// deg and 1.5-30 deg from the given one, 0.5-30 deg after 200 m of straight steps).
+    #[arg(long)]
+    fixed_camera_yaw: bool,
     /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
     /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
     #[arg(long)]
@@ -737,6 +742,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
             .with_road_scale(!args.no_road_scale)
             .with_rotation_refinement(!args.no_rotation_refinement)
             .with_level_view(!args.no_level_view)
+            .with_yaw_measurement(!args.fixed_camera_yaw)
             .with_depth_model(args.depth_model.clone())
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
@@ -886,6 +892,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         no_road_scale: false,
         no_rotation_refinement: false,
         no_level_view: false,
+        fixed_camera_yaw: false,
         depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),

@@ -428,7 +428,7 @@ fn a_camera_yawed_on_its_mount_is_shown_a_view_facing_the_vehicles_axis() {
     assert!((priors.mount_yaw_deg - 15.0).abs() < 1e-6, "{}", priors.mount_yaw_deg);
     assert!(!priors.looks_sideways() && !priors.looks_backwards);
     let (turned, estimator) = drive(&seq, priors.clone(), None);
-    let (unturned, _) = drive(&seq, NetworkPriors { mount_yaw_deg: 0.0, ..priors }, None);
+    let (unturned, _) = drive(&seq, NetworkPriors { mount_yaw_deg: 0.0, measure_mount_yaw: false, ..priors }, None);
     let diagnostics = estimator.prior_diagnostics();
     let view = &diagnostics.iter().find(|(k, _)| k == "network_view").expect("view diagnostics").1;
     assert!(view.starts_with("turned level with the road and -15.0 deg to face the vehicle's axis"), "{view}");
@@ -438,6 +438,37 @@ fn a_camera_yawed_on_its_mount_is_shown_a_view_facing_the_vehicles_axis() {
     );
     assert!(turned.ate_m < 0.03 * turned.path_length_m, "ATE {:.2} m on {:.1} m", turned.ate_m, turned.path_length_m);
     assert!(turned.ate_m < 0.5 * unturned.ate_m, "{:.2} m against {:.2} m", turned.ate_m, unturned.ate_m);
+}
+
+#[test]
+fn a_camera_yawed_without_saying_so_has_its_yaw_measured_from_the_direction_of_travel() {
+    // A held-out drive at 5 Hz seen by a camera yawed 6° to the left, declared along the axis:
+    // the straight steps' direction of travel says the yaw, and the view is turned by it.
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = 60;
+    config.fps = 5.0;
+    config.hfov_deg = 80.0;
+    config.mount.yaw = 6f64.to_radians();
+    let seq = Sequence::new(config).unwrap();
+    let undeclared =
+        NetworkPriors { mount_yaw_deg: 0.0, ..NetworkPriors::for_mount(&seq.config.mount.base_from_camera()) };
+    assert!(undeclared.measure_mount_yaw, "on by default");
+    let (measured, estimator) = drive(&seq, undeclared.clone(), None);
+    let (fixed, fixed_estimator) = drive(&seq, NetworkPriors { measure_mount_yaw: false, ..undeclared }, None);
+    let said = |estimator: &NetworkEstimator, key: &str| {
+        estimator.prior_diagnostics().into_iter().find(|(k, _)| k == key).expect(key).1
+    };
+    let yaw = said(&estimator, "camera_yaw");
+    eprintln!(
+        "camera yawed 6°, declared 0°: path {:.1} m, yaw measured: ATE {:.2} m; as declared: ATE {:.2} m ({yaw})",
+        measured.path_length_m, measured.ate_m, fixed.ate_m
+    );
+    let value: f64 = yaw.split(' ').next().unwrap().parse().unwrap();
+    assert!(yaw.contains("measured from the direction of travel") && (value - 6.0).abs() < 0.5, "{yaw}");
+    let view = said(&estimator, "network_view");
+    assert!(view.starts_with(&format!("turned level with the road and {:.1} deg", -value)), "{view}");
+    assert_eq!(said(&fixed_estimator, "camera_yaw"), "0.0 deg as declared (not measured)");
+    assert!(measured.ate_m < 0.7 * fixed.ate_m, "{:.2} m against {:.2} m", measured.ate_m, fixed.ate_m);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 
 pub mod epipolar;
 pub mod geometric;
+pub mod mount_yaw;
 pub mod network;
 pub mod road_scale;
 pub mod travel;
@@ -44,6 +45,9 @@ pub enum EstimatorChoice {
         /// Show the network the pair from a camera turned level with the road; see
         /// [`NetworkPriors::level_view`].
         level_view: bool,
+        /// Measure the camera's yaw from the direction of travel; see
+        /// [`NetworkPriors::measure_mount_yaw`].
+        measure_mount_yaw: bool,
         /// A user's ONNX depth model for the depth prior instead of the road plane.
         depth_model: Option<PathBuf>,
     },
@@ -70,6 +74,7 @@ impl EstimatorChoice {
                 measure_road_scale: true,
                 refine_rotation: true,
                 level_view: true,
+                measure_mount_yaw: true,
                 depth_model: None,
             }),
             "geometric" => Ok(EstimatorChoice::Geometric),
@@ -113,6 +118,15 @@ impl EstimatorChoice {
         self
     }
 
+    /// The same choice, with the camera's yaw measured from the direction of travel or taken as
+    /// declared (no effect on the geometric estimator, which needs no yaw).
+    pub fn with_yaw_measurement(mut self, on: bool) -> Self {
+        if let EstimatorChoice::Network { measure_mount_yaw, .. } = &mut self {
+            *measure_mount_yaw = on;
+        }
+        self
+    }
+
     /// The same choice, with the network's depth prior from an ONNX model (`None` or an empty
     /// path: the road plane). An error for the geometric estimator, which takes no depth model.
     pub fn with_depth_model(mut self, model: Option<PathBuf>) -> Result<Self, String> {
@@ -139,6 +153,7 @@ impl EstimatorChoice {
                 measure_road_scale,
                 refine_rotation,
                 level_view,
+                measure_mount_yaw,
                 depth_model,
             } => {
                 let priors = NetworkPriors {
@@ -146,6 +161,7 @@ impl EstimatorChoice {
                     measure_road_scale: *measure_road_scale,
                     refine_rotation: *refine_rotation,
                     level_view: *level_view,
+                    measure_mount_yaw: *measure_mount_yaw,
                     ..NetworkPriors::for_mount(base_from_camera)
                 };
                 let mut estimator = match weights {

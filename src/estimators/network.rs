@@ -29,6 +29,7 @@ use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::{intrinsics, GeometricConfig, GeometricEstimator};
+use super::mount_yaw::MountYawTracker;
 use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
 
@@ -91,6 +92,10 @@ pub struct NetworkPriors {
     /// made t_err 2.1 → 5.8 %, 10° 9.0 %, 20° 21 %; turned, 2.1 % up to 20°). Beyond
     /// [`MAX_NETWORK_YAW_DEG`] the camera looks more to the side than along the axis.
     pub mount_yaw_deg: f64,
+    /// Measure the camera's yaw from the direction of travel on straight road
+    /// ([`MountYawTracker`]) and turn the view by it where it differs from `mount_yaw_deg`
+    /// (declared 0°, a camera yawed 5° that was not turned: t_err 2.1 → 5.8 %).
+    pub measure_mount_yaw: bool,
     /// The mount these priors are of (`base_from_camera`).
     pub base_from_camera: Pose3,
 }
@@ -123,6 +128,7 @@ impl NetworkPriors {
             level_view: true,
             looks_backwards: axis.x < 0.0,
             mount_yaw_deg: (facing.x * axis.y - facing.y * axis.x).atan2(facing.dot(&axis)).to_degrees(),
+            measure_mount_yaw: true,
             base_from_camera: *base_from_camera,
         }
     }
@@ -297,6 +303,8 @@ pub struct NetworkEstimator {
     last_reversed: bool,
     /// What measures the motion of a camera looking to the side instead of the network.
     sideways: Option<GeometricEstimator>,
+    /// The camera's yaw measured from the direction of travel.
+    mount_yaw: MountYawTracker,
 }
 
 /// The geometric estimator for a camera whose `priors` say it looks to the side.
@@ -387,6 +395,7 @@ impl NetworkEstimator {
             last_levelling: None,
             last_reversed: false,
             sideways: sideways_estimator(&priors),
+            mount_yaw: MountYawTracker::new(priors.mount_yaw_deg),
             priors,
         }
     }
@@ -442,7 +451,7 @@ impl NetworkEstimator {
     /// The road-plane depth prior of a pair from the road's up direction `up` (the camera's
     /// frame), seen from a camera turned level with the road where `level_view`.
     fn plane_prior(&self, up: &Vector3<f64>, grid_camera: &GridCamera, level_view: bool) -> PlanePrior {
-        let yaw = self.priors.mount_yaw_deg;
+        let yaw = self.yaw_in_use_deg();
         let turn = (yaw.abs() >= MIN_TURNED_YAW_DEG).then(|| yaw_turn(yaw.to_radians()));
         let level = levelling_rotation(up).filter(|_| level_view).map(|q| turn.map_or(q, |turn| turn * q));
         let up_seen = level.map_or(*up, |q| q * up);
@@ -520,6 +529,16 @@ impl NetworkEstimator {
         let reversed = self.run_network(&reversed_input, None)?.inverse();
         // Kept only where the inverted step is the road's way round.
         Ok(check(&reversed).is_some_and(|c| c.as_given_px < c.reversed_px).then_some(reversed))
+    }
+
+    /// The yaw the view is turned by, degrees: the measured one where it is used
+    /// ([`NetworkPriors::measure_mount_yaw`]; at most [`MAX_NETWORK_YAW_DEG`]), else the
+    /// declared one.
+    fn yaw_in_use_deg(&self) -> f64 {
+        match self.priors.measure_mount_yaw {
+            true => self.mount_yaw.yaw_in_use_deg().clamp(-MAX_NETWORK_YAW_DEG, MAX_NETWORK_YAW_DEG),
+            false => self.priors.mount_yaw_deg,
+        }
     }
 
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
@@ -701,6 +720,14 @@ impl MotionEstimator for NetworkEstimator {
             if let LengthSource::Road(r) = &correction.source {
                 // The direction measured with the length (the network's as its prior).
                 direction = r.direction;
+                if self.priors.measure_mount_yaw && !self.last_reversed {
+                    self.mount_yaw.observe(
+                        &r.direction,
+                        corrected_length,
+                        &r.up,
+                        &previous_from_current.rotation.to_rotation_matrix(),
+                    );
+                }
                 // The road's tilt fitted with it, for the depth prior while the tracker has no
                 // straight pairs of its own (a drive starting in a curve).
                 if self.priors.track_road_normal {
@@ -755,8 +782,10 @@ impl MotionEstimator for NetworkEstimator {
             measure_road_scale: self.priors.measure_road_scale,
             refine_rotation: self.priors.refine_rotation,
             level_view: self.priors.level_view,
+            measure_mount_yaw: self.priors.measure_mount_yaw,
             ..NetworkPriors::for_mount(base_from_camera)
         };
+        self.mount_yaw = MountYawTracker::new(self.priors.mount_yaw_deg);
         self.road.settle();
         self.road = RoadTrackerWorker::new(self.priors.ground_up_in_camera);
         self.length.clear();
@@ -796,17 +825,23 @@ impl MotionEstimator for NetworkEstimator {
             ),
         };
         out.push(("step_rotation".into(), rotation));
+        let yaw = self.yaw_in_use_deg();
         let view = match (&self.last_levelling, self.priors.level_view && self.depth_model.is_none()) {
             (_, false) => "as mounted (levelling off)".to_string(),
             (None, true) => "n/a".to_string(),
-            (Some(q), true) if self.priors.mount_yaw_deg.abs() >= MIN_TURNED_YAW_DEG => format!(
+            (Some(q), true) if yaw.abs() >= MIN_TURNED_YAW_DEG => format!(
                 "turned level with the road and {:.1} deg to face the vehicle's axis, {:.2} deg in all",
-                -self.priors.mount_yaw_deg,
+                -yaw,
                 q.angle().to_degrees()
             ),
             (Some(q), true) => format!("turned level with the road by {:.2} deg", q.angle().to_degrees()),
         };
         out.push(("network_view".into(), view));
+        let camera_yaw = match self.priors.measure_mount_yaw {
+            true => self.mount_yaw.describe(),
+            false => format!("{:.1} deg as declared (not measured)", self.priors.mount_yaw_deg),
+        };
+        out.push(("camera_yaw".into(), camera_yaw));
         let order = match (self.priors.looks_backwards, self.last_reversed) {
             (false, false) => "in time order",
             (false, true) => {

@@ -38,7 +38,8 @@ if [ ! -x "$ROS_VENV/bin/python" ] || ! "$ROS_VENV/bin/python" -c "import rclpy,
     ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs numpy
 fi
 if [ ! -x "$TOOLS_VENV/bin/evo_ape" ] || ! "$TOOLS_VENV/bin/python" -c "import mcap_ros2, rosbags, numpy, onnx, onnxruntime" 2>/dev/null; then
-  [ -x "$TOOLS_VENV/bin/python" ] || python3 -m venv "$TOOLS_VENV"
+  # A venv whose creation was interrupted has a python but no pip: made again.
+  [ -x "$TOOLS_VENV/bin/pip" ] || python3 -m venv --clear "$TOOLS_VENV"
   "$TOOLS_VENV/bin/pip" install -q --upgrade pip
   # onnx writes the tiny depth models of tests/onnx_depth.rs; the onnxruntime wheel ships the
   # libonnxruntime.so the `onnx` feature loads.

@@ -124,6 +124,16 @@ pub fn yaw_of_step(
     Some(wrap_deg(turn / 2.0 - travel + backwards))
 }
 
+/// `deg` to one decimal, a yaw a hair below zero (a rear camera's) said as 0.0.
+pub fn one_decimal(deg: f64) -> String {
+    let text = format!("{deg:.1}");
+    if text == "-0.0" {
+        "0.0".into()
+    } else {
+        text
+    }
+}
+
 /// `deg` wrapped into (−180°, 180°].
 fn wrap_deg(deg: f64) -> f64 {
     let wrapped = deg.rem_euclid(360.0);
@@ -197,13 +207,16 @@ impl MountYawTracker {
         let declared = self.declared_deg;
         match (self.estimate(), self.measured_in_use()) {
             (None, _) => format!(
-                "{declared:.1} deg as declared ({} of {MIN_SAMPLES} straight steps to measure it)",
+                "{} deg as declared ({} of {MIN_SAMPLES} straight steps to measure it)",
+                one_decimal(declared),
                 self.samples.len()
             ),
-            (Some(e), Some(_)) => format!(
-                "{:.2} deg measured from the direction of travel (± {:.2}, {} straight steps, {:.0} m; declared {declared:.1})",
-                e.yaw_deg, e.sigma_deg, e.samples, e.distance_m
-            ),
+            (Some(e), Some(_)) => {
+                format!(
+                "{:.2} deg measured from the direction of travel (± {:.2}, {} straight steps, {:.0} m; declared {})",
+                e.yaw_deg, e.sigma_deg, e.samples, e.distance_m, one_decimal(declared)
+            )
+            }
             (Some(e), None) => {
                 let offset = (e.yaw_deg - declared).abs();
                 let why = if e.sigma_deg > MAX_SIGMA_DEG {
@@ -214,8 +227,12 @@ impl MountYawTracker {
                     format!("more than {MAX_OFFSET_DEG:.0} deg from it: is camera.yaw_deg right?")
                 };
                 format!(
-                    "{declared:.1} deg as declared; measured {:.2} ± {:.2} over {} straight steps ({:.0} m), {why}",
-                    e.yaw_deg, e.sigma_deg, e.samples, e.distance_m
+                    "{} deg as declared; measured {:.2} ± {:.2} over {} straight steps ({:.0} m), {why}",
+                    one_decimal(declared),
+                    e.yaw_deg,
+                    e.sigma_deg,
+                    e.samples,
+                    e.distance_m
                 )
             }
         }

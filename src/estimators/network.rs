@@ -29,7 +29,7 @@ use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::{intrinsics, GeometricConfig, GeometricEstimator};
-use super::mount_yaw::MountYawTracker;
+use super::mount_yaw::{one_decimal, MountYawTracker};
 use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
 
@@ -839,7 +839,7 @@ impl MotionEstimator for NetworkEstimator {
         out.push(("network_view".into(), view));
         let camera_yaw = match self.priors.measure_mount_yaw {
             true => self.mount_yaw.describe(),
-            false => format!("{:.1} deg as declared (not measured)", self.priors.mount_yaw_deg),
+            false => format!("{} deg as declared (not measured)", one_decimal(self.priors.mount_yaw_deg)),
         };
         out.push(("camera_yaw".into(), camera_yaw));
         let order = match (self.priors.looks_backwards, self.last_reversed) {

@@ -34,7 +34,8 @@ pub const MAX_SAMPLE_TURN_DEG: f64 = 1.0;
 /// direction of travel `L / R` off the car's heading (0.3° 1.3 m ahead on this curve).
 pub const MAX_SAMPLE_CURVATURE_PER_M: f64 = 1.0 / 250.0;
 
-/// The recent straight steps the median is over (at 10 Hz about 600 m of road).
+/// The recent straight steps the median is over (about 600 m of straight road at 10 Hz and
+/// 30 km/h).
 pub const WINDOW: usize = 500;
 
 /// Straight steps needed before the yaw is measured.

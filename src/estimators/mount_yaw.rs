@@ -94,6 +94,8 @@ pub struct MountYawTracker {
     declared_deg: f64,
     /// The recent straight steps' yaws, degrees, and lengths, metres.
     samples: VecDeque<(f64, f64)>,
+    /// Their estimate, made once a sample arrives (read every step).
+    estimate: Option<MountYawEstimate>,
 }
 
 /// The yaw of the mount a step says, degrees (see [`MountYawEstimate::yaw_deg`]): the angle
@@ -148,7 +150,7 @@ fn wrap_deg(deg: f64) -> f64 {
 impl MountYawTracker {
     /// A tracker for a camera declared yawed by `declared_deg`.
     pub fn new(declared_deg: f64) -> Self {
-        MountYawTracker { declared_deg, samples: VecDeque::with_capacity(WINDOW) }
+        MountYawTracker { declared_deg, samples: VecDeque::with_capacity(WINDOW), estimate: None }
     }
 
     /// A step's direction of travel measured on the road (see [`yaw_of_step`]); steps that
@@ -159,12 +161,18 @@ impl MountYawTracker {
                 self.samples.pop_front();
             }
             self.samples.push_back((yaw, length_m));
+            self.estimate = self.estimate_of_samples();
         }
     }
 
     /// The yaw measured (the median of the recent straight steps, its standard error from
     /// their median absolute deviation), once there are [`MIN_SAMPLES`].
     pub fn estimate(&self) -> Option<MountYawEstimate> {
+        self.estimate
+    }
+
+    /// [`Self::estimate`] from the samples.
+    fn estimate_of_samples(&self) -> Option<MountYawEstimate> {
         let n = self.samples.len();
         if n < MIN_SAMPLES {
             return None;

@@ -374,8 +374,7 @@ fn a_car_reversing_is_measured_backwards() {
     let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
     let (report, estimator) = drive(&seq, priors, None);
     let truth = seq.relative_poses().last().unwrap().translation.vector;
-    let diagnostics = estimator.prior_diagnostics();
-    let pair = &diagnostics.iter().find(|(k, _)| k == "network_pair").expect("pair diagnostics").1;
+    let pair = diagnostic(&estimator, "network_pair");
     eprintln!(
         "reversing: path {:.2} m (the camera {:.2} m back), ATE {:.3} m, s_err {:.3}; {pair}",
         report.path_length_m, -truth.z, report.ate_m, report.s_err
@@ -386,24 +385,34 @@ fn a_car_reversing_is_measured_backwards() {
     assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.3} m on {:.2} m", report.ate_m, report.path_length_m);
 }
 
+/// Held-out world 133 at 5 Hz, 80° FoV: `frames` frames seen by a camera yawed `yaw` (radians,
+/// left positive) on its mount.
+fn held_out_drive_yawed(frames: usize, yaw: f64) -> Sequence {
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = frames;
+    config.fps = 5.0;
+    config.hfov_deg = 80.0;
+    config.mount.yaw = yaw;
+    Sequence::new(config).unwrap()
+}
+
+/// The estimator's diagnostics value under `key`.
+fn diagnostic(estimator: &NetworkEstimator, key: &str) -> String {
+    estimator.prior_diagnostics().into_iter().find(|(k, _)| k == key).expect(key).1
+}
+
 #[test]
 fn a_camera_looking_backwards_is_shown_its_pairs_backwards_in_time() {
     // A held-out drive at 5 Hz seen by a camera looking backwards: to the network, trained on
     // front cameras, each pair looks like a car reversing.
-    let mut config = SynthConfig::default_with_seed(133);
-    config.frames = 50;
-    config.fps = 5.0;
-    config.hfov_deg = 80.0;
-    config.mount.yaw = std::f64::consts::PI;
-    let seq = Sequence::new(config).unwrap();
+    let seq = held_out_drive_yawed(50, std::f64::consts::PI);
     let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
     assert!(priors.looks_backwards, "a mount turned 180° looks backwards");
     let front = openvo::core::geometry::CameraMount::forward_at_height(1.65).base_from_camera();
     assert!(!NetworkPriors::for_mount(&front).looks_backwards);
     let (report, estimator) = drive(&seq, priors.clone(), None);
     let (in_time_order, _) = drive(&seq, NetworkPriors { looks_backwards: false, ..priors }, None);
-    let diagnostics = estimator.prior_diagnostics();
-    let pair = &diagnostics.iter().find(|(k, _)| k == "network_pair").expect("pair diagnostics").1;
+    let pair = diagnostic(&estimator, "network_pair");
     eprintln!(
         "camera looking backwards: path {:.1} m, shown backwards in time: ATE {:.2} m, s_err {:.3}; \
          in time order: ATE {:.2} m ({pair})",
@@ -418,19 +427,13 @@ fn a_camera_looking_backwards_is_shown_its_pairs_backwards_in_time() {
 fn a_camera_yawed_on_its_mount_is_shown_a_view_facing_the_vehicles_axis() {
     // A held-out drive at 5 Hz seen by a camera yawed 15° to the left: the network, trained on
     // cameras looking along the vehicle's axis, is shown the view turned by the yaw.
-    let mut config = SynthConfig::default_with_seed(133);
-    config.frames = 50;
-    config.fps = 5.0;
-    config.hfov_deg = 80.0;
-    config.mount.yaw = 15f64.to_radians();
-    let seq = Sequence::new(config).unwrap();
+    let seq = held_out_drive_yawed(50, 15f64.to_radians());
     let priors = NetworkPriors::for_mount(&seq.config.mount.base_from_camera());
     assert!((priors.mount_yaw_deg - 15.0).abs() < 1e-6, "{}", priors.mount_yaw_deg);
     assert!(!priors.looks_sideways() && !priors.looks_backwards);
     let (turned, estimator) = drive(&seq, priors.clone(), None);
     let (unturned, _) = drive(&seq, NetworkPriors { mount_yaw_deg: 0.0, measure_mount_yaw: false, ..priors }, None);
-    let diagnostics = estimator.prior_diagnostics();
-    let view = &diagnostics.iter().find(|(k, _)| k == "network_view").expect("view diagnostics").1;
+    let view = diagnostic(&estimator, "network_view");
     assert!(view.starts_with("turned level with the road and -15.0 deg to face the vehicle's axis"), "{view}");
     eprintln!(
         "camera yawed 15°: path {:.1} m, view turned: ATE {:.2} m, s_err {:.3}; as mounted: ATE {:.2} m",
@@ -444,30 +447,22 @@ fn a_camera_yawed_on_its_mount_is_shown_a_view_facing_the_vehicles_axis() {
 fn a_camera_yawed_without_saying_so_has_its_yaw_measured_from_the_direction_of_travel() {
     // A held-out drive at 5 Hz seen by a camera yawed 6° to the left, declared along the axis:
     // the straight steps' direction of travel says the yaw, and the view is turned by it.
-    let mut config = SynthConfig::default_with_seed(133);
-    config.frames = 60;
-    config.fps = 5.0;
-    config.hfov_deg = 80.0;
-    config.mount.yaw = 6f64.to_radians();
-    let seq = Sequence::new(config).unwrap();
+    let seq = held_out_drive_yawed(60, 6f64.to_radians());
     let undeclared =
         NetworkPriors { mount_yaw_deg: 0.0, ..NetworkPriors::for_mount(&seq.config.mount.base_from_camera()) };
     assert!(undeclared.measure_mount_yaw, "on by default");
     let (measured, estimator) = drive(&seq, undeclared.clone(), None);
     let (fixed, fixed_estimator) = drive(&seq, NetworkPriors { measure_mount_yaw: false, ..undeclared }, None);
-    let said = |estimator: &NetworkEstimator, key: &str| {
-        estimator.prior_diagnostics().into_iter().find(|(k, _)| k == key).expect(key).1
-    };
-    let yaw = said(&estimator, "camera_yaw");
+    let yaw = diagnostic(&estimator, "camera_yaw");
     eprintln!(
         "camera yawed 6°, declared 0°: path {:.1} m, yaw measured: ATE {:.2} m; as declared: ATE {:.2} m ({yaw})",
         measured.path_length_m, measured.ate_m, fixed.ate_m
     );
     let value: f64 = yaw.split(' ').next().unwrap().parse().unwrap();
     assert!(yaw.contains("measured from the direction of travel") && (value - 6.0).abs() < 0.5, "{yaw}");
-    let view = said(&estimator, "network_view");
+    let view = diagnostic(&estimator, "network_view");
     assert!(view.starts_with(&format!("turned level with the road and {:.1} deg", -value)), "{view}");
-    assert_eq!(said(&fixed_estimator, "camera_yaw"), "0.0 deg as declared (not measured)");
+    assert_eq!(diagnostic(&fixed_estimator, "camera_yaw"), "0.0 deg as declared (not measured)");
     assert!(measured.ate_m < 0.7 * fixed.ate_m, "{:.2} m against {:.2} m", measured.ate_m, fixed.ate_m);
 }
 

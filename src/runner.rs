@@ -362,9 +362,11 @@ impl Session {
                 if let Tracking::Degraded(why) = &out.tracking {
                     self.result.degraded.push(format!("{label}: {why}"));
                 }
-                self.result
-                    .camera_poses
-                    .push(self.base_from_camera.inverse() * out.odom_from_base * self.base_from_camera);
+                // The camera's pose in the first camera's frame, through the mount in use now
+                // (turned where the yaw was measured; the base's pose was re-expressed with it).
+                let camera_pose =
+                    self.base_from_camera.inverse() * out.odom_from_base * self.pipeline.base_from_camera();
+                self.result.camera_poses.push(camera_pose);
                 self.result.outputs.push(out);
             }
             Err(reason) => {

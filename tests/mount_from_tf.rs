@@ -175,3 +175,77 @@ fn the_node_core_takes_the_mount_from_tf_and_says_so() {
     let mount = diagnostic(&core, "mount");
     assert!(mount.starts_with("waiting for tf base_link -> camera_optical_frame (no transform received yet): camera.* parameters meanwhile (height 1.650 m, pitch 0.00 deg"), "{mount}");
 }
+
+/// A held-out drive at 5 Hz seen by a camera yawed 6° to the left, the mount declared along
+/// the vehicle's axis (`camera.yaw_deg` 0).
+fn yawed_sequence() -> Sequence {
+    let mut config = SynthConfig::default_with_seed(133);
+    config.frames = 60;
+    config.fps = 5.0;
+    config.hfov_deg = 80.0;
+    config.mount.yaw = 6f64.to_radians();
+    Sequence::new(config).unwrap()
+}
+
+/// The yaw of the camera's optical axis about the base's up axis in a `base → camera`
+/// transform, degrees.
+fn camera_yaw_deg(transform: &TransformStamped) -> f64 {
+    let r = transform.transform.rotation;
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w, r.x, r.y, r.z));
+    let axis = q * Vector3::z();
+    axis.y.atan2(axis.x).to_degrees()
+}
+
+#[test]
+fn a_camera_yaw_measured_from_the_direction_of_travel_turns_base_link_and_its_camera_transform() {
+    let seq = yawed_sequence();
+    let run = |mount_source: &str| {
+        let mut params = NodeParams::default();
+        params.set("camera.mount_source", ParamValue::String(mount_source.into()), "test").unwrap();
+        params.set("camera.hfov_deg", ParamValue::Double(seq.config.hfov_deg), "test").unwrap();
+        let declared = CameraMount { yaw: 0.0, ..seq.config.mount }.base_from_camera();
+        let estimator = EstimatorChoice::from_names("network", "").unwrap().build(&declared).unwrap();
+        let mut core = NodeCore::new(Arc::new(Mutex::new(params)), Some(estimator));
+        if mount_source == "tf" {
+            let tf = stamped("base_link", "camera_optical_frame", &declared);
+            core.on_tf(&TFMessage { transforms: vec![tf] });
+        }
+        let (mut outputs, mut camera_tfs) = (Vec::new(), Vec::new());
+        for k in 0..seq.len() {
+            let header =
+                Header { stamp: Time::from_secs_f64(5.0 + seq.stamps[k]), frame_id: "camera_optical_frame".into() };
+            if let Some(out) = core.on_image(&mono8_image(header, seq.render(k).image)) {
+                camera_tfs.extend(out.camera_tf.iter().flat_map(|m| m.transforms.clone()));
+                outputs.push(out.odom);
+            }
+        }
+        (core, outputs, camera_tfs)
+    };
+    // The vehicle's sideways speed over its forward speed in the published odometry, over the
+    // last second.
+    let sideways = |odom: &[openvo::msgs::nav_msgs::Odometry]| {
+        let last = &odom[odom.len() - 5..];
+        last.iter().map(|o| o.twist.twist.linear.y).sum::<f64>()
+            / last.iter().map(|o| o.twist.twist.linear.x).sum::<f64>()
+    };
+
+    let (core, odom, camera_tfs) = run("parameters");
+    let measured: f64 = diagnostic(&core, "camera_yaw").split(' ').next().unwrap().parse().unwrap();
+    let yaws: Vec<f64> = camera_tfs.iter().map(camera_yaw_deg).collect();
+    eprintln!(
+        "camera yaw measured {measured:.2} deg; /tf_static again at {yaws:.2?}; sideways/forward {:.3}",
+        sideways(&odom)
+    );
+    assert!((measured - 6.0).abs() < 0.5, "{measured}");
+    // base -> camera published again with the yaw, a few times as the measurement settles.
+    assert!(!yaws.is_empty() && yaws.len() <= 20, "{yaws:?}");
+    assert!((yaws.last().unwrap() - measured).abs() < 0.06, "{yaws:?} against {measured}");
+    assert!(camera_tfs.iter().all(|t| t.header.frame_id == "base_link" && t.child_frame_id == "camera_optical_frame"));
+    assert!(sideways(&odom).abs() < 0.03, "{:.3}", sideways(&odom));
+
+    // The mount from TF is the robot's to publish: base_link still turns, the transform is not
+    // published.
+    let (_, odom, camera_tfs) = run("tf");
+    assert!(camera_tfs.is_empty());
+    assert!(sideways(&odom).abs() < 0.03, "{:.3}", sideways(&odom));
+}

@@ -5,7 +5,7 @@
 use openvo::core::clock::ClockPolicy;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
-use openvo::core::pipeline::Pipeline;
+use openvo::core::pipeline::{Pipeline, PoseOutput};
 use openvo::estimators::geometric::{GeometricConfig, GeometricEstimator};
 use openvo::estimators::network::{NetworkEstimator, NetworkPriors, ROTATION_SIGMA_FLOOR_RAD};
 use openvo::eval::metrics::{evaluate, EvalOptions};
@@ -55,26 +55,42 @@ fn shipped_weights_track_a_held_out_drive() {
     assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
 }
 
-/// Runs the network over a drive; `keyframe_interval_s` `None` keeps the network's own.
-fn drive(
-    seq: &Sequence,
-    priors: NetworkPriors,
-    keyframe_interval_s: Option<f64>,
-) -> (openvo::eval::metrics::EvalReport, NetworkEstimator) {
-    let base_from_camera = seq.config.mount.base_from_camera();
+/// A drive run through the pipeline.
+struct Drive {
+    report: openvo::eval::metrics::EvalReport,
+    outputs: Vec<PoseOutput>,
+    pipeline: Pipeline<NetworkEstimator>,
+}
+
+/// Runs the network over a drive, the camera mounted as `priors` say
+/// (`priors.base_from_camera`); `keyframe_interval_s` `None` keeps the network's own.
+fn run_drive(seq: &Sequence, priors: NetworkPriors, keyframe_interval_s: Option<f64>) -> Drive {
+    let base_from_camera = priors.base_from_camera;
     let estimator = NetworkEstimator::shipped(priors).unwrap();
     let mut pipeline = Pipeline::new(estimator, base_from_camera, ClockPolicy::default());
     if let Some(seconds) = keyframe_interval_s {
         pipeline.set_keyframe_interval(seconds);
     }
-    let mut poses = Vec::new();
+    let (mut poses, mut outputs) = (Vec::new(), Vec::new());
     for frame in frames(seq) {
         let out = pipeline.process(frame).unwrap();
-        poses.push(base_from_camera.inverse() * out.odom_from_base * base_from_camera);
+        // The camera through the mount in use (turned where its yaw is measured).
+        poses.push(base_from_camera.inverse() * out.odom_from_base * pipeline.base_from_camera());
+        outputs.push(out);
     }
     let gt = Trajectory { poses: seq.relative_poses(), stamps: None };
     let report = evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
-    (report, pipeline.into_estimator())
+    Drive { report, outputs, pipeline }
+}
+
+/// [`run_drive`]'s report and estimator.
+fn drive(
+    seq: &Sequence,
+    priors: NetworkPriors,
+    keyframe_interval_s: Option<f64>,
+) -> (openvo::eval::metrics::EvalReport, NetworkEstimator) {
+    let run = run_drive(seq, priors, keyframe_interval_s);
+    (run.report, run.pipeline.into_estimator())
 }
 
 #[test]
@@ -448,22 +464,44 @@ fn a_camera_yawed_without_saying_so_has_its_yaw_measured_from_the_direction_of_t
     // A held-out drive at 5 Hz seen by a camera yawed 6° to the left, declared along the axis:
     // the straight steps' direction of travel says the yaw, and the view is turned by it.
     let seq = held_out_drive_yawed(60, 6f64.to_radians());
-    let undeclared =
-        NetworkPriors { mount_yaw_deg: 0.0, ..NetworkPriors::for_mount(&seq.config.mount.base_from_camera()) };
+    let declared_mount = openvo::core::geometry::CameraMount { yaw: 0.0, ..seq.config.mount }.base_from_camera();
+    let undeclared = NetworkPriors::for_mount(&declared_mount);
     assert!(undeclared.measure_mount_yaw, "on by default");
-    let (measured, estimator) = drive(&seq, undeclared.clone(), None);
-    let (fixed, fixed_estimator) = drive(&seq, NetworkPriors { measure_mount_yaw: false, ..undeclared }, None);
-    let yaw = diagnostic(&estimator, "camera_yaw");
+    let measured = run_drive(&seq, undeclared.clone(), None);
+    let fixed = run_drive(&seq, NetworkPriors { measure_mount_yaw: false, ..undeclared }, None);
+    let yaw = diagnostic(measured.pipeline.estimator(), "camera_yaw");
+    // The vehicle's sideways speed over its forward speed in the published base motion, over
+    // the last second.
+    let sideways = |run: &Drive| {
+        let last = &run.outputs[run.outputs.len() - 5..];
+        last.iter().map(|o| o.twist.linear.y).sum::<f64>() / last.iter().map(|o| o.twist.linear.x).sum::<f64>()
+    };
     eprintln!(
-        "camera yawed 6°, declared 0°: path {:.1} m, yaw measured: ATE {:.2} m; as declared: ATE {:.2} m ({yaw})",
-        measured.path_length_m, measured.ate_m, fixed.ate_m
+        "camera yawed 6°, declared 0°: path {:.1} m, yaw measured: ATE {:.2} m, base sideways/forward {:.3}; \
+         as declared: ATE {:.2} m, {:.3} ({yaw})",
+        measured.report.path_length_m,
+        measured.report.ate_m,
+        sideways(&measured),
+        fixed.report.ate_m,
+        sideways(&fixed)
     );
     let value: f64 = yaw.split(' ').next().unwrap().parse().unwrap();
     assert!(yaw.contains("measured from the direction of travel") && (value - 6.0).abs() < 0.5, "{yaw}");
-    let view = diagnostic(&estimator, "network_view");
+    let view = diagnostic(measured.pipeline.estimator(), "network_view");
     assert!(view.starts_with(&format!("turned level with the road and {:.1} deg", -value)), "{view}");
-    assert_eq!(diagnostic(&fixed_estimator, "camera_yaw"), "0.0 deg as declared (not measured)");
-    assert!(measured.ate_m < 0.7 * fixed.ate_m, "{:.2} m against {:.2} m", measured.ate_m, fixed.ate_m);
+    assert_eq!(diagnostic(fixed.pipeline.estimator(), "camera_yaw"), "0.0 deg as declared (not measured)");
+    assert!(
+        measured.report.ate_m < 0.7 * fixed.report.ate_m,
+        "{:.2} m against {:.2} m",
+        measured.report.ate_m,
+        fixed.report.ate_m
+    );
+    // The published base moves along its own axis: the steps are turned into base motion with
+    // the mount turned by the measured yaw (as declared, the camera's 6° show as sideways speed).
+    assert!((measured.pipeline.mount_yaw_correction_deg() - value).abs() < 0.006);
+    assert_eq!(fixed.pipeline.mount_yaw_correction_deg(), 0.0);
+    assert!(sideways(&measured).abs() < 0.03, "{:.3}", sideways(&measured));
+    assert!(sideways(&fixed).abs() > 0.07, "{:.3}", sideways(&fixed));
 }
 
 #[test]

@@ -59,6 +59,14 @@ pub trait MotionEstimator {
     /// prior (camera height, road plane) take it from here. Estimators without one ignore it.
     fn set_mount(&mut self, _base_from_camera: &Pose3) {}
 
+    /// How far the camera is measured to be turned on its mount about the base's up axis from
+    /// the mount it was given ([`Self::set_mount`]), degrees (positive: to the left): the
+    /// pipeline turns the steps into base motion with the mount turned so. 0 where the
+    /// estimator measures no mount, or measures the one given.
+    fn mount_yaw_correction_deg(&self) -> f64 {
+        0.0
+    }
+
     /// The state of the estimator's priors as diagnostics key/value pairs (for example where its
     /// metric depth prior comes from and how confident it is).
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
@@ -84,6 +92,9 @@ impl MotionEstimator for BoxedEstimator {
     }
     fn set_mount(&mut self, base_from_camera: &Pose3) {
         self.as_mut().set_mount(base_from_camera)
+    }
+    fn mount_yaw_correction_deg(&self) -> f64 {
+        self.as_ref().mount_yaw_correction_deg()
     }
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         self.as_ref().prior_diagnostics()

@@ -117,6 +117,17 @@ impl PoseIntegrator {
         })
     }
 
+    /// The base frame is now `old_base_from_new_base` from the one the pose was of (the camera's
+    /// mount re-measured): the pose becomes the new base's. Its covariance, in the odometry
+    /// frame, stays (the rebase is exact).
+    pub fn rebase(&mut self, old_base_from_new_base: &Pose3) {
+        let mut rebased = self.odom_from_base * old_base_from_new_base;
+        if is_finite(&rebased) {
+            rebased.rotation.renormalize();
+            self.odom_from_base = rebased;
+        }
+    }
+
     /// Holds the pose over an interval with no measurement and grows the covariance by what the
     /// vehicle could have moved in `dt_s` seconds.
     pub fn hold(&mut self, dt_s: f64) {

@@ -5,7 +5,7 @@
 //! 0.2 s) then gets that interval at any frame rate, and only keyframe steps accumulate drift.
 //! Frames between keyframes are published at the keyframe's pose composed with their step.
 
-use nalgebra::Matrix6;
+use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use super::clock::{ClockEvent, ClockPolicy, FrameClock};
 use super::estimator::{MotionEstimator, MotionStep};
@@ -86,7 +86,13 @@ pub struct PipelineCounters {
 pub struct Pipeline<E: MotionEstimator> {
     clock: FrameClock,
     estimator: E,
+    /// The mount as given.
+    mount_given: Pose3,
+    /// The mount the steps are turned into base motion with: the given one turned by the yaw
+    /// the estimator measures ([`MotionEstimator::mount_yaw_correction_deg`]).
     base_from_camera: Pose3,
+    /// That yaw, degrees.
+    mount_yaw_correction_deg: f64,
     integrator: PoseIntegrator,
     /// The frame every new frame is measured from; the integrator holds its pose.
     keyframe: Option<Frame>,
@@ -104,7 +110,9 @@ impl<E: MotionEstimator> Pipeline<E> {
         let mut pipeline = Pipeline {
             clock: FrameClock::new(clock_policy),
             estimator,
+            mount_given: base_from_camera,
             base_from_camera,
+            mount_yaw_correction_deg: 0.0,
             integrator: PoseIntegrator::new(),
             keyframe: None,
             requested_keyframe_interval_s: 0.0,
@@ -124,13 +132,39 @@ impl<E: MotionEstimator> Pipeline<E> {
     /// TF): later steps are turned into base motion with it, and the estimator's mount priors
     /// follow ([`MotionEstimator::set_mount`]). Poses so far stay as they are.
     pub fn set_mount(&mut self, base_from_camera: Pose3) {
+        self.mount_given = base_from_camera;
         self.base_from_camera = base_from_camera;
+        self.mount_yaw_correction_deg = 0.0;
         self.estimator.set_mount(&base_from_camera);
     }
 
-    /// The camera mount in use (`base_from_camera`, optical frame).
+    /// The camera mount in use (`base_from_camera`, optical frame): the one given, turned about
+    /// the base's up axis by the yaw the estimator measures where it measures one
+    /// ([`Self::mount_yaw_correction_deg`]).
     pub fn base_from_camera(&self) -> &Pose3 {
         &self.base_from_camera
+    }
+
+    /// How far the mount in use is turned from the one given, degrees about the base's up axis
+    /// (positive: to the left).
+    pub fn mount_yaw_correction_deg(&self) -> f64 {
+        self.mount_yaw_correction_deg
+    }
+
+    /// Takes up the yaw the estimator measures the camera turned by on its mount: the pose
+    /// so far is re-expressed in the base frame of the turned mount, the camera kept where it
+    /// is (its base then turns by the change, and moves where the camera is not above the
+    /// base's origin), so that later steps are base motion of the vehicle the camera is on.
+    fn follow_measured_mount(&mut self) {
+        let yaw = self.estimator.mount_yaw_correction_deg();
+        if !yaw.is_finite() || yaw == self.mount_yaw_correction_deg {
+            return;
+        }
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw.to_radians());
+        let turned = Pose3::from_parts(self.mount_given.translation, turn * self.mount_given.rotation);
+        self.integrator.rebase(&(self.base_from_camera * turned.inverse()));
+        self.base_from_camera = turned;
+        self.mount_yaw_correction_deg = yaw;
     }
 
     /// The time between keyframes in force, seconds.
@@ -237,6 +271,7 @@ impl<E: MotionEstimator> Pipeline<E> {
             Some(keyframe) => self.estimator.estimate(keyframe, &frame, since_keyframe_s).map_err(|e| e.to_string()),
             None => Err("no previous frame".to_string()),
         };
+        self.follow_measured_mount();
         // Half a frame of slack, so that stamp jitter does not skip a keyframe.
         let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
         let applied = measured.and_then(|step| {
@@ -370,6 +405,79 @@ mod tests {
         fn preferred_keyframe_interval_s(&self) -> f64 {
             0.2
         }
+    }
+
+    /// Test double: a camera yawed 10° to the left on a vehicle driving straight at 1 m/s, its
+    /// mount declared along the vehicle's axis; from the fifth step on it says it has measured
+    /// the yaw.
+    struct YawedCamera {
+        steps: usize,
+    }
+
+    const TRUE_YAW_DEG: f64 = 10.0;
+
+    fn yawed_mount() -> Pose3 {
+        CameraMount { yaw: TRUE_YAW_DEG.to_radians(), ..CameraMount::forward_at_height(1.5) }.base_from_camera()
+    }
+
+    impl MotionEstimator for YawedCamera {
+        fn name(&self) -> &str {
+            "test-yawed"
+        }
+        fn estimate(&mut self, _: &Frame, _: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+            self.steps += 1;
+            let base_step = Pose3::from_parts(Translation3::new(dt_s, 0.0, 0.0), UnitQuaternion::identity());
+            Ok(MotionStep {
+                previous_from_current: yawed_mount().inverse() * base_step * yawed_mount(),
+                covariance: Matrix6::identity() * 1e-4,
+                scale_confidence: 0.9,
+            })
+        }
+        fn mount_yaw_correction_deg(&self) -> f64 {
+            if self.steps >= 5 {
+                TRUE_YAW_DEG
+            } else {
+                0.0
+            }
+        }
+    }
+
+    #[test]
+    fn a_measured_mount_yaw_turns_the_base_and_keeps_the_camera_where_it_is() {
+        let declared = CameraMount::forward_at_height(1.5).base_from_camera();
+        let mut p = Pipeline::new(YawedCamera { steps: 0 }, declared, ClockPolicy::default());
+        p.set_keyframe_interval(0.0);
+        for i in 0..=10 {
+            let out = p.process(frame(i * 100, 9)).unwrap();
+            let t = i as f64 * 0.1;
+            // The camera, through the mount in use, is where it truly is at every frame.
+            let camera = declared.inverse() * out.odom_from_base * p.base_from_camera();
+            let truth = yawed_mount().inverse()
+                * Pose3::from_parts(Translation3::new(t, 0.0, 0.0), UnitQuaternion::identity())
+                * yawed_mount();
+            assert!((camera.translation.vector - truth.translation.vector).norm() < 1e-9, "{i}: {camera:?}");
+            assert!(camera.rotation.angle_to(&truth.rotation) < 1e-9, "{i}");
+            let heading = out.odom_from_base.rotation.euler_angles().2.to_degrees();
+            if i == 0 {
+                continue;
+            }
+            if i < 5 {
+                // As declared: the base faces the camera's way and moves 10° to its right.
+                assert!(heading.abs() < 1e-9, "{i}: {heading}");
+                let drift = (-out.twist.linear.y).atan2(out.twist.linear.x).to_degrees();
+                assert!((drift - TRUE_YAW_DEG).abs() < 1e-6, "{i}: {:?}", out.twist.linear);
+            } else {
+                // The yaw measured: the base turned to the vehicle's axis, 10° right of where
+                // the odometry frame started facing, and it moves along it.
+                assert!((heading + TRUE_YAW_DEG).abs() < 1e-9, "{i}: {heading}");
+                assert!((out.twist.linear - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9, "{i}: {:?}", out.twist.linear);
+            }
+        }
+        assert_eq!(p.mount_yaw_correction_deg(), TRUE_YAW_DEG);
+        assert!(p.base_from_camera().rotation.angle_to(&yawed_mount().rotation) < 1e-9);
+        // A mount given again starts from it.
+        p.set_mount(declared);
+        assert_eq!(p.mount_yaw_correction_deg(), 0.0);
     }
 
     #[test]

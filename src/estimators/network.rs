@@ -792,6 +792,14 @@ impl MotionEstimator for NetworkEstimator {
         self.sideways = sideways_estimator(&self.priors);
     }
 
+    /// The yaw measured from the direction of travel, where it is used, less the declared one.
+    fn mount_yaw_correction_deg(&self) -> f64 {
+        match self.sideways.is_none() && self.priors.measure_mount_yaw {
+            true => self.mount_yaw.yaw_in_use_deg() - self.priors.mount_yaw_deg,
+            false => 0.0,
+        }
+    }
+
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         if let Some(sideways) = &self.sideways {
             let mut out = sideways.prior_diagnostics();

@@ -38,7 +38,15 @@ pub struct Outgoing {
     pub path: Path,
     /// `odom → base` (or inverted), when `publish_tf` is on.
     pub tf: Option<TFMessage>,
+    /// `base → camera` for `/tf_static` again, when the node publishes it and the mount in use
+    /// has turned (the camera's yaw measured from the direction of travel): the camera stays
+    /// where it was in the odometry frame while its base turns.
+    pub camera_tf: Option<TFMessage>,
 }
+
+/// The mount in use turned this far from the one last on `/tf_static`, degrees, is published
+/// again.
+const CAMERA_TF_REPUBLISH_DEG: f64 = 0.05;
 
 /// Counters of the node (all since start).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -155,6 +163,8 @@ pub struct NodeCore {
     last_image_stamp: Option<Time>,
     last_event: Option<String>,
     mount: MountState,
+    /// The mount's yaw correction last published on `/tf_static` (degrees from `base_from_camera`).
+    published_camera_yaw_deg: f64,
 }
 
 /// The camera mount described by the `camera.*` parameters.
@@ -220,6 +230,7 @@ impl NodeCore {
             last_image_stamp: None,
             last_event: None,
             mount,
+            published_camera_yaw_deg: 0.0,
         }
     }
 
@@ -232,15 +243,32 @@ impl NodeCore {
         self.counters
     }
 
-    /// The static `base → camera` transform.
+    /// The static `base → camera` transform: the mount in use (the configured one, turned by
+    /// the yaw the estimator measures where it measures one).
     pub fn camera_transform(&self, stamp: Time) -> TFMessage {
+        let mount = self.pipeline.as_ref().map_or(&self.base_from_camera, |p| p.base_from_camera());
         TFMessage {
             transforms: vec![TransformStamped {
                 header: Header { stamp, frame_id: self.frames.base.clone() },
                 child_frame_id: self.camera_frame.clone(),
-                transform: transform_msg(&self.base_from_camera),
+                transform: transform_msg(mount),
             }],
         }
+    }
+
+    /// [`Self::camera_transform`] when the node publishes it and the mount in use has turned
+    /// [`CAMERA_TF_REPUBLISH_DEG`] or more from the one last published.
+    fn turned_camera_transform(&mut self, stamp: Time, params: &NodeParams) -> Option<TFMessage> {
+        let yaw = self.pipeline.as_ref()?.mount_yaw_correction_deg();
+        if self.mount.from_tf
+            || !params.bool("publish_camera_tf")
+            || (yaw - self.published_camera_yaw_deg).abs() < CAMERA_TF_REPUBLISH_DEG
+        {
+            return None;
+        }
+        self.published_camera_yaw_deg = yaw;
+        info!("camera yaw measured {yaw:+.2} deg from the mount given: base -> camera published again");
+        Some(self.camera_transform(stamp))
     }
 
     /// Handles a `/tf_static` or `/tf` message: with `camera.mount_source` 'tf', the camera mount
@@ -596,8 +624,9 @@ impl NodeCore {
         let tf = params.bool("publish_tf").then(|| TFMessage {
             transforms: vec![odom_transform_msg(&output, &self.frames, params.bool("invert_tf"))],
         });
+        let camera_tf = self.turned_camera_transform(stamp, &params);
         self.counters.odometry_out += 1;
-        Some(Outgoing { odom, path, tf })
+        Some(Outgoing { odom, path, tf, camera_tf })
     }
 
     /// The self-calibration's state for diagnostics: its progress, or the estimate and its

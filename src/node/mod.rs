@@ -353,6 +353,11 @@ pub async fn run(
         if let Err(e) = path_pub.publish(out.path) {
             warn!("publishing path failed: {e:?}");
         }
+        if let Some(camera_tf) = out.camera_tf {
+            if let Err(e) = tf_static_pub.publish(camera_tf) {
+                warn!("publishing /tf_static failed: {e:?}");
+            }
+        }
     };
 
     loop {

@@ -30,7 +30,7 @@ use crate::priors::road_worker::RoadTrackerWorker;
 use super::epipolar::{refine_rotation, RotationFit};
 use super::geometric::{intrinsics, GeometricConfig, GeometricEstimator};
 use super::mount_yaw::{one_decimal, MountYawTracker};
-use super::road_scale::{direction_sigma, measure_step, LengthFusion, LengthSource, RoadScale, RoadView};
+use super::road_scale::{direction_sigma, measure_step_from, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
 
 /// The shipped weights, aligned for zero-copy loading.
@@ -175,11 +175,53 @@ const WEAK_EXPLAINED: f64 = 0.5;
 /// weights make 4 times too short: s_err 0.20 → 0.09).
 const RETRY_FACTORS: [f64; 6] = [1.25, 0.8, 2.0, 0.5, 4.0, 0.25];
 
-/// The step's length and direction measured on the road ([`measure_step`]) from `guess` (the
-/// network's step; `turn_sigma` its direction's spread). Where that explains little of the
-/// road (a step far too long or short is warped too far off for the flow), it is compared with
-/// tries from the guess corrected by `recent_factor` (the recent road factors), then from it
-/// longer and shorter ([`RETRY_FACTORS`]), and the best explained kept. (Held-out seed 102 90°
+/// A step's travel is predicted from the last step measured on the road no more than this
+/// long before it ends, seconds.
+const TRAVEL_PREDICTION_MAX_AGE_S: f64 = 0.5;
+
+/// A predicted travel further than this from the network's length (bias-corrected by the recent
+/// road factors; `ln`) keeps the network's length: a car pulling away or braking hard is not
+/// moving as fast as it did a frame ago (pull-away drive: ATE 0.28 m before the prediction,
+/// 0.42 m with its length always, 0.19 m with this).
+const PREDICTED_LENGTH_MAX_LOG: f64 = 0.1;
+
+/// The motion of the last step measured on the road: the vehicle's velocity in the camera's
+/// frame. The direction of travel along a turn is the chord's, the heading turned by half the
+/// turn; without the half turn it is the camera's heading, which stays the same from pair to
+/// pair while the camera is fixed to the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Travel {
+    /// Velocity along the camera's heading at the step's start, m/s (first camera's frame).
+    velocity: Vector3<f64>,
+    /// Stamp of the step's last frame, ns.
+    stamp_ns: i64,
+}
+
+impl Travel {
+    /// The travel of `step` (`previous_from_current`), `dt_s` seconds long, ending at `stamp_ns`.
+    fn of_step(step: &Pose3, dt_s: f64, stamp_ns: i64) -> Self {
+        let half_turn = UnitQuaternion::from_scaled_axis(step.rotation.scaled_axis() * 0.5);
+        Travel { velocity: half_turn.inverse() * step.translation.vector / dt_s, stamp_ns }
+    }
+
+    /// The translation of a step `dt_s` seconds long ending at `stamp_ns` that turns by
+    /// `rotation`, at this velocity; `None` when this travel is too old for it.
+    fn predict(&self, stamp_ns: i64, rotation: &UnitQuaternion<f64>, dt_s: f64) -> Option<Vector3<f64>> {
+        let age_s = (stamp_ns - self.stamp_ns) as f64 * 1e-9;
+        let fresh = age_s > 0.0 && age_s <= TRAVEL_PREDICTION_MAX_AGE_S;
+        let half_turn = UnitQuaternion::from_scaled_axis(rotation.scaled_axis() * 0.5);
+        fresh.then(|| half_turn * self.velocity * dt_s).filter(|t| t.iter().all(|v| v.is_finite()))
+    }
+}
+
+/// The step's length and direction measured on the road ([`measure_step_from`]) from `guess`
+/// (the network's step; `turn_sigma` its direction's spread), the road first warped along
+/// `predicted` where there is a prediction (the last road-measured travel: the network's
+/// direction is typically 1–1.5° off the road's, its length 6 %, so from it nearly every pair
+/// was warped twice; from the prediction most are warped once). Where that explains little of
+/// the road (a step far too long or short is warped too far off for the flow), it is compared
+/// with tries from the guess itself, then from it corrected by `recent_factor` (the recent road
+/// factors), then from it longer and shorter ([`RETRY_FACTORS`]), and the best explained kept. (Held-out seed 102 90°
 /// at 2.5 Hz: a step the network made 40 % long, its road fit from there 16 % explained and
 /// accepted, was 47 % long; from the retries, right.)
 fn measure_on_road(
@@ -189,11 +231,12 @@ fn measure_on_road(
     guess: &Pose3,
     turn_sigma: Vector2<f64>,
     recent_factor: Option<f64>,
+    predicted: Option<Vector3<f64>>,
 ) -> Option<RoadScale> {
-    let measure_from = |factor: f64| {
+    let measure_from = |factor: f64, first_warp: Option<Vector3<f64>>| {
         let mut scaled = *guess;
         scaled.translation.vector *= factor;
-        measure_step(previous, current, view, &scaled, turn_sigma)
+        measure_step_from(previous, current, view, &scaled, turn_sigma, first_warp)
             .ok()
             .flatten()
             .map(|r| RoadScale { factor: r.factor * factor, ..r })
@@ -203,14 +246,17 @@ fn measure_on_road(
         (Some(a), Some(b)) => Some(if b.explained_share() > a.explained_share() { b } else { a }),
         (a, b) => a.or(b),
     };
-    let mut road = measure_from(1.0);
+    let mut road = measure_from(1.0, predicted);
+    if weak(&road) && predicted.is_some() {
+        road = best(road, measure_from(1.0, None));
+    }
     if weak(&road) {
         if let Some(bias) = recent_factor.filter(|f| f.ln().abs() > RETRY_LOG_FACTOR) {
-            road = best(road, measure_from(bias));
+            road = best(road, measure_from(bias, None));
         }
     }
     if weak(&road) {
-        road = RETRY_FACTORS.into_iter().map(measure_from).fold(road, best);
+        road = RETRY_FACTORS.into_iter().map(|f| measure_from(f, None)).fold(road, best);
     }
     road
 }
@@ -297,6 +343,9 @@ pub struct NetworkEstimator {
     last_length: Option<LengthSource>,
     /// The last step's rotation refinement on the flow, if it was refined.
     last_rotation_fit: Option<RotationFit>,
+    /// The last step measured on the road, which predicts where the road is first warped along
+    /// in the next.
+    last_travel: Option<Travel>,
     /// The rotation the last pair's view was levelled by, if it was.
     last_levelling: Option<Rotation3<f64>>,
     /// Whether the last pair was measured backwards in time (the camera reversing).
@@ -392,6 +441,7 @@ impl NetworkEstimator {
             length: LengthFusion::new(),
             last_length: None,
             last_rotation_fit: None,
+            last_travel: None,
             last_levelling: None,
             last_reversed: false,
             sideways: sideways_estimator(&priors),
@@ -668,6 +718,7 @@ impl MotionEstimator for NetworkEstimator {
             let (st, sr) = (STANDING_SIGMA_M.powi(2), STANDING_SIGMA_RAD.powi(2));
             let covariance = Matrix6::from_diagonal(&Vector6::new(st, st, st, sr, sr, sr));
             self.last_length = Some(LengthSource::Standing);
+            self.last_travel = None;
             return Ok(self.step(previous_from_current, covariance, dt_s));
         }
         let rotation = UnitQuaternion::from_rotation_matrix(&fisher::mode(&a));
@@ -683,6 +734,15 @@ impl MotionEstimator for NetworkEstimator {
         let refine =
             self.priors.refine_rotation && rotation_sigma > REFINE_MIN_ROTATION_SIGMA && t.norm() > MIN_ROAD_STEP_M;
         let recent_factor = self.length.recent_factor();
+        // Where the road is first warped along: the last road-measured travel, at the network's
+        // turn (its length the network's, bias-corrected, where they disagree).
+        let network_length = t.norm() * recent_factor.unwrap_or(1.0);
+        let predicted = self.last_travel.as_ref().and_then(|last| last.predict(current.stamp_ns, &rotation, dt_s)).map(
+            |p| match (p.norm() / network_length).ln().abs() <= PREDICTED_LENGTH_MAX_LOG {
+                true => p,
+                false => p.normalize() * network_length,
+            },
+        );
         // A step too short to have a direction (standing still) keeps the network's length.
         if let Some((previous_window, current_window)) = road_images.filter(|_| t.norm() > MIN_ROAD_STEP_M) {
             let view = RoadView::new(&flow_camera, self.priors.ground_up_in_camera, self.priors.camera_height);
@@ -704,7 +764,8 @@ impl MotionEstimator for NetworkEstimator {
             let (road, missing_flow) = rayon::join(
                 || {
                     let (previous, current) = (&previous_window, &current_window);
-                    measure_on_road(previous, current, &view, &previous_from_current, turn_sigma, recent_factor)
+                    let guess = &previous_from_current;
+                    measure_on_road(previous, current, &view, guess, turn_sigma, recent_factor, predicted)
                 },
                 || missing.filter(|_| refine).and_then(|backwards| pair_flow(pyramids, backwards)),
             );
@@ -737,6 +798,8 @@ impl MotionEstimator for NetworkEstimator {
             }
             previous_from_current.translation.vector = direction * corrected_length;
             covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&translation_covariance);
+            self.last_travel = matches!(correction.source, LengthSource::Road(_))
+                .then(|| Travel::of_step(&previous_from_current, dt_s, current.stamp_ns));
             self.last_length = Some(correction.source);
         }
         // The rotation refined on the flow where the network is unsure of it, the direction of
@@ -764,6 +827,7 @@ impl MotionEstimator for NetworkEstimator {
         self.cache.clear();
         self.road.forget_motion();
         self.last_reversed = false;
+        self.last_travel = None;
     }
 
     /// The network is most accurate on pairs about 0.2 s apart (BENCHMARKS.md: 5 Hz against
@@ -789,6 +853,7 @@ impl MotionEstimator for NetworkEstimator {
         self.road.settle();
         self.road = RoadTrackerWorker::new(self.priors.ground_up_in_camera);
         self.length.clear();
+        self.last_travel = None;
         self.sideways = sideways_estimator(&self.priors);
     }
 
@@ -862,5 +927,39 @@ impl MotionEstimator for NetworkEstimator {
         };
         out.push(("network_pair".into(), order.into()));
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The step of a camera on a vehicle driving `length` metres along an arc that turns it by
+    /// `turn` radians (about the camera's y axis, the road's up being −y), the camera looking
+    /// `yaw` radians off the vehicle's axis.
+    fn arc_step(length: f64, turn: f64, yaw: f64) -> Pose3 {
+        let chord = if turn.abs() < 1e-12 { length } else { 2.0 * length / turn * (turn / 2.0).sin() };
+        let heading = Rotation3::from_axis_angle(&Vector3::y_axis(), turn / 2.0 - yaw);
+        let rotation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn);
+        Pose3::from_parts(Translation3::from(heading * Vector3::z() * chord), rotation)
+    }
+
+    #[test]
+    fn the_last_travel_predicts_the_next_step_along_its_turn() {
+        // 10 m/s, the camera 5° off the axis: 0.1 s along a turn of 2°, then 0.2 s of 4°.
+        let yaw = 5f64.to_radians();
+        let last = arc_step(1.0, 2f64.to_radians(), yaw);
+        let travel = Travel::of_step(&last, 0.1, 1_000_000_000);
+        let next = arc_step(2.0, 4f64.to_radians(), yaw);
+        let predicted = travel.predict(1_200_000_000, &next.rotation, 0.2).expect("fresh");
+        // The arc's chord is a little shorter than its length (0.2 mm here).
+        assert!((predicted - next.translation.vector).norm() < 1e-3, "{predicted:?} against {next:?}");
+        // Straight on, the same velocity.
+        let straight = travel.predict(1_100_000_000, &UnitQuaternion::identity(), 0.1).unwrap();
+        assert!((straight.norm() - 1.0).abs() < 1e-4, "{straight:?}");
+        assert!((straight.normalize().x + yaw.sin()).abs() < 1e-12, "{straight:?}");
+        // Too old, or not after it: no prediction.
+        assert!(travel.predict(1_600_000_000, &next.rotation, 0.1).is_none());
+        assert!(travel.predict(1_000_000_000, &next.rotation, 0.1).is_none());
     }
 }

@@ -186,32 +186,72 @@ pub fn measure_step(
     step: &Pose3,
     direction_sigma: Vector2<f64>,
 ) -> Result<Option<RoadScale>, FlowError> {
+    measure_step_from(previous, current, view, step, direction_sigma, None)
+}
+
+/// [`measure_step`], the road first warped along `first_warp` (the step's translation as
+/// predicted otherwise, first camera's frame) instead of along `step`'s own: the prior on the
+/// direction stays `step`'s, and the factor and turn found are relative to `step`. A warp
+/// closer to the truth leaves the flow less to find, and fewer warps to come.
+pub fn measure_step_from(
+    previous: &ImageF32,
+    current: &ImageF32,
+    view: &RoadView,
+    step: &Pose3,
+    direction_sigma: Vector2<f64>,
+    first_warp: Option<Vector3<f64>>,
+) -> Result<Option<RoadScale>, FlowError> {
     let (w, h) = (previous.width, previous.height);
     if (current.width, current.height) != (w, h) {
         return Err(FlowError::SizeMismatch((w, h), (current.width, current.height)));
     }
     let prior = DirectionPrior { turn: Vector2::zeros(), sigma: direction_sigma };
-    let Some(mut total) = measure(&road_matches(previous, current, view, step)?, view, step, &prior) else {
-        return Ok(None);
-    };
     let length = step.translation.vector.norm();
-    // What the last measurement changed.
-    let (mut factor_change, mut turn_change) = (total.factor, total.turn);
-    for _ in 1..MAX_WARPS {
-        if factor_change.ln().abs() <= REWARP_LOG_FACTOR && turn_change.norm() <= REWARP_TURN {
-            break;
-        }
-        let mut again = *step;
-        again.translation.vector = total.direction * (length * total.factor);
-        // The network's direction, seen from the measured one, is the prior's centre.
-        let prior = DirectionPrior { turn: -total.turn, ..prior };
+    // The step the road is warped along, and its length factor and the turn of its direction
+    // (as the fit turns it) relative to `step`.
+    let mut warp = (*step, 1.0, Vector2::zeros());
+    if let Some(t) = first_warp.filter(|t| t.norm() > 1e-9 && t.iter().all(|v| v.is_finite()) && length > 1e-9) {
+        let r_t = step.rotation.inverse();
+        warp.0.translation.vector = t;
+        warp = (warp.0, t.norm() / length, turn_between(&(r_t * step.translation.vector), &(r_t * t)));
+    }
+    let mut total: Option<RoadScale> = None;
+    for _ in 0..MAX_WARPS {
+        let (again, factor, turn) = warp;
+        // The step's direction, seen from the one warped along, is the prior's centre.
+        let prior = DirectionPrior { turn: -turn, ..prior };
         let Some(r) = measure(&road_matches(previous, current, view, &again)?, view, &again, &prior) else {
             break;
         };
-        (factor_change, turn_change) = (r.factor, r.turn);
-        total = RoadScale { factor: r.factor * total.factor, turn: r.turn + total.turn, ..r };
+        let (factor_change, turn_change) = (r.factor, r.turn);
+        let measured = RoadScale { factor: r.factor * factor, turn: r.turn + turn, ..r };
+        warp.0.translation.vector = measured.direction * (length * measured.factor);
+        (warp.1, warp.2) = (measured.factor, measured.turn);
+        total = Some(measured);
+        if factor_change.ln().abs() <= REWARP_LOG_FACTOR && turn_change.norm() <= REWARP_TURN {
+            break;
+        }
     }
-    Ok(Some(total))
+    Ok(total)
+}
+
+/// The turn (about the y axis, then the x axis: yaw, pitch, radians; as [`measure`] turns a
+/// step's direction) that takes the direction of `from` to that of `to`.
+fn turn_between(from: &Vector3<f64>, to: &Vector3<f64>) -> Vector2<f64> {
+    let (u, v) = (from.normalize(), to.normalize());
+    // Ry(yaw)·u has v's x component; then Rx(pitch) takes its (y, z) to v's.
+    let (a, b) = (u.x, u.z);
+    let r = a.hypot(b);
+    if r < 1e-12 {
+        return Vector2::zeros();
+    }
+    // x' = a·cos(yaw) + b·sin(yaw) = r·sin(yaw + φ), φ = atan2(a, b).
+    let phi = a.atan2(b);
+    let yaw = (v.x / r).clamp(-1.0, 1.0).asin() - phi;
+    let turned = Rotation3::from_axis_angle(&Vector3::y_axis(), yaw) * u;
+    let pitch = v.z.atan2(v.y) - turned.z.atan2(turned.y);
+    let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+    Vector2::new(wrap(yaw), wrap(pitch))
 }
 
 /// What is known of a step's direction before the road is measured: the turn (radians, about
@@ -726,6 +766,52 @@ mod tests {
                 assert!(r.fit_sigma_log < 0.03, "{r:?}");
                 assert!(r.pitch_deg.abs() < 0.3 && r.roll_deg.abs() < 0.3, "{r:?}");
             }
+        }
+    }
+
+    #[test]
+    fn a_warp_predicted_near_the_truth_gives_the_steps_length_relative_to_the_step() {
+        let mut config = SynthConfig::default_with_seed(101);
+        config.frames = 60;
+        config.hfov_deg = 60.0;
+        let seq = Sequence::new(config).unwrap();
+        let crop = Crop::centred(seq.camera.width, seq.camera.height);
+        let c = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
+        let view = RoadView::new(&c, -Vector3::y(), 1.65);
+        let (p0, p1) =
+            (flow_input_pyramid(&seq.render(40).image, &crop), flow_input_pyramid(&seq.render(42).image, &crop));
+        let truth = seq.world_from_camera[40].inverse() * seq.world_from_camera[42];
+        // The step 30 % short and 2° off; the prediction 2 % long and 0.3° off.
+        let wrong = UnitQuaternion::from_euler_angles(0.0, 0.035, 0.0) * truth.translation.vector * 0.7;
+        let step = Pose3::from_parts(Translation3::from(wrong), truth.rotation);
+        let predicted = UnitQuaternion::from_euler_angles(0.0, -0.005, 0.0) * truth.translation.vector * 1.02;
+        let from_step = measure_step(&p0[0], &p1[0], &view, &step, LOOSE.sigma).unwrap().expect("road measured");
+        let from_prediction =
+            measure_step_from(&p0[0], &p1[0], &view, &step, LOOSE.sigma, Some(predicted)).unwrap().expect("measured");
+        for r in [from_step, from_prediction] {
+            assert!((r.factor * 0.7 - 1.0).abs() < 0.02, "{r:?}");
+            let direction_error = r.direction.angle(&truth.translation.vector).to_degrees();
+            assert!(direction_error < 0.5, "{direction_error} deg: {r:?}");
+        }
+        // The turn is the step's: it takes the step's direction (as the fit turns it) to the
+        // measured one.
+        let b = step.rotation.inverse() * step.translation.vector;
+        let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), from_prediction.turn.y)
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), from_prediction.turn.x);
+        let measured = step.rotation.inverse() * from_prediction.direction;
+        assert!((turn * b).normalize().angle(&measured) < 0.05f64.to_radians(), "{from_prediction:?}");
+    }
+
+    #[test]
+    fn the_turn_between_two_directions_is_the_fits_yaw_then_pitch() {
+        for (yaw, pitch) in [(0.0, 0.0), (0.03, -0.02), (-0.2, 0.1), (0.5, 0.3)] {
+            let from = Vector3::new(0.1, -0.05, 1.0);
+            let to = Rotation3::from_axis_angle(&Vector3::x_axis(), pitch)
+                * Rotation3::from_axis_angle(&Vector3::y_axis(), yaw)
+                * from
+                * 3.0;
+            let turn = turn_between(&from, &to);
+            assert!((turn - Vector2::new(yaw, pitch)).norm() < 1e-9, "{yaw} {pitch}: {turn:?}");
         }
     }
 

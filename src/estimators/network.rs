@@ -221,9 +221,9 @@ impl Travel {
 /// was warped twice; from the prediction most are warped once). Where that explains little of
 /// the road (a step far too long or short is warped too far off for the flow), it is compared
 /// with tries from the guess itself, then from it corrected by `recent_factor` (the recent road
-/// factors), then from it longer and shorter ([`RETRY_FACTORS`]), and the best explained kept. (Held-out seed 102 90°
-/// at 2.5 Hz: a step the network made 40 % long, its road fit from there 16 % explained and
-/// accepted, was 47 % long; from the retries, right.)
+/// factors), then from it longer and shorter ([`RETRY_FACTORS`]), and the best explained kept.
+/// (Held-out seed 102 90° at 2.5 Hz: a step the network made 40 % long, its road fit from there
+/// 16 % explained and accepted, was 47 % long; from the retries, right.)
 fn measure_on_road(
     previous: &ImageF32,
     current: &ImageF32,

@@ -200,8 +200,7 @@ struct Travel {
 impl Travel {
     /// The travel of `step` (`previous_from_current`), `dt_s` seconds long, ending at `stamp_ns`.
     fn of_step(step: &Pose3, dt_s: f64, stamp_ns: i64) -> Self {
-        let half_turn = UnitQuaternion::from_scaled_axis(step.rotation.scaled_axis() * 0.5);
-        Travel { velocity: half_turn.inverse() * step.translation.vector / dt_s, stamp_ns }
+        Travel { velocity: half_turn(&step.rotation).inverse() * step.translation.vector / dt_s, stamp_ns }
     }
 
     /// The translation of a step `dt_s` seconds long ending at `stamp_ns` that turns by
@@ -209,9 +208,13 @@ impl Travel {
     fn predict(&self, stamp_ns: i64, rotation: &UnitQuaternion<f64>, dt_s: f64) -> Option<Vector3<f64>> {
         let age_s = (stamp_ns - self.stamp_ns) as f64 * 1e-9;
         let fresh = age_s > 0.0 && age_s <= TRAVEL_PREDICTION_MAX_AGE_S;
-        let half_turn = UnitQuaternion::from_scaled_axis(rotation.scaled_axis() * 0.5);
-        fresh.then(|| half_turn * self.velocity * dt_s).filter(|t| t.iter().all(|v| v.is_finite()))
+        fresh.then(|| half_turn(rotation) * self.velocity * dt_s).filter(|t| t.iter().all(|v| v.is_finite()))
     }
+}
+
+/// Half of `rotation` (the same axis, half the angle): how far a turn's chord leaves its start.
+fn half_turn(rotation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_scaled_axis(rotation.scaled_axis() * 0.5)
 }
 
 /// The step's length and direction measured on the road ([`measure_step_from`]) from `guess`

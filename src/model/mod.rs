@@ -6,5 +6,6 @@ pub mod input;
 pub mod level_view;
 pub mod loss;
 pub mod net;
+mod stem_kernel;
 
 pub use net::{ContextTokens, NetInput, NetOutput, OpenVoConfig, OpenVoNet};

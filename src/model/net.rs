@@ -10,6 +10,7 @@ use burn::prelude::*;
 use burn::tensor::activation::gelu;
 
 use super::flow3d::{flow_3d, ray_field};
+use super::stem_kernel::StemWeights;
 
 /// Hyper-parameters of the network; saved next to its weights.
 #[derive(Config, Debug, PartialEq)]
@@ -191,6 +192,28 @@ impl Stem {
         let x = gelu(self.conv3.forward(x));
         self.patch.forward(x)
     }
+
+    /// `[B, C, H, W]` → tokens `[B, (H/16)·(W/16), width]`: with `path` [`StemPath::CpuKernel`]
+    /// on the CPU backend without autodiff, by the stems' inference kernel
+    /// ([`super::stem_kernel`]); otherwise by burn's operations.
+    fn tokens(&self, x: Tensor<4>, path: StemPath) -> Tensor<3> {
+        let device = x.device();
+        if path == StemPath::CpuKernel && device == Device::flex() && !device.is_autodiff() {
+            if let Some(weights) = StemWeights::of([&self.conv1, &self.conv2, &self.conv3, &self.patch]) {
+                return weights.tokens(x);
+            }
+        }
+        to_tokens(self.forward(x))
+    }
+}
+
+/// How the convolution stems run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StemPath {
+    /// burn's operations (training: gradients flow through them).
+    Burn,
+    /// The CPU inference kernel where the tensors are on the CPU backend.
+    CpuKernel,
 }
 
 /// What the network is given, batched. Pixel quantities are in grid pixels.
@@ -271,23 +294,27 @@ impl OpenVoNet {
     /// one order, so a seeded run repeats exactly).
     pub fn forward(&self, input: NetInput) -> NetOutput {
         let rays = self.rays(&input);
-        let flow_tokens = self.flow_branch(&input, rays.clone());
-        let flow3d_tokens = self.flow3d_branch(&input);
-        let context = self.context_branch(input.depth_previous.clone(), rays);
+        let path = StemPath::Burn;
+        let flow_tokens = self.flow_branch(&input, rays.clone(), path);
+        let flow3d_tokens = self.flow3d_branch(&input, path);
+        let context = self.context_branch(input.depth_previous.clone(), rays, path);
         self.decode(flow_tokens, flow3d_tokens, context)
     }
 
-    /// Runs the network with its three branches (time-aware flow, 3D flow, context) side by
-    /// side on the thread pool: the same arithmetic as [`OpenVoNet::forward`], for inference.
-    /// Most of the branches' operations are too small to spread over cores on their own.
+    /// Runs the network for inference: its three branches (time-aware flow, 3D flow, context)
+    /// side by side on the thread pool (most of their operations are too small to spread over
+    /// cores on their own), and on the CPU backend the convolution stems by their inference
+    /// kernel ([`super::stem_kernel`]; BENCHMARKS.md has the forward pass with and without). The
+    /// outputs are [`OpenVoNet::forward`]'s within rounding.
     pub fn infer(&self, input: NetInput) -> NetOutput {
         let rays = self.rays(&input);
+        let path = StemPath::CpuKernel;
         let (flow_tokens, (flow3d_tokens, context)) = rayon::join(
-            || self.flow_branch(&input, rays.clone()),
+            || self.flow_branch(&input, rays.clone(), path),
             || {
                 rayon::join(
-                    || self.flow3d_branch(&input),
-                    || self.context_branch(input.depth_previous.clone(), rays.clone()),
+                    || self.flow3d_branch(&input, path),
+                    || self.context_branch(input.depth_previous.clone(), rays.clone(), path),
                 )
             },
         );
@@ -299,15 +326,16 @@ impl OpenVoNet {
     /// compute them while the pair's flow is being found ([`OpenVoNet::infer_with_context`]).
     pub fn context_tokens(&self, depth_previous: Tensor<4>, intrinsics: Tensor<2>) -> ContextTokens {
         let [_, _, h, w] = depth_previous.dims();
-        ContextTokens(self.context_branch(depth_previous, ray_field(intrinsics, h, w)))
+        ContextTokens(self.context_branch(depth_previous, ray_field(intrinsics, h, w), StemPath::CpuKernel))
     }
 
     /// [`OpenVoNet::infer`] with the context tokens computed beforehand (from `input`'s first
     /// depth prior and intrinsics): the two flow branches side by side, then the decoder.
     pub fn infer_with_context(&self, input: NetInput, context: ContextTokens) -> NetOutput {
         let rays = self.rays(&input);
+        let path = StemPath::CpuKernel;
         let (flow_tokens, flow3d_tokens) =
-            rayon::join(|| self.flow_branch(&input, rays), || self.flow3d_branch(&input));
+            rayon::join(|| self.flow_branch(&input, rays, path), || self.flow3d_branch(&input, path));
         self.decode(flow_tokens, flow3d_tokens, context.0)
     }
 
@@ -318,22 +346,23 @@ impl OpenVoNet {
     }
 
     /// Time-aware flow tokens: flow features, FiLM from PE(Δt), self-attention.
-    fn flow_branch(&self, input: &NetInput, rays: Tensor<4>) -> Tensor<3> {
+    fn flow_branch(&self, input: &NetInput, rays: Tensor<4>, path: StemPath) -> Tensor<3> {
         let b = input.flow.dims()[0];
         let flow_in = Tensor::cat(vec![input.flow.clone() / FLOW_SCALE, rays], 1);
-        let mut features = self.flow_stem.forward(flow_in);
+        let mut features = self.flow_stem.tokens(flow_in, path);
         if self.use_time {
+            // FiLM on the feature map: each channel (a token's component) scaled and shifted.
             let pe = time_encoding(input.dt_s.clone(), self.time_frequencies);
-            let d = features.dims()[1];
-            let alpha = self.film_alpha.forward(pe.clone()).reshape([b, d, 1, 1]);
-            let beta = self.film_beta.forward(pe).reshape([b, d, 1, 1]);
+            let d = features.dims()[2];
+            let alpha = self.film_alpha.forward(pe.clone()).reshape([b, 1, d]);
+            let beta = self.film_beta.forward(pe).reshape([b, 1, d]);
             features = features.clone() * (alpha + 1.0) + beta;
         }
-        self.flow_blocks.forward(TransformerEncoderInput::new(to_tokens(features) + self.flow_pos.val()))
+        self.flow_blocks.forward(TransformerEncoderInput::new(features + self.flow_pos.val()))
     }
 
     /// 2D-guided 3D flow tokens (`None` in the ablation without them).
-    fn flow3d_branch(&self, input: &NetInput) -> Option<Tensor<3>> {
+    fn flow3d_branch(&self, input: &NetInput, path: StemPath) -> Option<Tensor<3>> {
         if !self.use_flow3d {
             return None;
         }
@@ -344,20 +373,20 @@ impl OpenVoNet {
             input.intrinsics.clone(),
         );
         let s = s.clamp(-FLOW3D_CLAMP, FLOW3D_CLAMP) / METRIC_SCALE;
-        let tokens = to_tokens(self.flow3d_stem.forward(Tensor::cat(vec![s, mask], 1))) + self.flow3d_pos.val();
+        let tokens = self.flow3d_stem.tokens(Tensor::cat(vec![s, mask], 1), path) + self.flow3d_pos.val();
         Some(self.flow3d_blocks.forward(TransformerEncoderInput::new(tokens)))
     }
 
     /// Geometry-aware context tokens over rays, points M = D·r and the first frame's depth
     /// (`None` in the ablation without them).
-    fn context_branch(&self, depth: Tensor<4>, rays: Tensor<4>) -> Option<Tensor<3>> {
+    fn context_branch(&self, depth: Tensor<4>, rays: Tensor<4>, path: StemPath) -> Option<Tensor<3>> {
         if !self.use_context {
             return None;
         }
         let known = depth.clone().greater_elem(0.0).float();
         let points = Tensor::cat(vec![rays.clone() * depth.clone().repeat_dim(1, 2), depth.clone()], 1) / METRIC_SCALE;
         let x = Tensor::cat(vec![rays, points, depth / METRIC_SCALE, known], 1);
-        let tokens = to_tokens(self.context_stem.forward(x)) + self.context_pos.val();
+        let tokens = self.context_stem.tokens(x, path) + self.context_pos.val();
         Some(self.context_blocks.forward(TransformerEncoderInput::new(tokens)))
     }
 
@@ -446,10 +475,20 @@ mod tests {
         };
         let context = net.context_tokens(input.depth_previous.clone(), input.intrinsics.clone());
         let a = net.forward(input.clone());
-        for b in [net.infer(input.clone()), net.infer_with_context(input, context)] {
-            assert_eq!(a.fisher.clone().into_data(), b.fisher.into_data());
-            assert_eq!(a.translation.clone().into_data(), b.translation.into_data());
-            assert_eq!(a.log_variance.clone().into_data(), b.log_variance.into_data());
-        }
+        let b = net.infer(input.clone());
+        let c = net.infer_with_context(input, context);
+        // The two inference orders are the same arithmetic.
+        assert_eq!(b.fisher.clone().into_data(), c.fisher.into_data());
+        assert_eq!(b.translation.clone().into_data(), c.translation.into_data());
+        assert_eq!(b.log_variance.clone().into_data(), c.log_variance.into_data());
+        // The stems' inference kernel sums in another order than burn's convolutions.
+        let close = |x: Tensor<2>, y: Tensor<2>, what: &str| {
+            let scale = x.clone().abs().max().into_scalar::<f32>() as f64;
+            let diff = (x - y).abs().max().into_scalar::<f32>() as f64;
+            assert!(diff <= 1e-5 * scale.max(1.0), "{what}: off by {diff:e} (values up to {scale})");
+        };
+        close(a.fisher.reshape([1, 9]), b.fisher.reshape([1, 9]), "fisher");
+        close(a.translation, b.translation, "translation");
+        close(a.log_variance, b.log_variance, "log variance");
     }
 }

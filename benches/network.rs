@@ -1,10 +1,13 @@
 //! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
 //! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
-//! the view levelled alone, the direction-of-travel check alone, the network forward pass alone (batch 1, CPU configuration), the
-//! step's length measured on the road alone, the rotation refinement alone, and the whole
-//! estimator step of each estimator (the network's with and without the road-measured length,
-//! the rotation refinement and the levelled view, and with the frames arriving at 10 Hz); under
-//! the table, the flow input's fastest of five passes per pair (the least disturbed by the load).
+//! the view levelled alone, the direction-of-travel check alone, the network forward pass alone
+//! (batch 1, CPU configuration; by burn's operations as in training, and as the estimator runs
+//! it), the network's whole inference per frame (input flow and forward pass, in the
+//! estimator's order), the step's length measured on the road alone, the rotation refinement
+//! alone, and the whole estimator step of each estimator (the network's with and without the
+//! road-measured length, the rotation refinement and the levelled view, and with the frames
+//! arriving at 10 Hz); under the table, the flow input's fastest of five passes per pair (the
+//! least disturbed by the load).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -17,8 +20,8 @@ use openvo::estimators::road_scale::{measure_step, RoadView};
 use openvo::estimators::travel::check_travel;
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{
-    batch, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH, GRID_HEIGHT,
-    GRID_WIDTH, NETWORK_FLOW,
+    batch, context_input, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH,
+    GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
 };
 use openvo::model::level_view::rotate_grid_flow;
 use openvo::model::OpenVoConfig;
@@ -86,6 +89,37 @@ fn main() {
         let t2 = Instant::now();
         std::hint::black_box(net.infer(batch(&[input], &device)).translation.try_to_vec_as::<f32>().unwrap());
         infer_ms.push(t2.elapsed().as_secs_f64() * 1e3);
+    }
+
+    // The network's whole inference per frame as the estimator runs it: the frame's crop,
+    // pyramid and flow with the context tokens (which need only the depth prior) beside them,
+    // then the two flow branches side by side and the heads.
+    let mut inference_ms = Vec::new();
+    let mut previous = flow_input_pyramid(&frames[0].image, &crop);
+    for f in &frames[1..] {
+        let t = Instant::now();
+        let ((current, flow), context) = rayon::join(
+            || {
+                let current = flow_input_pyramid(&f.image, &crop);
+                let flow = grid_flow(&previous, &current).unwrap();
+                (current, flow)
+            },
+            || {
+                let (depth, intrinsics) = context_input(&depth, &grid_camera, &device);
+                net.context_tokens(depth, intrinsics)
+            },
+        );
+        let input = PairInput {
+            flow,
+            depth_previous: depth.clone(),
+            depth_current: depth.clone(),
+            camera: grid_camera,
+            dt_s: 0.1,
+        };
+        let output = net.infer_with_context(batch(&[input], &device), context);
+        std::hint::black_box(output.translation.try_to_vec_as::<f32>().unwrap());
+        inference_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        previous = current;
     }
 
     // The road-measured length and direction alone, from a step 20 % short and 2° off in
@@ -172,8 +206,18 @@ fn main() {
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("the view levelled: grid flow re-expressed for the camera turned 3.6° (roll 3°, pitch 2°)", &mut level_ms),
         ("direction of travel checked on the near road (both ways, 12 lengths each)", &mut travel_ms),
-        ("network forward (CPU config, batch 1), branches one after the other (training's order)", &mut forward_ms),
-        ("network forward, its three branches side by side (the estimator's)", &mut infer_ms),
+        (
+            "network forward (CPU config, batch 1) by burn's operations, branches one after the other (training's)",
+            &mut forward_ms,
+        ),
+        (
+            "network forward, the estimator's: the stems by the CPU inference kernel, the branches side by side",
+            &mut infer_ms,
+        ),
+        (
+            "network inference per frame: crop + pyramid + flow with the context tokens beside them, then the forward",
+            &mut inference_ms,
+        ),
         (
             "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
             &mut road_ms,

@@ -2,8 +2,8 @@
 //! convolutions with GELU, then the 2×2 stride-2 patch convolution, straight to tokens.
 //!
 //! burn's CPU backend runs these small convolutions slowly (the first, on 4 channels, through
-//! a scalar strided loop) and its GELU calls a scalar `erff` per element: the stems were about
-//! two thirds of the forward pass. Here each convolution reads its input through three
+//! a scalar strided loop) and its GELU calls a scalar `erff` per element: the stems were over
+//! half of the forward pass. Here each convolution reads its input through three
 //! column-shifted copies (one per kernel column), so a tile of 8 output channels × 8
 //! neighbouring outputs is one vector load and 8 broadcast multiply-adds per kernel tap, held
 //! in AVX registers; GELU uses the rational `erf` approximation of Eigen and XLA (within
@@ -53,7 +53,7 @@ impl ConvWeights {
     }
 }
 
-/// A stem's weights, read from its burn module for one input size.
+/// A stem's weights, read from its burn module.
 #[derive(Debug, Clone)]
 pub(crate) struct StemWeights {
     convs: [ConvWeights; 3],

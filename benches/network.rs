@@ -55,6 +55,14 @@ fn main() {
     let net = OpenVoConfig::cpu().init(&device);
     let up = nalgebra::Vector3::new(0.0f32, -1.0, 0.0);
     let depth = road_plane_depth(&grid_camera, &up, 1.65);
+    // A pair's network input: its grid flow, the road plane as both frames' depth prior.
+    let pair_input = |flow| PairInput {
+        flow,
+        depth_previous: depth.clone(),
+        depth_current: depth.clone(),
+        camera: grid_camera,
+        dt_s: 0.1,
+    };
     let (mut flow_ms, mut level_ms, mut travel_ms) = (Vec::new(), Vec::new(), Vec::new());
     let (mut forward_ms, mut infer_ms) = (Vec::new(), Vec::new());
     // A camera rolled 3° and pitched 2° against the road.
@@ -74,13 +82,7 @@ fn main() {
         let t = Instant::now();
         std::hint::black_box(check_travel(&flow, &depth, &grid_camera, &rotation, &step, &-nalgebra::Vector3::y()));
         travel_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        let input = PairInput {
-            flow,
-            depth_previous: depth.clone(),
-            depth_current: depth.clone(),
-            camera: grid_camera,
-            dt_s: 0.1,
-        };
+        let input = pair_input(flow);
         let t1 = Instant::now();
         std::hint::black_box(
             net.forward(batch(std::slice::from_ref(&input), &device)).translation.try_to_vec_as::<f32>().unwrap(),
@@ -109,13 +111,7 @@ fn main() {
                 net.context_tokens(depth, intrinsics)
             },
         );
-        let input = PairInput {
-            flow,
-            depth_previous: depth.clone(),
-            depth_current: depth.clone(),
-            camera: grid_camera,
-            dt_s: 0.1,
-        };
+        let input = pair_input(flow);
         let output = net.infer_with_context(batch(&[input], &device), context);
         std::hint::black_box(output.translation.try_to_vec_as::<f32>().unwrap());
         inference_ms.push(t.elapsed().as_secs_f64() * 1e3);

@@ -26,7 +26,7 @@ const LANES: usize = 8;
 
 /// One convolution's weights, `[c_out, c_in, k, k]` row-major, and its bias.
 #[derive(Debug, Clone)]
-pub(crate) struct ConvWeights {
+struct ConvWeights {
     c_in: usize,
     c_out: usize,
     weight: Vec<f32>,

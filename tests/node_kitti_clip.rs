@@ -6,10 +6,9 @@
 
 mod common;
 
-use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use openvo::core::geometry::{CameraMount, Pose3};
@@ -57,17 +56,10 @@ fn binary_node_on_the_kitti_clip_over_dds() {
         .stdout(Stdio::piped())
         .spawn();
     let mut peer = peer.expect("start rclpy peer");
-    let deadline = Instant::now() + Duration::from_secs(240);
-    while peer.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = peer.kill();
-            let _ = node.kill();
-            panic!("replay did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let mut out = String::new();
-    peer.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+    let Some((_, out)) = common::wait_with_stdout(&mut peer, Duration::from_secs(240)) else {
+        let _ = node.kill();
+        panic!("replay did not finish");
+    };
     // SIGTERM: the node must stop cleanly.
     let _ = Command::new("kill").args(["-TERM", &node.id().to_string()]).status();
     let status = node.wait().unwrap();

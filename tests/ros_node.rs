@@ -9,9 +9,8 @@
 
 mod common;
 
-use std::io::Read;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{Matrix6, Translation3, UnitQuaternion};
 use openvo::core::estimator::{EstimateError, MotionEstimator, MotionStep};
@@ -67,19 +66,9 @@ fn run_with_peer(python: &str, domain: u16, node_args: &[&str], peer_args: &[&st
         .stderr(Stdio::inherit())
         .spawn()
         .expect("start the rclpy peer");
-    let deadline = Instant::now() + Duration::from_secs(120);
-    let status = loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("rclpy peer did not finish in 120 s");
-        }
-        std::thread::sleep(Duration::from_millis(50));
+    let Some((status, out)) = common::wait_with_stdout(&mut child, Duration::from_secs(120)) else {
+        panic!("rclpy peer did not finish in 120 s");
     };
-    let mut out = String::new();
-    child.stdout.take().unwrap().read_to_string(&mut out).unwrap();
     let _ = stop_tx.send(());
     let summary = node.join().unwrap().expect("node ran");
     assert!(status.success(), "peer failed: {out}");

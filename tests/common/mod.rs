@@ -8,3 +8,35 @@ pub fn skip(why: &str) {
     }
     eprintln!("SKIPPED: {why}");
 }
+
+/// Waits up to `limit` for `child` to exit while reading its piped stdout as it comes: a report
+/// larger than the pipe's buffer (64 KiB on Linux) would otherwise block the child on its last
+/// write for ever. Returns the exit status and all it printed; past the limit, kills the child
+/// and returns `None`.
+#[allow(dead_code)]
+pub fn wait_with_stdout(
+    child: &mut std::process::Child,
+    limit: std::time::Duration,
+) -> Option<(std::process::ExitStatus, String)> {
+    use std::io::Read;
+    let mut stdout = child.stdout.take().expect("the child's stdout is piped");
+    let reader = std::thread::spawn(move || {
+        let mut out = String::new();
+        let _ = stdout.read_to_string(&mut out);
+        out
+    });
+    let deadline = std::time::Instant::now() + limit;
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("poll the child") {
+            break Some(status);
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let out = reader.join().expect("the stdout reader");
+    status.map(|s| (s, out))
+}

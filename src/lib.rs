@@ -9,6 +9,7 @@ pub mod convert;
 pub mod core;
 pub mod estimators;
 pub mod eval;
+pub mod fuzzing;
 pub mod geometry;
 pub mod io;
 pub mod model;

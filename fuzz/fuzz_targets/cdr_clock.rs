@@ -1,9 +1,8 @@
 //! CDR bytes as a `rosgraph_msgs/Clock`.
+//! The driver is `openvo::fuzzing::cdr_clock`, which `tests/fuzz_corpus.rs` replays the corpus through.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use openvo::msgs::cdr::from_payload;
-use openvo::msgs::rosgraph_msgs::Clock;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = from_payload::<Clock>(data);
+    let _ = openvo::fuzzing::cdr_clock(data);
 });

@@ -134,11 +134,13 @@ enum BagCommand {
         /// Only these topics.
         #[arg(long, num_args = 1..)]
         topics: Vec<String>,
-        /// Seconds to wait for subscribers before the first message.
+        /// Seconds to wait at most, before the first message, for every played topic to have a
+        /// subscriber (playing starts as soon as all have one).
         #[arg(long, default_value_t = 1.0)]
         settle: f64,
     },
-    /// Record topics from DDS into an MCAP bag until SIGINT/SIGTERM (or --duration).
+    /// Record topics from DDS into an MCAP bag until SIGINT/SIGTERM (or --duration, or
+    /// --max-messages).
     Record {
         /// Output bag.
         #[arg(short = 'o', long)]
@@ -149,6 +151,9 @@ enum BagCommand {
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
+        /// Stop once this many messages (all topics together) are recorded.
+        #[arg(long)]
+        max_messages: Option<usize>,
     },
     /// List a bag's topics, types and message counts.
     Info {
@@ -940,7 +945,7 @@ fn run_bag_command(action: BagCommand) -> Result<()> {
             eprintln!("{n} messages played");
             Ok(())
         }
-        BagCommand::Record { output, topics, duration } => {
+        BagCommand::Record { output, topics, duration, max_messages } => {
             let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
             runtime.block_on(async {
                 let specs = openvo::bag::dds::resolve_types(&topics, domain_id()?).await?;
@@ -955,7 +960,7 @@ fn run_bag_command(action: BagCommand) -> Result<()> {
                         None => openvo::node::shutdown_signal().await,
                     }
                 };
-                let n = openvo::bag::dds::record(&output, &specs, domain_id()?, stop).await?;
+                let n = openvo::bag::dds::record(&output, &specs, domain_id()?, max_messages, stop).await?;
                 eprintln!("{n} messages recorded to {}", output.display());
                 Ok(())
             })

@@ -13,6 +13,7 @@ use std::time::Duration;
 use nalgebra::{Quaternion, Translation3, UnitQuaternion};
 use openvo::core::geometry::{CameraMount, Pose3};
 use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
+use openvo::runner::{run_folder, RunOptions};
 use serde_json::Value;
 
 #[test]
@@ -42,17 +43,17 @@ fn binary_node_on_the_kitti_clip_over_dds() {
     let manifest = serde_json::json!({"width": width, "height": height, "stamps_ns": stamps, "files": files});
     std::fs::write(dir.path().join("manifest.json"), manifest.to_string()).unwrap();
 
-    let domain = "43";
+    let domain = common::dds_domain::NODE_KITTI_CLIP.to_string();
     let mut node = Command::new(env!("CARGO_BIN_EXE_openvo"))
         .args(["node", "--ros-args", "-p", "input_qos:=reliable", "-p", "camera.height:=1.65"])
-        .env("ROS_DOMAIN_ID", domain)
+        .env("ROS_DOMAIN_ID", &domain)
         .stderr(Stdio::inherit())
         .spawn()
         .expect("start openvo node");
     let peer = Command::new(&python)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/replay_frames.py"))
         .args(["--dir", dir.path().to_str().unwrap(), "--rate", "10"])
-        .env("ROS_DOMAIN_ID", domain)
+        .env("ROS_DOMAIN_ID", &domain)
         .stdout(Stdio::piped())
         .spawn();
     let mut peer = peer.expect("start rclpy peer");
@@ -82,11 +83,23 @@ fn binary_node_on_the_kitti_clip_over_dds() {
         })
         .collect();
     let gt = read_trajectory(clip.join("poses.txt").to_str().unwrap(), None).unwrap();
-    let r = evaluate(&gt, &Trajectory { poses, stamps: None }, EvalOptions::default()).unwrap();
+    let r = evaluate(&gt, &Trajectory { poses: poses.clone(), stamps: None }, EvalOptions::default()).unwrap();
     eprintln!("KITTI 06 clip through the node over DDS: ATE {:.3} m, s_err {:.4}", r.ate_m, r.s_err);
-    // The default estimator (the network, each step measured on the road) with an 80 deg FoV
-    // guess measures ATE 1.08 m / s_err 0.040 offline (`openvo run` on the clip); the node must
-    // give the same quality (same core).
-    assert!(r.ate_m < 1.6, "ATE {} m", r.ate_m);
-    assert!(r.s_err < 0.07, "s_err {}", r.s_err);
+    // The node runs the same core as `openvo run`: the same poses as the offline run of the
+    // clip (the default estimator with the 80 deg FoV default, no self-calibration: the node
+    // has none either), frame for frame.
+    let options = RunOptions { self_calibration_frames: 0, ..RunOptions::default() };
+    let offline = run_folder(&clip, &options).unwrap();
+    assert_eq!(offline.camera_poses.len(), poses.len());
+    for (k, (live, off)) in poses.iter().zip(&offline.camera_poses).enumerate() {
+        assert!(
+            (live.translation.vector - off.translation.vector).norm() < 1e-6,
+            "frame {k}: node {:?}, offline {:?}",
+            live.translation.vector,
+            off.translation.vector
+        );
+    }
+    // And its accuracy on the clip (measured ATE 1.06 m, s_err 0.037 over 59.9 m).
+    assert!(r.ate_m < 1.2, "ATE {} m", r.ate_m);
+    assert!(r.s_err < 0.045, "s_err {}", r.s_err);
 }

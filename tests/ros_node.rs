@@ -120,7 +120,7 @@ fn check_odometry(report: &Value, frames: usize, odom_frame: &str, base_frame: &
 #[test]
 fn odometry_path_services_and_parameters_with_a_real_ros2_peer() {
     let Some(python) = ros_python() else { return };
-    let report = run_with_peer(&python, 41, &[], &["--frames", "30", "--services"]);
+    let report = run_with_peer(&python, common::dds_domain::ROS_NODE[0], &[], &["--frames", "30", "--services"]);
     check_odometry(&report, 30, "odom", "base_link");
 
     let services = &report["services"];
@@ -168,7 +168,7 @@ fn namespace_node_name_and_remaps_with_a_real_ros2_peer() {
         "--node",
         "/car/vo",
     ];
-    let report = run_with_peer(&python, 42, &node_args, &peer_args);
+    let report = run_with_peer(&python, common::dds_domain::ROS_NODE[1], &node_args, &peer_args);
     check_odometry(&report, 20, "world", "car");
 }
 
@@ -176,8 +176,12 @@ fn namespace_node_name_and_remaps_with_a_real_ros2_peer() {
 fn compressed_images_and_sim_time_with_a_real_ros2_peer() {
     let Some(python) = ros_python() else { return };
     let node_args = ["--ros-args", "-p", "use_sim_time:=true", "-p", "diagnostics_period_s:=0.2"];
-    let report =
-        run_with_peer(&python, 44, &node_args, &["--frames", "20", "--compressed", "--clock", "--start-sec", "1000"]);
+    let report = run_with_peer(
+        &python,
+        common::dds_domain::ROS_NODE[2],
+        &node_args,
+        &["--frames", "20", "--compressed", "--clock", "--start-sec", "1000"],
+    );
     check_odometry(&report, 20, "odom", "base_link");
     // Diagnostics are stamped with the simulated clock (the peer's /clock, 1000 s + ...), not
     // with wall time; before the first /clock they carry 0.
@@ -192,7 +196,7 @@ fn malformed_images_are_dropped_with_a_reason_and_odometry_continues() {
     let Some(python) = ros_python() else { return };
     let report = run_with_peer(
         &python,
-        45,
+        common::dds_domain::ROS_NODE[3],
         &["--ros-args", "-p", "diagnostics_period_s:=0.2"],
         &["--frames", "24", "--malformed"],
     );
@@ -226,7 +230,7 @@ fn bad_calibration_depth_and_stamps_are_refused_with_a_reason_and_odometry_conti
     let frames = 30;
     let report = run_with_peer(
         &python,
-        46,
+        common::dds_domain::ROS_NODE[4],
         &["--ros-args", "-p", "diagnostics_period_s:=0.2", "-p", "use_depth:=true", "-r", "depth:=/camera/depth"],
         &["--frames", &frames.to_string(), "--faults"],
     );
@@ -271,7 +275,7 @@ fn a_burst_of_a_thousand_frames_leaves_the_node_up_and_every_frame_accounted_for
     let Some(python) = ros_python() else { return };
     let report = run_with_peer(
         &python,
-        47,
+        common::dds_domain::ROS_NODE[5],
         &["--ros-args", "-p", "diagnostics_period_s:=0.2"],
         &["--frames", "10", "--burst", "1000"],
     );
@@ -285,8 +289,11 @@ fn a_burst_of_a_thousand_frames_leaves_the_node_up_and_every_frame_accounted_for
     let stamps: Vec<i64> = odom.iter().map(|o| o["stamp_ns"].as_i64().unwrap()).collect();
     let got = regular.iter().filter(|s| stamps.contains(s)).count();
     assert!(got >= 9, "only {got} of the 10 frames after the burst got odometry");
+    // The node's reader keeps up with rclpy's fastest publishing: measured 1010 of 1010 frames
+    // in, 1005 with both cores kept busy by other work; a node that stalls on the burst loses
+    // most of it to the keep-last-5 history.
     let frames_in = diag_count(&report, "frames_in");
-    assert!(frames_in >= 20, "only {frames_in} frames reached the node");
+    assert!(frames_in * 10 >= sent.len() as u64 * 9, "only {frames_in} of {} frames reached the node", sent.len());
     eprintln!("burst: {} sent, {frames_in} reached the node, {} odometry", sent.len(), odom.len());
     check_accounting(&report);
 }
@@ -308,7 +315,7 @@ fn the_camera_mount_comes_from_a_latched_tf_static_published_before_the_node() {
     use std::sync::Arc;
 
     let Some(python) = ros_python() else { return };
-    let domain = 48;
+    let domain = common::dds_domain::ROS_NODE[6];
     let dir = tempfile::tempdir().unwrap();
     let bag_path = dir.path().join("tf.mcap");
     let stamped = |parent: &str, child: &str, pose: Pose3, t: i64| TransformStamped {

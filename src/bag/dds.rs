@@ -110,7 +110,8 @@ pub struct PlayOptions {
     pub clock: bool,
     /// Only these topics (all known ones when empty).
     pub topics: Vec<String>,
-    /// Wait this long for subscribers to match before the first message.
+    /// Wait up to this long, before the first message, for every played topic to have a
+    /// subscriber on DDS (playing starts as soon as all have one).
     pub settle: Duration,
     /// DDS domain.
     pub domain_id: u16,
@@ -151,7 +152,11 @@ pub fn play(path: &std::path::Path, options: &PlayOptions, stop: &dyn Fn() -> bo
     } else {
         None
     };
-    std::thread::sleep(options.settle);
+    let topics: Vec<String> = publishers.keys().cloned().collect();
+    let unheard = wait_for_readers(&context, &topics, options.settle);
+    if !unheard.is_empty() {
+        warn!("no subscriber on {} after {:?}: playing anyway", unheard.join(", "), options.settle);
+    }
     let mut messages: Vec<&BagMessage> = bag.messages.iter().filter(|m| publishers.contains_key(&m.topic)).collect();
     messages.sort_by_key(|m| m.log_time_ns);
     let Some(first) = messages.first().map(|m| m.log_time_ns) else { return Ok(0) };
@@ -191,12 +196,32 @@ pub fn play(path: &std::path::Path, options: &PlayOptions, stop: &dyn Fn() -> bo
     Ok(published)
 }
 
+/// Waits up to `limit` until every topic of `topics` has a reader that `context`'s participant
+/// has discovered; returns the topics still without one.
+fn wait_for_readers(context: &Context, topics: &[String], limit: Duration) -> Vec<String> {
+    let deadline = Instant::now() + limit;
+    loop {
+        let readers = context.domain_participant().discovered_readers();
+        let unheard: Vec<String> = topics
+            .iter()
+            .filter(|t| !readers.iter().any(|r| r.subscription_topic_data.topic_name() == &format!("rt{t}")))
+            .cloned()
+            .collect();
+        if unheard.is_empty() || Instant::now() >= deadline {
+            return unheard;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// Records `topics` (types looked up among the types openvo knows, by the topic's DDS type) into
-/// an MCAP file until `stop` completes; returns the number of messages written.
+/// an MCAP file until `stop` completes or `max_messages` have been written; returns the number
+/// of messages written.
 pub async fn record(
     out: &std::path::Path,
     topics: &[(String, String)],
     domain_id: u16,
+    max_messages: Option<usize>,
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<usize, DdsBagError> {
     let context = Context::with_options(ros2_client::dds::ContextOptions::new().domain_id(domain_id))
@@ -254,7 +279,19 @@ pub async fn record(
             other => warn!("{topic}: type {other} is not known to openvo: not recorded"),
         }
     }
-    stop.await;
+    info!("recording {} to {}", topics.iter().map(|(t, _)| t.as_str()).collect::<Vec<_>>().join(", "), out.display());
+    let enough = async {
+        loop {
+            if max_messages.is_some_and(|m| count.load(std::sync::atomic::Ordering::Relaxed) >= m) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    };
+    tokio::select! {
+        _ = stop => {}
+        _ = enough => {}
+    }
     for t in &tasks {
         t.abort();
     }

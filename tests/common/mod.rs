@@ -40,3 +40,15 @@ pub fn wait_with_stdout(
     let out = reader.join().expect("the stdout reader");
     status.map(|s| (s, out))
 }
+
+/// The DDS domains of the tests, one set per test file, none shared: test files (and the tests
+/// inside one) may run at the same time, and a node must never hear another test's peer.
+#[allow(dead_code)]
+pub mod dds_domain {
+    /// `tests/ros_node.rs`: one domain per test.
+    pub const ROS_NODE: [u16; 7] = [41, 42, 44, 45, 46, 47, 48];
+    /// `tests/node_kitti_clip.rs`.
+    pub const NODE_KITTI_CLIP: u16 = 43;
+    /// `tests/bag_play_node.rs`.
+    pub const BAG_PLAY_NODE: u16 = 49;
+}

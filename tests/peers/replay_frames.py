@@ -36,13 +36,14 @@ def main():
         odom[key] = {"stamp_ns": key, "p": [p.x, p.y, p.z], "q": [q.x, q.y, q.z, q.w],
                      "cov_xx": msg.pose.covariance[0]}
 
-    node.create_subscription(Odometry, "/openvo/odom", on_odom, 100)
+    odom_sub = node.create_subscription(Odometry, "/openvo/odom", on_odom, 100)
+    # Both directions matched before the first frame: the node's image reader and its odometry
+    # writer (each discovered, so reliable delivery covers the first message either way).
     deadline = time.time() + 30
-    while pub.get_subscription_count() == 0 and time.time() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.1)
-    end = time.time() + 1.0
-    while time.time() < end:
+    while (pub.get_subscription_count() == 0 or odom_sub.get_publisher_count() == 0) and time.time() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
+    if pub.get_subscription_count() == 0 or odom_sub.get_publisher_count() == 0:
+        raise SystemExit("the node's image subscription or odometry publisher was not discovered in 30 s")
     w, h = manifest["width"], manifest["height"]
     for stamp, name in zip(manifest["stamps_ns"], manifest["files"]):
         img = Image(height=h, width=w, encoding="mono8", step=w)

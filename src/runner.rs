@@ -123,6 +123,9 @@ pub struct RunResult {
     /// Where the camera mount came from, when a bag's transforms were looked at: the mount
     /// found, or why the given one was kept.
     pub mount: Option<String>,
+    /// The intrinsics the last frame was processed with (given, from a CameraInfo or
+    /// self-calibrated); `None` where the estimator assumed its default field of view.
+    pub intrinsics: Option<PinholeCamera>,
 }
 
 /// Why a run could not happen.
@@ -254,6 +257,7 @@ impl Session {
                 distortion: None,
                 priors: Vec::new(),
                 mount: None,
+                intrinsics: None,
             },
             bar,
             start: Instant::now(),
@@ -357,6 +361,7 @@ impl Session {
 
     /// Runs the pipeline on one frame and records the result.
     fn process(&mut self, label: &str, stamp_ns: i64, image: GrayImage, camera: Option<PinholeCamera>) {
+        self.result.intrinsics = camera;
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
             Ok(out) => {
                 if let Tracking::Degraded(why) = &out.tracking {

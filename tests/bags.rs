@@ -100,6 +100,14 @@ fn a_rosbags_bag_runs_through_openvo() {
     assert_eq!(result.outputs.len(), 10);
     assert!(result.unreadable.is_empty());
     assert_eq!(result.outputs[3].stamp_ns, 50_000_000_000 + 300_000_000);
+    // The frames were processed with the CameraInfo's K as rosbags wrote it (fx = fy = 40,
+    // principal point 31.5, 23.5 on 64x48), not with the 80 deg default (fx 38.1 there).
+    let camera = result.intrinsics.expect("intrinsics from the CameraInfo");
+    assert_eq!(
+        (camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height),
+        (40.0, 40.0, 31.5, 23.5, 64, 48),
+        "{camera:?}"
+    );
 }
 
 #[test]

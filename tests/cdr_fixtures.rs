@@ -1,8 +1,10 @@
 //! CDR against real ROS 2: `tests/fixtures/cdr/*.cdr` were written by rclpy's
 //! `serialize_message` (ROS 2 Jazzy wheels, `tests/peers/make_cdr_fixtures.py`). Each must decode
 //! to the values the script used, and our encoding of those values must match the fixture byte
-//! for byte except where the ROS 2 serializer left alignment padding uninitialised. With
-//! `OPENVO_ROS_PYTHON` set, rclpy also decodes our bytes.
+//! for byte except where the ROS 2 serializer left alignment padding uninitialised: the offsets
+//! in `tests/fixtures/cdr/padding.json`, which ROS 2's own decoder showed it ignores (the
+//! script's `--padding` mode changes each byte in turn and decodes), and where we write zeros.
+//! With `OPENVO_ROS_PYTHON` set, rclpy also decodes our bytes.
 
 mod common;
 
@@ -50,6 +52,13 @@ fn fixture(name: &str) -> Vec<u8> {
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
 }
 
+/// The byte offsets of fixture `name` that ROS 2's decoder ignores (alignment padding).
+fn padding(name: &str) -> Vec<usize> {
+    let all: serde_json::Value = serde_json::from_str(include_str!("fixtures/cdr/padding.json")).unwrap();
+    let offsets = all[name].as_array().unwrap_or_else(|| panic!("no padding recorded for {name}"));
+    offsets.iter().map(|v| v.as_u64().unwrap() as usize).collect()
+}
+
 /// Checks one message both ways and returns our encoding.
 fn check<T: Serialize + DeserializeOwned + PartialEq + std::fmt::Debug>(name: &str, expected: T) -> Vec<u8> {
     let ros = fixture(name);
@@ -58,8 +67,13 @@ fn check<T: Serialize + DeserializeOwned + PartialEq + std::fmt::Debug>(name: &s
     let ours = to_payload(&expected).unwrap();
     // Fast CDR pads the end of the buffer to 4 bytes.
     assert_eq!(ours.len().div_ceil(4) * 4, ros.len().div_ceil(4) * 4, "{name}: length");
+    let padding = padding(name);
     for (i, (a, b)) in ours.iter().zip(&ros).enumerate() {
-        assert!(a == b || *a == 0, "{name}: byte {i} is {a:#04x}, ROS 2 wrote {b:#04x}");
+        if padding.contains(&i) {
+            assert_eq!(*a, 0, "{name}: padding byte {i} is {a:#04x}, not zero");
+        } else {
+            assert_eq!(a, b, "{name}: byte {i} is {a:#04x}, ROS 2 wrote {b:#04x} (not padding)");
+        }
     }
     ours
 }
@@ -200,7 +214,8 @@ fn every_message_matches_ros2_bytes() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "rclpy could not decode our bytes: {stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("0 differ"), "{stdout}");
+    let expected = format!("checked {} messages, 0 differ", ours.len());
+    assert!(stdout.lines().any(|l| l.trim() == expected), "expected '{expected}' in: {stdout}");
 }
 
 #[test]

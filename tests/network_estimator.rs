@@ -7,7 +7,7 @@ use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::core::pipeline::{Pipeline, PoseOutput};
 use openvo::estimators::geometric::{GeometricConfig, GeometricEstimator};
-use openvo::estimators::network::{NetworkEstimator, NetworkPriors, ROTATION_SIGMA_FLOOR_RAD};
+use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
 use openvo::eval::metrics::{evaluate, EvalOptions};
 use openvo::eval::trajectory::Trajectory;
 use openvo::synth::trajectory::VehicleModel;
@@ -47,12 +47,11 @@ fn shipped_weights_track_a_held_out_drive() {
         report.path_length_m, report.ate_m, report.s_err
     );
     assert!(report.path_length_m > 20.0, "the drive must move");
-    // s_err compares consecutive frames; between keyframes (0.2 s) each frame is measured from
-    // the keyframe on its own, so a frame-to-frame step is the difference of two measurements.
-    assert!(report.s_err < 0.2, "scale error {:.3}", report.s_err);
-    // A guard against broken weights (untrained ones drift by about the path length); the
-    // accuracy of the shipped weights is measured in BENCHMARKS.md.
-    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
+    // Measured: ATE 0.04 m on 42.7 m (0.1 %), s_err 0.004; the bounds leave room for last-bit
+    // differences between builds, not for a broken estimator (untrained weights drift by about
+    // the path length, a wrong scale moves s_err by tenths).
+    assert!(report.s_err < 0.02, "scale error {:.3}", report.s_err);
+    assert!(report.ate_m < 0.01 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
 }
 
 /// A drive run through the pipeline.
@@ -114,8 +113,9 @@ fn keyframes_keep_a_20_hz_drive_metric() {
     assert!(keyframes.path_length_m > 20.0, "the drive must move");
     assert!(keyframes.ate_m < 0.6 * every_frame.ate_m, "keyframes must help the network's own steps at 20 Hz");
     assert!(keyframes.ate_m < 0.1 * keyframes.path_length_m, "ATE {:.2} m", keyframes.ate_m);
-    assert!(default.ate_m < 0.03 * default.path_length_m, "with the road: ATE {:.2} m", default.ate_m);
-    assert!(default.s_err < 0.05, "with the road: s_err {:.3}", default.s_err);
+    // Measured with the road: ATE 0.02 m on 35.9 m, s_err 0.009.
+    assert!(default.ate_m < 0.01 * default.path_length_m, "with the road: ATE {:.2} m", default.ate_m);
+    assert!(default.s_err < 0.02, "with the road: s_err {:.3}", default.s_err);
 }
 
 #[test]
@@ -173,22 +173,71 @@ fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
     let far = estimator.estimate(&f[0], &f[3], seq.stamps[3] - seq.stamps[0]).unwrap();
     for step in [&near, &far] {
         assert!(step.covariance.iter().all(|v| v.is_finite()));
-        assert!((0..6).all(|i| step.covariance[(i, i)] > 0.0));
         assert!((0.0..=1.0).contains(&step.scale_confidence));
-        // The rotation's reported spread is never below what the real clip shows.
-        let floor = ROTATION_SIGMA_FLOOR_RAD.powi(2);
-        assert!((3..6).all(|i| step.covariance[(i, i)] >= floor), "{:?}", step.covariance);
-        assert!(step.covariance.fixed_view::<3, 3>(3, 3).symmetric_eigenvalues().min() >= 0.999 * floor);
     }
-    // Metric steps of the right length at both time scales (Δt from the stamps).
+    // Metric steps of the right length at both time scales (Δt from the stamps): the road
+    // measures each within a few millimetres here (measured: 1.29 m of 1.29, 3.77 m of 3.77).
     let truth = |j: usize| (seq.world_from_camera[0].inverse() * seq.world_from_camera[j]).translation.vector.norm();
     let (tn, tf) =
         (near.previous_from_current.translation.vector.norm(), far.previous_from_current.translation.vector.norm());
-    eprintln!("steps {tn:.2} m (true {:.2}) and {tf:.2} m (true {:.2})", truth(1), truth(3));
-    assert!((tn - truth(1)).abs() < 0.35 * truth(1), "near step {tn:.2} m, true {:.2} m", truth(1));
-    assert!((tf - truth(3)).abs() < 0.35 * truth(3), "far step {tf:.2} m, true {:.2} m", truth(3));
+    eprintln!("steps {tn:.3} m (true {:.3}) and {tf:.3} m (true {:.3})", truth(1), truth(3));
+    assert!((tn - truth(1)).abs() < 0.03 * truth(1), "near step {tn:.3} m, true {:.3} m", truth(1));
+    assert!((tf - truth(3)).abs() < 0.03 * truth(3), "far step {tf:.3} m, true {:.3} m", truth(3));
     let trace = |c: &nalgebra::Matrix6<f64>| c[(0, 0)] + c[(1, 1)] + c[(2, 2)];
     assert!(trace(&far.covariance) > trace(&near.covariance));
+}
+
+/// The squared Mahalanobis distances of a step's translation and rotation errors against the
+/// truth, under the covariance the step reports (translation first, then the rotation as
+/// `R_true = R·exp(ω)`).
+fn normalised_errors(step: &openvo::core::estimator::MotionStep, truth: &openvo::core::geometry::Pose3) -> (f64, f64) {
+    let dt = step.previous_from_current.translation.vector - truth.translation.vector;
+    let omega = (step.previous_from_current.rotation.inverse() * truth.rotation).scaled_axis();
+    let block = |k: usize| -> nalgebra::Matrix3<f64> { step.covariance.fixed_view::<3, 3>(k, k).into_owned() };
+    let d2 =
+        |e: nalgebra::Vector3<f64>, c: nalgebra::Matrix3<f64>| (e.transpose() * c.try_inverse().unwrap() * e)[(0, 0)];
+    (d2(dt, block(0)), d2(omega, block(3)))
+}
+
+#[test]
+fn the_reported_step_covariance_covers_the_true_error_without_swallowing_it() {
+    // Pairs 0.2 s apart (the keyframe interval) along a held-out drive, the estimator run as the
+    // pipeline runs it: each pair's true error against the covariance it reports. A calibrated
+    // 3-dof Gaussian has 97.1 % of squared distances below 9 (3σ per axis) and a median of 2.37;
+    // the check is that the reported uncertainty covers the error (no pair beyond the 99.9 %
+    // quantile, 16.3) yet is not so wide that the errors vanish in it (median above the 1 %
+    // quantile, 0.115).
+    let mut config = SynthConfig::default_with_seed(104);
+    config.frames = 26;
+    let seq = Sequence::new(config).unwrap();
+    let base_from_camera = seq.config.mount.base_from_camera();
+    let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
+    let f = frames(&seq);
+    let (mut translation, mut rotation) = (Vec::new(), Vec::new());
+    for k in (0..seq.len() - 2).step_by(2) {
+        let step = estimator.estimate(&f[k], &f[k + 2], seq.stamps[k + 2] - seq.stamps[k]).unwrap();
+        let truth = seq.world_from_camera[k].inverse() * seq.world_from_camera[k + 2];
+        let (t, r) = normalised_errors(&step, &truth);
+        translation.push(t);
+        rotation.push(r);
+    }
+    let median = |v: &[f64]| {
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        s[s.len() / 2]
+    };
+    eprintln!(
+        "{} pairs: translation d² {:?} (median {:.3}), rotation d² {:?} (median {:.3})",
+        translation.len(),
+        translation.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
+        median(&translation),
+        rotation.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>(),
+        median(&rotation)
+    );
+    for (what, d2) in [("translation", &translation), ("rotation", &rotation)] {
+        assert!(d2.iter().all(|v| *v < 16.27), "{what}: an error beyond its reported covariance: {d2:?}");
+        assert!(median(d2) > 0.115, "{what}: errors far inside the reported covariance: {d2:?}");
+    }
 }
 
 #[test]

@@ -124,8 +124,6 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let t = step.previous_from_current.translation.vector;
     assert!(t.iter().all(|v| v.is_finite()) && step.covariance.iter().all(|v| v.is_finite()));
     let truth = (seq.world_from_camera[0].inverse() * seq.world_from_camera[2]).translation.vector.norm();
-    eprintln!("step with the model's depth {:.2} m (true {truth:.2} m)", t.norm());
-    assert!((t.norm() - truth).abs() < 0.5 * truth, "step {:.2} m, true {truth:.2} m", t.norm());
     let diagnostics = estimator.prior_diagnostics();
     let value = |key: &str| diagnostics.iter().find(|(k, _)| k == key).map(|(_, v)| v.clone()).unwrap_or_default();
     assert!(value("depth_prior").contains("scene.onnx"), "{diagnostics:?}");
@@ -133,9 +131,38 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let coverage: f64 = value("depth_prior_coverage").parse().unwrap();
     assert!(coverage > 0.5, "{diagnostics:?}");
 
-    // The same through the road plane, for comparison (no model).
-    let plain = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
+    // The same pair through the road plane (no model), the network's own length as with the
+    // model (the road-measured length is off when a model gives the depth).
+    let mut plain = NetworkEstimator::shipped(NetworkPriors {
+        measure_road_scale: false,
+        ..NetworkPriors::for_mount(&base_from_camera)
+    })
+    .unwrap();
     assert!(plain.prior_diagnostics().iter().any(|(k, v)| k == "depth_prior" && v.contains("road plane")));
+    let own = plain.estimate(&frames[0], &frames[2], seq.stamps[2] - seq.stamps[0]).unwrap();
+    let own = own.previous_from_current.translation.vector.norm();
+    // A model that says the world is twice as far.
+    let far_dir = tempfile::tempdir().unwrap();
+    write_npy(&far_dir.path().join("scene.onnx.npy"), &exact.iter().map(|d| 2.0 * d).collect::<Vec<_>>());
+    let far = make_model(far_dir.path(), "scene").unwrap();
+    let choice = EstimatorChoice::from_names("network", "").unwrap().with_depth_model(Some(far)).unwrap();
+    let doubled = choice
+        .build(&base_from_camera)
+        .unwrap()
+        .estimate(&frames[0], &frames[2], seq.stamps[2] - seq.stamps[0])
+        .unwrap();
+    let doubled = doubled.previous_from_current.translation.vector.norm();
+    eprintln!(
+        "step with the model's depth {:.3} m, twice it {doubled:.3} m, with the road plane {own:.3} m (true {truth:.3} m)",
+        t.norm()
+    );
+    // The network's own length with the exact depth: measured 2.852 m of 2.542 (12 % long;
+    // 2.817 m through the road plane: the exact depth does not make this pair's length better).
+    assert!((t.norm() - truth).abs() < 0.15 * truth, "step {:.3} m, true {truth:.3} m", t.norm());
+    // The depth reaches the network: twice the depth gives a longer step (measured x1.17; the
+    // network's scale follows the depth only weakly, see BENCHMARKS.md, where it takes its scale
+    // from). A model ignored would give the same step.
+    assert!(doubled > 1.05 * t.norm(), "twice the depth: {doubled:.3} m against {:.3} m", t.norm());
 }
 
 /// A float32 vector as a version-1 .npy file.

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use openvo::io::video::{Video, VideoFrame};
 use openvo::runner::{run_folder, run_video, CameraPriors, RunOptions};
@@ -81,11 +81,39 @@ fn ffmpeg_videos_decode_in_display_order_and_track_like_the_images() {
     let end = |r: &openvo::runner::RunResult| r.camera_poses.last().unwrap().translation.vector;
     let gt_end = seq.relative_poses().last().unwrap().translation.vector;
     let (ev, ei) = ((end(&from_video) - gt_end).norm(), (end(&from_images) - gt_end).norm());
-    // Compression costs little: the video's end-point error is within 5 % of the distance of
-    // the lossless images' one. (The flow's end-point error rises by about 5 % on these decoded
-    // frames; the geometric estimator turns that into up to 0.05° more rotation error per
-    // step, which this 40-step curve accumulates: measured 2.29 m vs 0.45 m over 46 m.)
-    assert!(ev < ei + 0.05 * gt_end.norm(), "video end error {ev:.2} m, images {ei:.2} m, over {:.1} m", gt_end.norm());
+    // Compression costs little: the video's end-point error is within 1 % of the distance of
+    // the lossless images' one (measured: 0.127 m against 0.128 m over 46 m).
+    eprintln!("end-point error: video {ev:.3} m, images {ei:.3} m, over {:.1} m", gt_end.norm());
+    assert!(ev < ei + 0.01 * gt_end.norm(), "video end error {ev:.2} m, images {ei:.2} m, over {:.1} m", gt_end.norm());
+}
+
+/// `ffprobe`'s packets of the video track in decode order: (presentation time s, byte offset,
+/// size).
+fn packets(mp4: &Path) -> Vec<(f64, usize, usize)> {
+    let out = Command::new("ffprobe")
+        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "packet=pts_time,pos,size", "-of", "csv=p=0"])
+        .arg(mp4)
+        .output()
+        .expect("ffprobe runs");
+    assert!(out.status.success(), "ffprobe failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[2].parse().unwrap(), f[1].parse().unwrap())
+        })
+        .collect()
+}
+
+/// The frames `ffmpeg` decodes from a video (its own count, decoding every packet).
+fn ffmpeg_frame_count(mp4: &Path) -> usize {
+    let out = Command::new("ffprobe")
+        .args(["-v", "quiet", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames"])
+        .args(["-of", "csv=p=0"])
+        .arg(mp4)
+        .output()
+        .expect("ffprobe runs");
+    String::from_utf8_lossy(&out.stdout).trim().parse().unwrap_or_else(|e| panic!("ffprobe's frame count: {e}"))
 }
 
 #[test]
@@ -97,18 +125,21 @@ fn truncated_and_corrupted_videos_keep_what_can_be_read() {
     let (_, mp4) = drive(dir.path(), true);
     let bytes = std::fs::read(&mp4).unwrap();
 
-    // Index first, data cut at 60 %: the first frames run, the loss is reported by sample.
+    // Index first, data cut at 60 %: the frames FFmpeg decodes from the cut file run, and the
+    // loss is reported by sample.
     let cut = dir.path().join("cut.mp4");
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let result = run_video(&cut, &options()).unwrap();
-    assert!(result.outputs.len() >= 10 && result.outputs.len() < 40, "{} frames kept", result.outputs.len());
+    assert_eq!(result.outputs.len(), ffmpeg_frame_count(&cut), "frames kept of the cut video, against FFmpeg's");
     assert!(
         result.unreadable.iter().any(|w| w.contains("sample") && w.contains("ends early")),
         "{:?}",
         result.unreadable
     );
 
-    // Garbage over a stretch of the data: the run goes on and says which samples failed.
+    // Garbage over a stretch of the data: every sample is accounted for (a pose or a reason),
+    // and the frames shown before the first damaged sample (in FFmpeg's packet table) have
+    // exactly the poses of the undamaged video.
     let mut damaged = bytes.clone();
     let start = bytes.len() / 2;
     for (i, b) in damaged[start..start + 4000].iter_mut().enumerate() {
@@ -116,8 +147,18 @@ fn truncated_and_corrupted_videos_keep_what_can_be_read() {
     }
     let bad = dir.path().join("damaged.mp4");
     std::fs::write(&bad, &damaged).unwrap();
+    let table = packets(&mp4);
+    let first_damaged = table.iter().position(|(_, pos, size)| pos + size > start).expect("a damaged packet");
+    let shown_from = table[first_damaged..].iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let intact = table.iter().filter(|p| p.0 < shown_from).count();
+    assert!(intact >= 10, "the damage starts at frame {intact}");
+    let clean = run_video(&mp4, &options()).unwrap();
     let result = run_video(&bad, &options()).unwrap();
-    assert!(result.outputs.len() >= 20, "{} frames kept", result.outputs.len());
+    assert_eq!(result.outputs.len() + result.unreadable.len(), table.len(), "{:?}", result.unreadable);
+    assert!(result.outputs.len() < table.len(), "the damage went unnoticed");
+    for (k, (a, b)) in result.camera_poses.iter().zip(&clean.camera_poses).take(intact).enumerate() {
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-9, "frame {k} before the damage moved");
+    }
     for out in &result.outputs {
         assert!(out.odom_from_base.translation.vector.iter().all(|v| v.is_finite()));
     }
@@ -182,10 +223,20 @@ fn other_codecs_are_a_clear_error_without_ffmpeg() {
     assert!(err.to_string().contains("no H.264 video track"), "{err}");
 }
 
+/// Runs `f` on a thread and fails past `limit`: a guard against a hang (the margins are wide,
+/// the checks themselves are on what the decoder did).
+fn without_hanging<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(limit).unwrap_or_else(|_| panic!("still running after {limit:?}: a hang"))
+}
+
 #[test]
-fn the_fuzzers_regression_inputs_are_clear_errors_quickly() {
+fn the_fuzzers_regression_inputs_are_clear_errors() {
     // Damaged indexes the fuzzer found: one hung the demuxer, one had a timescale of 0 (a
-    // division by zero in the demuxer's frame rate).
+    // division by zero in the demuxer's frame rate), others looped or unwrapped in it.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/video_mp4");
     let mut seen = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
@@ -196,30 +247,32 @@ fn the_fuzzers_regression_inputs_are_clear_errors_quickly() {
         let copy = tempfile::tempdir().unwrap();
         let mp4 = copy.path().join("v.mp4");
         std::fs::copy(&path, &mp4).unwrap();
-        let started = Instant::now();
-        let err = Video::open(&mp4).err().unwrap_or_else(|| panic!("{} opened", path.display()));
-        assert!(err.to_string().contains("v.mp4"), "{err}");
-        assert!(started.elapsed() < Duration::from_secs(2), "{} took {:?}", path.display(), started.elapsed());
+        let err = without_hanging(Duration::from_secs(60), move || Video::open(&mp4).err().map(|e| e.to_string()))
+            .unwrap_or_else(|| panic!("{} opened", path.display()));
+        assert!(err.contains("v.mp4"), "{err}");
         seen += 1;
     }
-    assert!(seen >= 2, "regression inputs missing from {}", dir.display());
+    assert_eq!(seen, 5, "regression inputs in {}", dir.display());
 }
 
 #[test]
-fn damaged_parameter_sets_claiming_a_huge_picture_stop_the_video_quickly() {
+fn damaged_parameter_sets_claiming_a_huge_picture_stop_the_video_at_the_first() {
     // Found by the fuzzer: a corrupt SPS makes every picture far larger than the track declares
-    // (about a second of decoding each); the first such picture ends the video with a reason.
+    // (about a second of decoding each); the first such picture ends the video with a reason,
+    // so no picture is decoded and one reason is given for the whole video.
     let copy = tempfile::tempdir().unwrap();
     let mp4 = copy.path().join("v.mp4");
     std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/video_mp4/slow-damaged-sps"), &mp4).unwrap();
-    let mut video = Video::open(&mp4).unwrap();
-    let started = Instant::now();
-    let mut reasons = Vec::new();
-    video.decode_all(&mut |f| {
-        if let VideoFrame::Unreadable(why) = f {
-            reasons.push(why)
-        }
+    let (pictures, reasons) = without_hanging(Duration::from_secs(60), move || {
+        let mut video = Video::open(&mp4).unwrap();
+        let (mut pictures, mut reasons) = (0usize, Vec::new());
+        video.decode_all(&mut |f| match f {
+            VideoFrame::Unreadable(why) => reasons.push(why),
+            VideoFrame::Picture { .. } => pictures += 1,
+        });
+        (pictures, reasons)
     });
-    assert!(started.elapsed() < Duration::from_secs(5), "took {:?}", started.elapsed());
-    assert!(reasons.iter().any(|r| r.contains("damaged parameter sets")), "{reasons:?}");
+    assert_eq!(pictures, 0);
+    assert_eq!(reasons.len(), 1, "{reasons:?}");
+    assert!(reasons[0].contains("damaged parameter sets"), "{reasons:?}");
 }

@@ -6,7 +6,11 @@ same values in Rust and checks both directions byte for byte.
 Run: $OPENVO_ROS_PYTHON tests/peers/make_cdr_fixtures.py
      $OPENVO_ROS_PYTHON tests/peers/make_cdr_fixtures.py --check DIR   (decode DIR/*.cdr written
      by openvo with rclpy and compare with the same values; exit 1 on any difference)
+     $OPENVO_ROS_PYTHON tests/peers/make_cdr_fixtures.py --padding   (writes padding.json: for
+     each fixture, the byte offsets ROS 2's own decoder ignores — the alignment padding —
+     found by changing each byte in turn and decoding)
 """
+import json
 import os
 import sys
 
@@ -86,6 +90,28 @@ def main():
                 bad += 1
         print(f"checked {len(expected_messages())} messages, {bad} differ")
         return 1 if bad else 0
+    if len(sys.argv) == 2 and sys.argv[1] == "--padding":
+        padding = {}
+        for name, msg in expected_messages().items():
+            with open(os.path.join(OUT, name + ".cdr"), "rb") as f:
+                data = f.read()
+            ignored = []
+            # The first 4 bytes are the encapsulation header (its options bytes are not read).
+            for i in range(4, len(data)):
+                changed = bytearray(data)
+                changed[i] ^= 0xFF
+                try:
+                    same = deserialize_message(bytes(changed), type(msg)) == msg
+                except Exception:
+                    same = False
+                if same:
+                    ignored.append(i)
+            padding[name] = ignored
+        with open(os.path.join(OUT, "padding.json"), "w") as f:
+            json.dump(padding, f, indent=0, sort_keys=True)
+            f.write("\n")
+        print(f"wrote the padding of {len(padding)} fixtures to {os.path.normpath(OUT)}/padding.json")
+        return 0
     os.makedirs(OUT, exist_ok=True)
     messages = expected_messages()
     # tf2_msgs has no wheel; TFMessage is a sequence of TransformStamped, checked in Rust from

@@ -164,12 +164,6 @@ enum BagCommand {
 
 #[derive(clap::Args, Clone)]
 struct SynthCommon {
-    /// Seed of the world, the route and the noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Frames.
-    #[arg(long, default_value_t = 100)]
-    frames: usize,
     /// Frame rate, Hz.
     #[arg(long, default_value_t = 10.0)]
     fps: f64,
@@ -233,10 +227,11 @@ struct SynthCommon {
 }
 
 impl SynthCommon {
-    fn config(&self) -> Result<openvo::synth::SynthConfig> {
+    /// The drive of world and route `seed`, `frames` long, with these options.
+    fn config(&self, seed: u64, frames: usize) -> Result<openvo::synth::SynthConfig> {
         use openvo::synth::{trajectory::VehicleModel, RouteSource, SynthConfig};
-        let mut c = SynthConfig::default_with_seed(self.seed);
-        c.frames = self.frames;
+        let mut c = SynthConfig::default_with_seed(seed);
+        c.frames = frames;
         c.fps = self.fps;
         c.width = self.width;
         c.height = self.height;
@@ -302,6 +297,12 @@ struct SynthArgs {
     /// Also write ground-truth optical flow (flow/NNNNNN.flo).
     #[arg(long)]
     flow: bool,
+    /// Seed of the world, the route and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Frames.
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
     #[command(flatten)]
     common: SynthCommon,
 }
@@ -311,6 +312,13 @@ struct DemoArgs {
     /// Where to write the sequence, the trajectory and the plot (default: a temporary folder).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Seed of the world, the route and the noise (the default's route turns within the first
+    /// 15 s, the frames the focal length is estimated from).
+    #[arg(long, default_value_t = DEMO_SEED)]
+    seed: u64,
+    /// Frames.
+    #[arg(long, default_value_t = 300)]
+    frames: usize,
     #[command(flatten)]
     common: SynthCommon,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
@@ -840,7 +848,7 @@ fn write_odometry_bag(path: &std::path::Path, outputs: &[openvo::core::pipeline:
 }
 
 fn run_synth(args: SynthArgs) -> Result<()> {
-    let seq = openvo::synth::Sequence::new(args.common.config()?)?;
+    let seq = openvo::synth::Sequence::new(args.common.config(args.seed, args.frames)?)?;
     let start = std::time::Instant::now();
     if let Some(bag) = &args.mcap {
         seq.write_mcap(bag, true)?;
@@ -865,6 +873,11 @@ fn path_length(poses: &[openvo::core::geometry::Pose3]) -> f64 {
     poses.windows(2).map(|w| (w[1].translation.vector - w[0].translation.vector).norm()).sum()
 }
 
+/// The demo's drive: the first seed whose route turns by more than 45° within its first 15 s
+/// (the frames the focal length is estimated from), so that the self-calibration has turns to
+/// measure and the plot shows more than a line.
+const DEMO_SEED: u64 = 4;
+
 fn run_demo(args: DemoArgs) -> Result<()> {
     let temp;
     let out = match &args.out {
@@ -874,8 +887,15 @@ fn run_demo(args: DemoArgs) -> Result<()> {
             temp.clone()
         }
     };
-    let seq = openvo::synth::Sequence::new(args.common.config()?)?;
-    eprintln!("rendering {} frames of seed {} to {} ...", seq.len(), args.common.seed, out.display());
+    let seq = openvo::synth::Sequence::new(args.common.config(args.seed, args.frames)?)?;
+    eprintln!(
+        "rendering {} frames of seed {} to {} (the camera's true focal length, not given to the run: fx {:.1} px, {:.0} deg FoV) ...",
+        seq.len(),
+        args.seed,
+        out.display(),
+        seq.camera.fx,
+        args.common.hfov
+    );
     seq.write_kitti(&out, false, true)?;
     let run = RunArgs {
         input: out.clone(),

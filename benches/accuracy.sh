@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Accuracy of the OpenVO network (shipped weights; "network": each step's length measured on
-# the road, the default; "network-own": the network's own lengths, --no-road-scale;
-# "network-rot-kept": the network's rotation never refined on the flow, --no-rotation-refinement)
-# and the geometric baseline, side by side in one run, as markdown table rows for BENCHMARKS.md:
+# Accuracy of the estimators side by side, same frames, one row per input, as a markdown table:
 #  - the real KITTI 06 clip (../shared/data/kitti/06_f0000-0050) at strides 1/2/3, no intrinsics
-#    given (default 80 deg FoV) and with its calibration;
-#  - held-out synthetic drives (seeds the tests do not use) at several frame rates and FoVs.
+#    given (self-calibration; the clip does not turn, so the 80 deg default) and with its
+#    calibration;
+#  - held-out synthetic drives (seeds no test or tuning uses) at 2.5-20 Hz, 60 and 90 deg FoV.
+# Estimators (OPENVO_ESTIMATORS): network (the default: the OpenVO network, each step's length
+# and direction measured on the road), network-own (the network's own steps, --no-road-scale),
+# network-rot-kept (--no-rotation-refinement), geometric.
 # Usage: benches/accuracy.sh [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,8 +14,7 @@ BIN=${1:-target/release/openvo}
 . benches/common.sh
 KITTI=../shared/data/kitti/06_f0000-0050
 
-ESTIMATORS=${OPENVO_ESTIMATORS:-network network-own geometric}
-# The openvo arguments of an estimator name.
+read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-network network-own geometric}"
 estimator_args() {
   case "$1" in
     network-own) echo "--estimator network --no-road-scale" ;;
@@ -22,35 +22,38 @@ estimator_args() {
     *) echo "--estimator $1" ;;
   esac
 }
-echo "| input | rate | intrinsics | estimator | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
-echo "|---|---|---|---|---|---|---|---|---|---|---|"
+# One row: the label cells, then each estimator's summary on folder $1 with run arguments $2...
+row() {
+  local input=$1 label=$2 cells="" fps="" est out
+  shift 2
+  for est in "${ESTIMATORS[@]}"; do
+    # shellcheck disable=SC2046
+    out=$("$BIN" run "$input" $(estimator_args "$est") "$@" 2>"$TMP/err")
+    [ -n "$fps" ] || fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
+    [ -n "$cells" ] || cells="$(echo "$out" | metric frames path_length_m) |"
+    cells="$cells $(echo "$out" | summary) |"
+  done
+  echo "| $label | $cells $fps |"
+}
+header="| input | rate | intrinsics | frames | path m |"
+rule="|---|---|---|---|---|"
+for est in "${ESTIMATORS[@]}"; do header="$header $est |"; rule="$rule---|"; done
+echo "$header frames/s (${ESTIMATORS[0]}) |"
+echo "$rule---|"
 if [ -d "$KITTI" ]; then
   for stride in 1 2 3; do
-    for calib in "" "--calib $KITTI/calib_P0P1_rows.txt"; do
-     for est in $ESTIMATORS; do
-      # shellcheck disable=SC2046
-      out=$("$BIN" run "$KITTI" $(estimator_args "$est") --stride "$stride" $calib --gt "$KITTI/poses.txt" 2>"$TMP/err")
-      fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
-      rate=$(python3 -c "print(f'{10/$stride:.1f} Hz')")
-      label=$([ -n "$calib" ] && echo "calibration" || echo "none (self-calibration; the clip does not turn: 80 deg default)")
-      m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
-      echo "| KITTI 06 clip (real) | $rate | $label | $est | $m | $fps |"
-     done
-    done
+    rate=$(python3 -c "print(f'{10/$stride:.1f} Hz')")
+    row "$KITTI" "KITTI 06 clip (real) | $rate | none" --stride "$stride" --gt "$KITTI/poses.txt"
+    row "$KITTI" "KITTI 06 clip (real) | $rate | calibration" --stride "$stride" \
+      --calib "$KITTI/calib_P0P1_rows.txt" --gt "$KITTI/poses.txt"
   done
 fi
 for seed in 101 102; do
   for fps in 2.5 5 10 20; do
     for hfov in 60 90; do
-      frames=$(python3 -c "print(int(30*$fps))")
-      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$frames" --hfov "$hfov" 2>/dev/null
-      for est in $ESTIMATORS; do
-        # shellcheck disable=SC2046
-        out=$("$BIN" run "$TMP/s" $(estimator_args "$est") --hfov "$hfov" --gt "$TMP/s/poses.txt" 2>"$TMP/err")
-        fpsr=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
-        m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
-        echo "| synthetic seed $seed, ${hfov} deg | $fps Hz | hfov given | $est | $m | $fpsr |"
-      done
+      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" \
+        --hfov "$hfov" 2>/dev/null
+      row "$TMP/s" "synthetic seed $seed, $hfov deg | $fps Hz | hfov given" --hfov "$hfov" --gt "$TMP/s/poses.txt"
       rm -rf "$TMP/s"
     done
   done

@@ -18,22 +18,32 @@ YAWS=("$@")
 [ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
 read -r -a UNDECLARED <<<"${OPENVO_UNDECLARED_YAWS-2 5 10 -10 20}"
 
-echo "| camera yaw deg | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
-echo "|---|---|---|---|---|---|---|"
+echo "| camera yaw deg | default: t_err % / r_err deg/100m / ATE m / s_err | geometric |"
+echo "|---|---|---|"
 for yaw in "${YAWS[@]}"; do
   "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
+  cells=""
   for est in network geometric; do
     out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
-    echo "| $yaw | $est | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+    cells="$cells $(echo "$out" | summary) |"
   done
+  echo "| $yaw |$cells"
   rm -rf "$TMP/s"
 done
+[ ${#UNDECLARED[@]} -gt 0 ] || exit 0
+echo
+echo "Yawed without saying so (declared 0):"
+echo
+echo "| camera yaw deg | yaw measured (default) | taken as declared (--fixed-camera-yaw) |"
+echo "|---|---|---|"
 for yaw in "${UNDECLARED[@]}"; do
   "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
-  for how in "yaw measured" "--fixed-camera-yaw"; do
-    flag=(); [ "$how" = "yaw measured" ] || flag=(--fixed-camera-yaw)
-    out=$("$BIN" run "$TMP/s" --hfov 80 "${flag[@]}" --gt "$TMP/s/poses.txt" 2>/dev/null)
-    echo "| $yaw, declared 0 | network, $how | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+  cells=""
+  for flag in "" --fixed-camera-yaw; do
+    # shellcheck disable=SC2086
+    out=$("$BIN" run "$TMP/s" --hfov 80 $flag --gt "$TMP/s/poses.txt" 2>/dev/null)
+    cells="$cells $(echo "$out" | summary) |"
   done
+  echo "| $yaw |$cells"
   rm -rf "$TMP/s"
 done

@@ -9,3 +9,9 @@ trap 'rm -rf "$TMP"' EXIT
 metric() {
   python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"
 }
+
+# `summary` prints the `openvo run` JSON report on stdin as one cell: t_err % / r_err deg/100m /
+# ATE m / s_err (n/a where undefined: paths shorter than 100 m have no t_err or r_err).
+summary() {
+  python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda k, p: 'n/a' if d[k] is None else f'{d[k]:.{p}f}'; print(f\"{f('t_err_percent', 2)} / {f('r_err_deg_per_100m', 2)} / {f('ate_m', 2)} / {f('s_err', 3)}\")"
+}

@@ -29,21 +29,22 @@ CONDITIONS=(
   "highway, up to 33 m/s|--max-speed 33|"
   "crossing roads|--intersections|"
 )
-echo "| condition | estimator | frames | path m | t_err % | r_err deg/100m | ATE m | s_err | frames/s |"
-echo "|---|---|---|---|---|---|---|---|---|"
+echo "| condition | network: t_err % / r_err deg/100m / ATE m / s_err | geometric | frames/s (network) |"
+echo "|---|---|---|---|"
 for c in "${CONDITIONS[@]}"; do
   IFS='|' read -r label synth_args run_args <<<"$c"
   # shellcheck disable=SC2086
   "$BIN" synth --out "$TMP/s" --seed "$SEED" --fps 10 --frames 300 --hfov 80 $synth_args 2>/dev/null
+  cells="" fps=""
   for est in network geometric; do
     # shellcheck disable=SC2086
     if out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 $run_args --gt "$TMP/s/poses.txt" 2>"$TMP/err"); then
-      fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+' || echo "n/a")
-      m=$(echo "$out" | metric frames path_length_m t_err_percent r_err_deg_per_100m ate_m s_err)
-      echo "| $label | $est | $m | $fps |"
+      [ -n "$fps" ] || fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+' || echo "n/a")
+      cells="$cells $(echo "$out" | summary) |"
     else
-      echo "| $label | $est | failed: $(tail -1 "$TMP/err") |||||||"
+      cells="$cells failed: $(tail -1 "$TMP/err") |"
     fi
   done
+  echo "| $label |$cells $fps |"
   rm -rf "$TMP/s"
 done

@@ -22,18 +22,20 @@ CASES=(
   "cruise 2.5 Hz|--seed 133 --frames 120 --fps 2.5|80"
   "park|--seed 131 --route $TMP/park.txt --frames $(wc -l <"$TMP/park.txt")|70"
 )
-echo "| drive | camera | estimator | path m | t_err % | r_err deg/100 m | ATE m | s_err |"
-echo "|---|---|---|---|---|---|---|---|"
+echo "| drive | camera | network: t_err % / r_err deg/100m / ATE m / s_err | geometric |"
+echo "|---|---|---|---|"
 for c in "${CASES[@]}"; do
   IFS='|' read -r label options hfov <<<"$c"
   for yaw in 0 180; do
     camera=$([ "$yaw" = 0 ] && echo front || echo rear)
     # shellcheck disable=SC2086
     "$BIN" synth --out "$TMP/s" $options --hfov "$hfov" --camera-yaw-deg "$yaw" 2>/dev/null
+    cells=""
     for est in network geometric; do
       out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov "$hfov" --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
-      echo "| $label | $camera | $est | $(echo "$out" | metric path_length_m t_err_percent r_err_deg_per_100m ate_m s_err) |"
+      cells="$cells $(echo "$out" | summary) |"
     done
+    echo "| $label | $camera |$cells"
     rm -rf "$TMP/s"
   done
 done

@@ -1,121 +1,113 @@
 #!/usr/bin/env bash
-# Regenerates BENCHMARKS.md: runs every benchmark on this machine and writes the file.
+# Regenerates BENCHMARKS.md: the current numbers, one section per benchmark, each headed by the
+# command, commit, machine and date that gave it. With no argument every benchmark runs (about
+# 70 minutes on 2 cores); with section names only those run and the other sections are kept as
+# they are in BENCHMARKS.md (their own headings say when and where they were made).
 # Needs the test peers (tests/run_all.sh makes .venv/ros and .venv/tools) and installs
-# opencv-python-headless into .venv/tools for the flow comparison. Takes about 65 minutes on 2 cores.
+# opencv-python-headless into .venv/tools for the flow comparison.
+# Usage: benches/run_all.sh [SECTION ...]   (benches/run_all.sh --list names them)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+SECTIONS=(accuracy keyframes conditions reversing rear_camera camera_yaw intrinsics scale_cues depth_prior flow
+  stages network step_covariance backends message_path soak synth_render)
+if [ "${1:-}" = "--list" ]; then
+  printf '%s\n' "${SECTIONS[@]}"
+  exit 0
+fi
+WANTED=("$@")
+[ ${#WANTED[@]} -gt 0 ] || WANTED=("${SECTIONS[@]}")
+for w in "${WANTED[@]}"; do
+  printf '%s\n' "${SECTIONS[@]}" | grep -qxF "$w" || { echo "unknown section '$w' (--list names them)" >&2; exit 2; }
+done
+
 cargo build --release --all-targets
 BIN=target/release/openvo
 [ -x .venv/tools/bin/python ] || { echo "run tests/run_all.sh first (it makes .venv/)" >&2; exit 1; }
 .venv/tools/bin/pip install -q numpy opencv-python-headless
-OUT=$(mktemp)
-{
-  echo "# Benchmarks"
-  echo
-  echo "Regenerate with \`benches/run_all.sh\`. Machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(free -g | awk '/Mem:/ {print $2}') GiB, no GPU; $(date -u +%Y-%m-%d)."
-  echo
-  echo "## Accuracy (\`benches/accuracy.sh\`)"
-  echo
-  echo "The OpenVO network (weights in models/) and the geometric estimator side by side, same frames;"
-  echo "KITTI/XVO protocol (first-frame alignment only, metric)."
-  echo "The KITTI clip is shorter than 100 m, so t_err/r_err are undefined there. Synthetic drives use"
-  echo "seeds no test uses, 30 s each, 640x384, camera at 1.65 m; frames/s includes PNG decoding."
-  echo
-  benches/accuracy.sh "$BIN"
-  echo
-  echo "## Keyframes and the measured road plane (\`benches/keyframes_road.sh\`)"
-  echo
-  echo "The network three ways on held-out drives (t_err % / r_err deg/100m / ATE m / s_err)."
-  echo
-  benches/keyframes_road.sh "$BIN"
-  echo
-  echo "## Conditions the training never showed (\`benches/conditions.sh\`)"
-  echo
-  echo "One held-out world and route (seed 121, 30 s at 10 Hz, 80 deg FoV given), one thing changed at a time."
-  echo
-  benches/conditions.sh "$BIN"
-  echo
-  echo "## A car reversing (\`benches/reversing.sh\`)"
-  echo
-  echo "Recorded routes backing up through held-out worlds (the training drives all go forward)."
-  echo
-  benches/reversing.sh "$BIN"
-  echo
-  echo "## A camera looking backwards (\`benches/rear_camera.sh\`)"
-  echo
-  echo "Held-out drives seen by a front and a rear camera on the same route."
-  echo
-  benches/rear_camera.sh "$BIN"
-  echo
-  echo "## A camera yawed on its mount (\`benches/camera_yaw.sh\`)"
-  echo
-  echo "One held-out drive seen by the camera turned by each yaw, from straight ahead to sideways."
-  echo
-  benches/camera_yaw.sh "$BIN"
-  echo
-  echo "## Where the network takes its scale from (\`cargo bench --bench scale_cues\`)"
-  echo
-  echo "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."
-  echo
-  cargo bench --bench scale_cues 2>/dev/null | grep -E '^\|'
-  echo
-  echo "## Per-stage latency (\`cargo bench --bench stages\`)"
-  echo
-  cargo bench --bench stages 2>/dev/null | grep -E '^\||^throughput|^per-stage'
-  echo
-  echo "## Network estimator latency (\`cargo bench --bench network\`)"
-  echo
-  cargo bench --bench network 2>/dev/null | grep -E '^\||^latency'
-  echo
-  echo "## Step covariance against the truth (\`cargo bench --bench step_covariance\`)"
-  echo
-  cargo bench --bench step_covariance 2>/dev/null | grep -E '^\||^step'
-  echo
-  echo "## CPU backend (\`cargo bench --bench backends --features bench-ndarray\`)"
-  echo
-  cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'
-  echo
-  echo "## Message path over DDS (\`cargo bench --bench message_path\`)"
-  echo
-  echo "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw"
-  echo "640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator."
-  echo
-  OPENVO_ROS_PYTHON=$PWD/.venv/ros/bin/python unshare -n bash -c 'ip link set lo up && cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'
-  echo
-  echo "## Soak (\`benches/soak.sh\`)"
-  echo
-  echo "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node"
-  echo "(default estimator) over DDS on loopback; the node's RSS sampled every second."
-  echo
-  unshare -n bash -c 'ip link set lo up && benches/soak.sh 20000' | grep '^soak'
-  echo
-  echo "## Optical flow against OpenCV DIS (\`benches/flow_vs_opencv.py\`)"
-  echo
-  echo "End-point error against the exact flow of synthetic frame pairs (640x384, 10 Hz), time per pair;"
-  echo "OpenCV with 2 threads, openvo with 2 threads (time measured inside \`openvo flow\`)."
-  echo
-  .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
-  echo
-  echo "At 2.5 Hz (flows of 100-200+ px):"
-  echo
-  OPENVO_FLOW_FPS=2.5 .venv/tools/bin/python benches/flow_vs_opencv.py "$BIN"
-  echo
-  echo "## Metric depth prior (\`cargo bench --bench depth_prior\`)"
-  echo
-  echo "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers."
-  echo
-  cargo bench --bench depth_prior 2>/dev/null | grep -E '^\|'
-  echo
-  echo "## Synthetic world rendering speed (\`cargo bench --bench synth_render\`)"
-  echo
-  cargo bench --bench synth_render 2>/dev/null | grep -E '^\|'
-  echo
-  echo "## Focal-length self-calibration (\`benches/intrinsics.sh 11\`)"
-  echo
-  echo "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s"
-  echo "of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
-  echo
-  benches/intrinsics.sh 11 "$BIN"
-} > "$OUT"
-mv "$OUT" BENCHMARKS.md
-echo "BENCHMARKS.md written"
+
+COMMIT=$(git rev-parse --short HEAD)
+# Uncommitted changes to what is measured are said, not hidden.
+if [ -n "$(git status --porcelain -- src benches models Cargo.toml Cargo.lock)" ]; then COMMIT="$COMMIT with uncommitted changes"; fi
+MACHINE="$(nproc) cores ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)), $(free -g | awk '/Mem:/ {print $2}') GiB, no GPU"
+OUT=$(mktemp -d)
+trap 'rm -rf "$OUT"' EXIT
+
+# section KEY TITLE COMMAND DESCRIPTION: runs COMMAND (a shell line) into section KEY's file.
+section() {
+  local key=$1 title=$2 command=$3 description=$4 start=$SECONDS
+  printf '%s\n' "${WANTED[@]}" | grep -qxF "$key" || return 0
+  echo "running $key: $command" >&2
+  {
+    echo "<!-- section: $key -->"
+    echo "## $title"
+    echo
+    echo "\`$command\` · $COMMIT · $MACHINE · $(date -u +%Y-%m-%d)"
+    echo
+    echo "$description"
+    echo
+    bash -c "$command" || echo "(the command failed with exit status $?)"
+    echo
+  } >"$OUT/$key.md"
+  echo "$key: $((SECONDS - start)) s" >&2
+}
+bench_rows() { echo "cargo bench --bench $1 2>/dev/null | grep -E '$2'"; }
+DDS="unshare -n bash -c 'ip link set lo up && "
+
+section accuracy "Accuracy" "benches/accuracy.sh" \
+  "KITTI/XVO protocol (first-frame alignment only, metric); each estimator's cell is t_err % / r_err deg/100m / ATE m / s_err. The KITTI clip is shorter than 100 m (no t_err, r_err). Synthetic drives: 30 s, 640x384, camera at 1.65 m. frames/s includes PNG decoding."
+section keyframes "Keyframes and the measured road plane" "benches/keyframes_road.sh" \
+  "The network three ways on held-out drives, some with the camera pitched more than it is told; cells t_err % / r_err deg/100m / ATE m / s_err."
+section conditions "Conditions the training never showed" "benches/conditions.sh" \
+  "One held-out world and route (seed 121, 30 s at 10 Hz, 80 deg FoV given), one thing changed at a time."
+section reversing "A car reversing" "benches/reversing.sh" \
+  "Recorded routes backing up through held-out worlds (the training drives all go forward)."
+section rear_camera "A camera looking backwards" "benches/rear_camera.sh" \
+  "Held-out drives seen by a front and a rear camera on the same route."
+section camera_yaw "A camera yawed on its mount" "benches/camera_yaw.sh" \
+  "One held-out drive (world 131, 30 s at 10 Hz, 80 deg FoV) seen by the camera turned by each yaw; declared first, then not."
+section intrinsics "Focal-length self-calibration" "benches/intrinsics.sh 11" \
+  "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
+section scale_cues "Where the network takes its scale from" "$(bench_rows scale_cues '^\|')" \
+  "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."
+section depth_prior "Metric depth prior" "$(bench_rows depth_prior '^\|')" \
+  "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers."
+section flow "Optical flow against OpenCV DIS" \
+  ".venv/tools/bin/python benches/flow_vs_opencv.py $BIN && echo && OPENVO_FLOW_FPS=2.5 .venv/tools/bin/python benches/flow_vs_opencv.py $BIN" \
+  "End-point error against the exact flow of synthetic frame pairs (640x384), at 10 Hz and then 2.5 Hz, time per pair; both with 2 threads (openvo's time measured inside \`openvo flow\`)."
+section stages "Per-stage latency" "$(bench_rows stages '^\||^throughput|^per-stage')" \
+  "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS."
+section network "Network estimator latency" "$(bench_rows network '^\||^latency')" \
+  "The network estimator on 640x384 synthetic frames, stage by stage and whole (with its variants and the geometric estimator), p50/p99 ms."
+section step_covariance "Step covariance against the truth" "$(bench_rows step_covariance '^\||^step')" \
+  "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance the network estimator reports (share within 2 sigma: 95 % when calibrated; RMS: 1)."
+section backends "CPU backend" "cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'" \
+  "The OpenVO network (CPU configuration) on each burn CPU backend: forward at batch 1, a training step at batch 16, p50."
+section message_path "Message path over DDS" \
+  "${DDS}OPENVO_ROS_PYTHON=.venv/ros/bin/python cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'" \
+  "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw 640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator."
+section soak "Soak" "${DDS}benches/soak.sh 20000' | grep '^soak'" \
+  "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node (default estimator) over DDS on loopback; the node's RSS sampled every second."
+section synth_render "Synthetic world rendering speed" "$(bench_rows synth_render '^\|')" \
+  "Frames rendered per second by \`openvo synth\`'s renderer."
+
+# BENCHMARKS.md anew: the sections just run, the others as they were, in SECTIONS' order.
+python3 - BENCHMARKS.md "$OUT" "${SECTIONS[@]}" <<'EOF'
+import os, re, sys
+path, fresh, keys = sys.argv[1], sys.argv[2], sys.argv[3:]
+old = {}
+if os.path.exists(path):
+    for m in re.finditer(r"<!-- section: (\w+) -->\n.*?(?=<!-- section: |\Z)", open(path).read(), re.S):
+        old[m.group(1)] = m.group(0)
+parts = ["# Benchmarks\n\nCurrent numbers only, one section per benchmark, each headed by the command, commit,\n"
+         "machine and date that gave it. Regenerate all with `benches/run_all.sh`, or some with\n"
+         "`benches/run_all.sh SECTION...` (`--list` names them). What earlier runs measured is in git.\n"
+         "How the network was trained, and its ablations, are in models/MODEL_CARD.md.\n\n"]
+for key in keys:
+    f = os.path.join(fresh, key + ".md")
+    text = open(f).read() if os.path.exists(f) else old.get(key)
+    if text:
+        parts.append(text.rstrip("\n") + "\n\n")
+open(path, "w").write("".join(parts).rstrip("\n") + "\n")
+EOF
+echo "BENCHMARKS.md written ($(wc -c <BENCHMARKS.md) characters)"

@@ -33,9 +33,10 @@ MACHINE="$(nproc) cores ($(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | x
 OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 
-# section KEY TITLE COMMAND DESCRIPTION: runs COMMAND (a shell line) into section KEY's file.
+# section KEY TITLE COMMAND DESCRIPTION [RUN]: runs RUN (a shell line; default COMMAND, the one
+# shown) into section KEY's file.
 section() {
-  local key=$1 title=$2 command=$3 description=$4 start=$SECONDS
+  local key=$1 title=$2 command=$3 description=$4 run=${5:-$3} start=$SECONDS
   printf '%s\n' "${WANTED[@]}" | grep -qxF "$key" || return 0
   echo "running $key: $command" >&2
   {
@@ -46,11 +47,12 @@ section() {
     echo
     echo "$description"
     echo
-    bash -c "$command" || echo "(the command failed with exit status $?)"
+    bash -c "$run" || echo "(the command failed with exit status $?)"
     echo
   } >"$OUT/$key.md"
   echo "$key: $((SECONDS - start)) s" >&2
 }
+# cargo bench's table rows (its other output is progress).
 bench_rows() { echo "cargo bench --bench $1 2>/dev/null | grep -E '$2'"; }
 DDS="unshare -n bash -c 'ip link set lo up && "
 
@@ -68,28 +70,36 @@ section camera_yaw "A camera yawed on its mount" "benches/camera_yaw.sh" \
   "One held-out drive (world 131, 30 s at 10 Hz, 80 deg FoV) seen by the camera turned by each yaw; declared first, then not."
 section intrinsics "Focal-length self-calibration" "benches/intrinsics.sh 11" \
   "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
-section scale_cues "Where the network takes its scale from" "$(bench_rows scale_cues '^\|')" \
-  "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)."
-section depth_prior "Metric depth prior" "$(bench_rows depth_prior '^\|')" \
-  "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers."
+section scale_cues "Where the network takes its scale from" "cargo bench --bench scale_cues" \
+  "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)." \
+  "$(bench_rows scale_cues '^\|')"
+section depth_prior "Metric depth prior" "cargo bench --bench depth_prior" \
+  "The road-plane depth prior (configured mount) against exact synthetic depth, on the pixels it covers." \
+  "$(bench_rows depth_prior '^\|')"
 section flow "Optical flow against OpenCV DIS" \
   ".venv/tools/bin/python benches/flow_vs_opencv.py $BIN && echo && OPENVO_FLOW_FPS=2.5 .venv/tools/bin/python benches/flow_vs_opencv.py $BIN" \
   "End-point error against the exact flow of synthetic frame pairs (640x384), at 10 Hz and then 2.5 Hz, time per pair; both with 2 threads (openvo's time measured inside \`openvo flow\`)."
-section stages "Per-stage latency" "$(bench_rows stages '^\||^throughput|^per-stage')" \
-  "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS."
-section network "Network estimator latency" "$(bench_rows network '^\||^latency')" \
-  "The network estimator on 640x384 synthetic frames, stage by stage and whole (with its variants and the geometric estimator), p50/p99 ms."
-section step_covariance "Step covariance against the truth" "$(bench_rows step_covariance '^\||^step')" \
-  "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance the network estimator reports (share within 2 sigma: 95 % when calibrated; RMS: 1)."
-section backends "CPU backend" "cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'" \
-  "The OpenVO network (CPU configuration) on each burn CPU backend: forward at batch 1, a training step at batch 16, p50."
-section message_path "Message path over DDS" \
-  "${DDS}OPENVO_ROS_PYTHON=.venv/ros/bin/python cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'" \
-  "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw 640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator."
-section soak "Soak" "${DDS}benches/soak.sh 20000' | grep '^soak'" \
-  "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node (default estimator) over DDS on loopback; the node's RSS sampled every second."
-section synth_render "Synthetic world rendering speed" "$(bench_rows synth_render '^\|')" \
-  "Frames rendered per second by \`openvo synth\`'s renderer."
+section stages "Per-stage latency" "cargo bench --bench stages" \
+  "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS." \
+  "$(bench_rows stages '^\||^throughput|^per-stage')"
+section network "Network estimator latency" "cargo bench --bench network" \
+  "The network estimator on 640x384 synthetic frames, stage by stage and whole (with its variants and the geometric estimator), p50/p99 ms." \
+  "$(bench_rows network '^\||^latency')"
+section step_covariance "Step covariance against the truth" "cargo bench --bench step_covariance" \
+  "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance the network estimator reports (share within 2 sigma: 95 % when calibrated; RMS: 1)." \
+  "$(bench_rows step_covariance '^\||^step')"
+section backends "CPU backend" "cargo bench --bench backends --features bench-ndarray" \
+  "The OpenVO network (CPU configuration) on each burn CPU backend: forward at batch 1, a training step at batch 16, p50." \
+  "cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'"
+section message_path "Message path over DDS" "OPENVO_ROS_PYTHON=.venv/ros/bin/python cargo bench --bench message_path" \
+  "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw 640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator; in a private loopback namespace." \
+  "${DDS}OPENVO_ROS_PYTHON=.venv/ros/bin/python cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'"
+section soak "Soak" "benches/soak.sh 20000" \
+  "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node (default estimator) over DDS on loopback; the node's RSS sampled every second." \
+  "${DDS}benches/soak.sh 20000' | grep '^soak'"
+section synth_render "Synthetic world rendering speed" "cargo bench --bench synth_render" \
+  "Frames rendered per second by \`openvo synth\`'s renderer." \
+  "$(bench_rows synth_render '^\|')"
 
 # BENCHMARKS.md anew: the sections just run, the others as they were, in SECTIONS' order.
 python3 - BENCHMARKS.md "$OUT" "${SECTIONS[@]}" <<'EOF'

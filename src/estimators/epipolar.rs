@@ -19,10 +19,9 @@ use crate::priors::flow::FlowField;
 const SAMPLE_STEP: usize = 4;
 /// Pixels at the edges left out (the flow there sees less context).
 const BORDER: usize = 6;
-/// A pixel's forward and backward flow agree when they add up to less than this, pixels. Flow
-/// that returns within a pixel still biased the fit: on held-out 2.5 Hz drives 0.3 (against 1)
-/// took t_err 1.03 → 0.66 % (seed 101, 90°), 0.79 → 0.69 % (101, 60°), 1.25 → 1.10 % at 10 Hz
-/// (104); 0.2 was no better.
+/// A pixel's forward and backward flow agree when they add up to less than this, pixels: flow
+/// that returns only within a pixel still biases the rotation fit, which weighs every sample
+/// alike.
 pub const MAX_ROUND_TRIP: f32 = 0.3;
 /// A sample's epipolar residual counted as explained, pixels (of the flow's image).
 pub const MAX_RESIDUAL: f64 = 1.0;

@@ -4,8 +4,8 @@
 //! ([`super::road_scale::measure_step`]) is the vehicle's axis, and its angle from the optical
 //! axis about the road's up is the camera's yaw on its mount. A dashcam stuck on a windscreen a
 //! few degrees off the car's axis is the common case, and the network (trained on cameras
-//! looking along the axis) needs the yaw to turn its view (on a held-out drive at 10 Hz, 5° of
-//! yaw not turned made t_err 2.1 → 5.8 %). The median of recent straight steps' yaws replaces
+//! looking along the axis) needs the yaw to turn its view (`benches/camera_yaw.sh` measures what
+//! an unturned yaw costs). The median of recent straight steps' yaws replaces
 //! the declared one once it is known well enough and differs from it.
 //!
 //! A step's direction is the road's, measured with the network's rotation trusted: a rotation

@@ -88,13 +88,13 @@ pub struct NetworkPriors {
     /// The optical axis's yaw from the vehicle's axis (forward, or backward for a camera looking
     /// backwards), degrees, left positive, within ±90°. The levelled view also turns by it
     /// about the road's up, so that a camera yawed on its mount is seen looking straight along
-    /// the axis, as in training (on a held-out drive at 10 Hz, world 131: unturned, 5° of yaw
-    /// made t_err 2.1 → 5.8 %, 10° 9.0 %, 20° 21 %; turned, 2.1 % up to 20°). Beyond
-    /// [`MAX_NETWORK_YAW_DEG`] the camera looks more to the side than along the axis.
+    /// the axis, as in training (a yawed view the network was never shown costs it accuracy
+    /// with every degree: `benches/camera_yaw.sh`). Beyond [`MAX_NETWORK_YAW_DEG`] the camera
+    /// looks more to the side than along the axis.
     pub mount_yaw_deg: f64,
     /// Measure the camera's yaw from the direction of travel on straight road
     /// ([`MountYawTracker`]) and turn the view by it where it differs from `mount_yaw_deg`
-    /// (declared 0°, a camera yawed 5° that was not turned: t_err 2.1 → 5.8 %).
+    /// (a dashcam a few degrees off the car's axis is rarely declared).
     pub measure_mount_yaw: bool,
     /// The mount these priors are of (`base_from_camera`).
     pub base_from_camera: Pose3,
@@ -107,10 +107,8 @@ pub const MIN_TURNED_YAW_DEG: f64 = 0.01;
 /// A camera yawed further than this from the vehicle's axis (forward or backward), degrees,
 /// looks to the side: the network, trained on cameras along the axis and shown a view turned to
 /// face it (which a camera looking sideways hardly sees), is replaced by the geometric
-/// estimator. On a held-out drive at 10 Hz (world 131, 80°), the network's view turned: t_err
-/// 2.1 % at 0–20° of yaw, 2.7 % at 30°, 5.8 % at 45° (ATE 5.1 m), 9.4 % at 60°, 20 % at 90°;
-/// the geometric estimator's 2.4 % at 45° (ATE 9.4 m), 6.6 % at 60°, 8.1 % and 2.9 % at ±90°
-/// (`benches/camera_yaw.sh`).
+/// estimator (past 45° a camera sees more to the side than along the axis;
+/// `benches/camera_yaw.sh` measures both estimators across the yaws).
 pub const MAX_NETWORK_YAW_DEG: f64 = 50.0;
 
 impl NetworkPriors {
@@ -160,19 +158,18 @@ const MIN_ROAD_STEP_M: f64 = 0.01;
 const MAX_NETWORK_SIGMA: f64 = 10.0;
 
 /// A pair the road does not measure from the network's length is tried again from it corrected
-/// by the recent road factors when their median is further than this (`ln`) from 1 (on held-out
-/// drives: seed 105 at 10 Hz t_err 0.70 → 0.43 %, seed 101 90° at 2.5 Hz 2.8 → 2.6 %).
+/// by the recent road factors when their median is further than this (`ln`) from 1: the
+/// network's length bias drifts slowly along a drive, so the recent factors predict it.
 const RETRY_LOG_FACTOR: f64 = 0.05;
 
 /// A road measurement explaining less than this share of its road samples is compared with the
 /// retries (from the recent road factor, then [`RETRY_FACTORS`]) and the best explained kept.
 const WEAK_EXPLAINED: f64 = 0.5;
 
-/// And if that fails too, from the network's length times these, the best explained fit kept
-/// (held-out 2.5 Hz drives: t_err 2.6 → 2.1 % and 1.3 → 0.7 % on the 90° seeds 101 and 102; a
-/// car pulling away, whose first steps weights trained without slow drives made 4–8 times too
-/// long: ATE 47 → 9 m over 69 m; a car creeping at 1.3 m/s, some of whose steps the current
-/// weights make 4 times too short: s_err 0.20 → 0.09).
+/// And if that fails too, from the network's length times these, the best explained fit kept:
+/// a road warped from a length far off the truth is too far off for the flow to correct, and
+/// the network's length can be off by a factor of 4 on long pairs, a car pulling away or one
+/// creeping.
 const RETRY_FACTORS: [f64; 6] = [1.25, 0.8, 2.0, 0.5, 4.0, 0.25];
 
 /// A step's travel is predicted from the last step measured on the road no more than this
@@ -181,8 +178,7 @@ const TRAVEL_PREDICTION_MAX_AGE_S: f64 = 0.5;
 
 /// A predicted travel further than this from the network's length (bias-corrected by the recent
 /// road factors; `ln`) keeps the network's length: a car pulling away or braking hard is not
-/// moving as fast as it did a frame ago (pull-away drive: ATE 0.28 m before the prediction,
-/// 0.42 m with its length always, 0.19 m with this).
+/// moving as fast as it did a frame ago.
 const PREDICTED_LENGTH_MAX_LOG: f64 = 0.1;
 
 /// The motion of the last step measured on the road: the vehicle's velocity in the camera's
@@ -224,9 +220,8 @@ fn half_turn(rotation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
 /// was warped twice; from the prediction most are warped once). Where that explains little of
 /// the road (a step far too long or short is warped too far off for the flow), it is compared
 /// with tries from the guess itself, then from it corrected by `recent_factor` (the recent road
-/// factors), then from it longer and shorter ([`RETRY_FACTORS`]), and the best explained kept.
-/// (Held-out seed 102 90° at 2.5 Hz: a step the network made 40 % long, its road fit from there
-/// 16 % explained and accepted, was 47 % long; from the retries, right.)
+/// factors), then from it longer and shorter ([`RETRY_FACTORS`]), and the best explained kept
+/// (a fit that explains little of the road is usually a wrong length accepted).
 fn measure_on_road(
     previous: &ImageF32,
     current: &ImageF32,
@@ -807,8 +802,7 @@ impl MotionEstimator for NetworkEstimator {
         }
         // The rotation refined on the flow where the network is unsure of it, the direction of
         // travel (the road's, where it was measured) held: refined before the road measurement,
-        // with the network's direction, the rotation took up that direction's error (held-out
-        // seed 104 at 10 Hz: t_err 2.2 → 3.6 %; after it, 1.2 %).
+        // with the network's direction, the rotation would take up that direction's error.
         if refine {
             forward = forward.or_else(|| pair_flow(&self.cache, false));
             backward = backward.or_else(|| pair_flow(&self.cache, true));

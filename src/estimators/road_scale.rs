@@ -332,10 +332,9 @@ fn road_matches(
 /// together with the direction of travel (`prior` on it: the network's) and the road's tilt
 /// (pitch and roll from `view.up`): a tilt of the plane changes every road depth, and left out
 /// it goes into the length (2° is 12–19 %); the pair's own tilt follows the car's pitching,
-/// which a tilt tracked over seconds does not (fixing it at the median of the last 30 pairs'
-/// fits made the held-out drives' s_err 0.06–0.09 → 0.10–0.15). Robust Gauss–Newton (Cauchy
-/// weights), the tilt kept within [`MAX_TILT`] (before the direction was fitted, rejecting
-/// fits at that bound made the real clip's s_err 0.12 → 0.15); `None` when too few are road
+/// which a tilt tracked over seconds does not. Robust Gauss–Newton (Cauchy weights), the tilt
+/// kept within [`MAX_TILT`] (a fit at that bound is kept, not refused: the bound stops a tilt
+/// running away, it does not say the length is wrong); `None` when too few are road
 /// the step's length moves, or the fit explains less than [`MIN_EXPLAINED`] of them.
 pub fn measure(matches: &[RoadMatch], view: &RoadView, step: &Pose3, prior: &DirectionPrior) -> Option<RoadScale> {
     let t = step.translation.vector;
@@ -594,7 +593,7 @@ impl LengthFusion {
             self.recent.push_back(r.factor.ln());
             // Weighed by the fit's own error: the reported one is inflated where the road region
             // fits poorly (real frames), and the road's length is still far better there than
-            // the network's (weighing by the inflated error: the real clip's ATE 1.8 → 2.3 m).
+            // the network's, which the inflated error would let take over.
             let weight = weigh(r.fit_sigma_log);
             let factor = (weight * r.factor.ln()).exp();
             return LengthCorrection { factor, weight, sigma_log: r.sigma_log, source: LengthSource::Road(r) };

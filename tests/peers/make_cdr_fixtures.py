@@ -97,13 +97,21 @@ def main():
                 data = f.read()
             ignored = []
             # The first 4 bytes are the encapsulation header (its options bytes are not read).
+            # A byte is ignored when no other value of it changes the decoding (a bool's byte
+            # keeps its value under most changes, but not when zeroed).
             for i in range(4, len(data)):
-                changed = bytearray(data)
-                changed[i] ^= 0xFF
-                try:
-                    same = deserialize_message(bytes(changed), type(msg)) == msg
-                except Exception:
-                    same = False
+                same = True
+                for value in (0x00, 0x01, 0x5A, 0xFF):
+                    if value == data[i]:
+                        continue
+                    changed = bytearray(data)
+                    changed[i] = value
+                    try:
+                        same = deserialize_message(bytes(changed), type(msg)) == msg
+                    except Exception:
+                        same = False
+                    if not same:
+                        break
                 if same:
                     ignored.append(i)
             padding[name] = ignored

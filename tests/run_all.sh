@@ -105,10 +105,10 @@ stage "fuzz targets (cargo check)" cargo check --locked --quiet --manifest-path 
 LOG=$(mktemp)
 run_tests() {
   if unshare -n true 2>/dev/null; then
-    unshare -n bash -c 'ip link set lo up && cargo test --release "$@"' bash "$@"
+    unshare -n bash -c 'ip link set lo up && cargo test --release --no-fail-fast "$@"' bash "$@"
   else
     echo "note: cannot make a private network namespace; DDS tests use the host's interfaces" >&2
-    cargo test --release "$@"
+    cargo test --release --no-fail-fast "$@"
   fi
 }
 set +e

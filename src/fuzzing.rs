@@ -9,7 +9,6 @@
 //! have.
 
 use std::fmt::Debug;
-use std::path::Path;
 
 use crate::bag::BagReader;
 use crate::convert::camera_info::pinhole_from_camera_info;
@@ -171,16 +170,6 @@ fn tempfile_path(data: &[u8]) -> std::io::Result<TempFile> {
     let path = std::env::temp_dir().join(name);
     std::fs::write(&path, data)?;
     Ok(TempFile(path))
-}
-
-/// The inputs of target `name` in `corpus` (its folder `corpus/NAME`), sorted by file name.
-pub fn corpus_inputs(corpus: &Path, name: &str) -> std::io::Result<Vec<std::path::PathBuf>> {
-    let mut files: Vec<_> = std::fs::read_dir(corpus.join(name))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file())
-        .collect();
-    files.sort();
-    Ok(files)
 }
 
 #[cfg(test)]

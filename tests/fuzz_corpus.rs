@@ -35,7 +35,12 @@ fn read_recorded(target: &str) -> BTreeMap<String, String> {
 
 /// Replays target `name`'s corpus and checks it against (or, when asked, records) the outcomes.
 fn replay(name: &str) {
-    let files = fuzzing::corpus_inputs(&root().join("fuzz/corpus"), name).unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("fuzz/corpus").join(name))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .collect();
+    files.sort();
     assert!(!files.is_empty(), "the {name} corpus is empty");
     let mut outcomes = BTreeMap::new();
     let mut panics = Vec::new();

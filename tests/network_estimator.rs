@@ -160,14 +160,19 @@ fn the_road_pitch_is_measured_at_2_5_hz() {
     assert!(road.roll_offset_deg.abs() < 0.5, "{road}");
 }
 
+/// Held-out drive 104, `frames` long, its frames and the shipped estimator for its mount.
+fn held_out_104(frames_long: usize) -> (Sequence, NetworkEstimator, Vec<Frame>) {
+    let mut config = SynthConfig::default_with_seed(104);
+    config.frames = frames_long;
+    let seq = Sequence::new(config).unwrap();
+    let estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&seq.config.mount.base_from_camera())).unwrap();
+    let f = frames(&seq);
+    (seq, estimator, f)
+}
+
 #[test]
 fn steps_are_metric_at_two_time_scales_with_growing_covariance() {
-    let mut config = SynthConfig::default_with_seed(104);
-    config.frames = 8;
-    let seq = Sequence::new(config).unwrap();
-    let base_from_camera = seq.config.mount.base_from_camera();
-    let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
-    let f = frames(&seq);
+    let (seq, mut estimator, f) = held_out_104(8);
     let near = estimator.estimate(&f[0], &f[1], seq.stamps[1] - seq.stamps[0]).unwrap();
     estimator.reset();
     let far = estimator.estimate(&f[0], &f[3], seq.stamps[3] - seq.stamps[0]).unwrap();
@@ -207,12 +212,7 @@ fn the_reported_step_covariance_covers_the_true_error_without_swallowing_it() {
     // the check is that the reported uncertainty covers the error (no pair beyond the 99.9 %
     // quantile, 16.3) yet is not so wide that the errors vanish in it (median above the 1 %
     // quantile, 0.115).
-    let mut config = SynthConfig::default_with_seed(104);
-    config.frames = 26;
-    let seq = Sequence::new(config).unwrap();
-    let base_from_camera = seq.config.mount.base_from_camera();
-    let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&base_from_camera)).unwrap();
-    let f = frames(&seq);
+    let (seq, mut estimator, f) = held_out_104(26);
     let (mut translation, mut rotation) = (Vec::new(), Vec::new());
     for k in (0..seq.len() - 2).step_by(2) {
         let step = estimator.estimate(&f[k], &f[k + 2], seq.stamps[k + 2] - seq.stamps[k]).unwrap();

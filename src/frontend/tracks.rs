@@ -1,0 +1,171 @@
+//! Point tracks from dense flow: a tracked pixel moves by the forward flow and must come back
+//! by the backward flow (the forward–backward check drops occluded, moving-edge and ambiguous
+//! pixels); new tracks start on the most textured pixel of every grid cell no track holds.
+
+use nalgebra::Vector2;
+
+use crate::priors::flow::FlowField;
+use crate::priors::pyramid::ImageF32;
+
+/// Settings of the tracker.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// Side of the grid cells new tracks start in, pixels: about one track a cell.
+    pub cell: usize,
+    /// A tracked pixel must come back within this of where it started, pixels.
+    pub forward_backward_px: f32,
+    /// Tracks closer than this to the border are dropped, pixels.
+    pub margin: f64,
+    /// Cells whose best pixel has a gradient below this (grey levels a pixel) get no track:
+    /// flat sky and road paint interiors track badly.
+    pub min_gradient: f32,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig { cell: 20, forward_backward_px: 1.0, margin: 2.0, min_gradient: 4.0 }
+    }
+}
+
+/// Where `pixel` moves by `forward`, if `backward` brings it back within the check's limit and it
+/// stays inside the image. With a `predicted` flow, `forward` and `backward` are the flow to and
+/// from the next image warped back by the prediction ([`warp_by`]): the pixel moves by the
+/// residual flow, then by the prediction from there.
+pub fn follow(
+    pixel: &Vector2<f64>,
+    forward: &FlowField,
+    backward: &FlowField,
+    predicted: Option<&FlowField>,
+    config: &TrackerConfig,
+) -> Option<Vector2<f64>> {
+    let (w, h) = (forward.width as f64, forward.height as f64);
+    let inside = |p: &Vector2<f64>| {
+        p.x >= config.margin && p.y >= config.margin && p.x <= w - 1.0 - config.margin && p.y <= h - 1.0 - config.margin
+    };
+    if !inside(pixel) {
+        return None;
+    }
+    let (u, v) = forward.sample(pixel.x as f32, pixel.y as f32);
+    let moved = Vector2::new(pixel.x + u as f64, pixel.y + v as f64);
+    if !moved.iter().all(|c| c.is_finite()) || !inside(&moved) {
+        return None;
+    }
+    let (bu, bv) = backward.sample(moved.x as f32, moved.y as f32);
+    if (u + bu).hypot(v + bv) > config.forward_backward_px {
+        return None;
+    }
+    let Some(predicted) = predicted else { return Some(moved) };
+    let (pu, pv) = predicted.sample(moved.x as f32, moved.y as f32);
+    let landed = Vector2::new(moved.x + pu as f64, moved.y + pv as f64);
+    (landed.iter().all(|c| c.is_finite()) && inside(&landed)).then_some(landed)
+}
+
+/// `image` sampled at every pixel moved by `flow` (bilinear, clamped at the border): the next
+/// image seen back from the previous one's pixels, so that the flow left between it and the
+/// previous image is what the prediction missed — small, where dense flow is accurate (DIS
+/// underestimates large displacements: on synthetic roads, flow of 50–70 px by a quarter, of
+/// 140–200 px by three quarters, and 13–16 px by 7 %).
+pub fn warp_by(image: &ImageF32, flow: &FlowField) -> ImageF32 {
+    let mut data = Vec::with_capacity(image.width * image.height);
+    for y in 0..image.height {
+        for x in 0..image.width {
+            let (u, v) = flow.at(x.min(flow.width - 1), y.min(flow.height - 1));
+            data.push(image.sample(x as f32 + u, y as f32 + v));
+        }
+    }
+    ImageF32 { width: image.width, height: image.height, data }
+}
+
+/// Pixels to start new tracks at: in each grid cell of `image` holding none of `occupied`, its
+/// pixel of the largest gradient (when above the configured minimum).
+pub fn new_track_pixels(image: &ImageF32, occupied: &[Vector2<f64>], config: &TrackerConfig) -> Vec<Vector2<f64>> {
+    let cell = config.cell.max(4);
+    let (cols, rows) = (image.width / cell, image.height / cell);
+    let mut taken = vec![false; cols * rows];
+    for p in occupied {
+        let (cx, cy) = ((p.x.max(0.0) as usize) / cell, (p.y.max(0.0) as usize) / cell);
+        if cx < cols && cy < rows {
+            taken[cy * cols + cx] = true;
+        }
+    }
+    let mut out = Vec::new();
+    for cy in 0..rows {
+        for cx in 0..cols {
+            if taken[cy * cols + cx] {
+                continue;
+            }
+            let mut best = (config.min_gradient, None);
+            // Every second pixel of the cell's interior, gradient by central differences.
+            for y in (cy * cell + 1..(cy + 1) * cell - 1).step_by(2) {
+                for x in (cx * cell + 1..(cx + 1) * cell - 1).step_by(2) {
+                    let (xi, yi) = (x as isize, y as isize);
+                    let gx = image.at(xi + 1, yi) - image.at(xi - 1, yi);
+                    let gy = image.at(xi, yi + 1) - image.at(xi, yi - 1);
+                    let g = 0.5 * gx.hypot(gy);
+                    if g > best.0 {
+                        best = (g, Some(Vector2::new(x as f64, y as f64)));
+                    }
+                }
+            }
+            out.extend(best.1);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn uniform(w: usize, h: usize, u: f32, v: f32) -> FlowField {
+        FlowField { width: w, height: h, u: vec![u; w * h], v: vec![v; w * h] }
+    }
+
+    #[test]
+    fn a_pixel_follows_a_consistent_flow_and_not_an_inconsistent_one() {
+        let (fwd, bwd) = (uniform(64, 48, 3.0, -2.0), uniform(64, 48, -3.0, 2.0));
+        let config = TrackerConfig::default();
+        let p = Vector2::new(20.0, 20.0);
+        assert_eq!(follow(&p, &fwd, &bwd, None, &config), Some(Vector2::new(23.0, 18.0)));
+        // Backward flow that does not return it (an occlusion): dropped.
+        assert_eq!(follow(&p, &fwd, &uniform(64, 48, -1.0, 2.0), None, &config), None);
+        // Carried out of the image: dropped.
+        assert_eq!(follow(&Vector2::new(61.0, 20.0), &fwd, &bwd, None, &config), None);
+        // After a prediction of (10, 4), the residual flow's move and then the prediction's.
+        let predicted = uniform(64, 48, 10.0, 4.0);
+        assert_eq!(follow(&p, &fwd, &bwd, Some(&predicted), &config), Some(Vector2::new(33.0, 22.0)));
+    }
+
+    #[test]
+    fn the_warped_image_is_the_next_one_seen_from_the_previous_pixels() {
+        let (w, h) = (32, 24);
+        let image = ImageF32 { width: w, height: h, data: (0..w * h).map(|i| (i % w) as f32).collect() };
+        let warped = warp_by(&image, &uniform(w, h, 3.0, 1.0));
+        // Grey level = column: each pixel sees the column 3 to its right (clamped at the border).
+        assert_eq!(warped.at(5, 5), 8.0);
+        assert_eq!(warped.at(30, 5), 31.0);
+    }
+
+    #[test]
+    fn new_tracks_start_in_free_textured_cells_only() {
+        let (w, h) = (80, 40);
+        // Texture (a checkerboard of 3-pixel squares) in the left half, flat in the right.
+        let data = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                if x < 40 && (x / 3 + y / 3) % 2 == 0 {
+                    200.0
+                } else {
+                    50.0
+                }
+            })
+            .collect();
+        let image = ImageF32 { width: w, height: h, data };
+        let config = TrackerConfig { cell: 20, ..TrackerConfig::default() };
+        let occupied = [Vector2::new(5.0, 5.0)];
+        let pixels = new_track_pixels(&image, &occupied, &config);
+        // 4 × 2 cells; the right half flat, the top-left one taken: 3 new tracks, each in its cell.
+        assert_eq!(pixels.len(), 3, "{pixels:?}");
+        assert!(pixels.iter().all(|p| p.x < 40.0 && !(p.x < 20.0 && p.y < 20.0)));
+    }
+}

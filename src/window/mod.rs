@@ -1,0 +1,588 @@
+//! The keyframe sliding window: the back end that turns tracked points, the road and the motion's
+//! smoothness into poses, each cue weighted by its own noise and a robust kernel, solved as one
+//! least-squares problem ([`problem`]) — windowed bundle adjustment with the ground plane as a
+//! state (its height's prior the configured camera height, which fixes the metric scale from
+//! every tracked road point in the window, not from one pair).
+//!
+//! A new keyframe is first tracked against the window's points (motion only, from a
+//! constant-velocity prediction and from the essential matrix of its matches), its new points
+//! triangulated, then the whole window solved. When the window is full its oldest keyframe
+//! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
+//! gauge. The newest step and its covariance (the solver's, the points marginalised) go out.
+
+pub mod problem;
+
+use nalgebra::{DMatrix, Matrix3, Matrix6, Vector2, Vector3};
+
+use crate::geometry::two_view::{relative_pose, RansacParams};
+use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, Sighting};
+
+/// Settings of the window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowConfig {
+    /// Keyframes in the window.
+    pub keyframes: usize,
+    /// Noise and kernel scales.
+    pub noise: Noise,
+    /// Levenberg–Marquardt iterations a keyframe.
+    pub iterations: usize,
+    /// A point whose ray meets the ground within this many camera heights may be on the road
+    /// (beyond, the road's points carry no scale a keyframe's baseline can see).
+    pub road_depth_heights: f64,
+    /// A point with a sighting this many standard deviations off after the solve is dropped.
+    pub outlier_sigmas: f64,
+    /// Rays closer than this (radians) give a point no depth by triangulation.
+    pub min_parallax_rad: f64,
+}
+
+impl WindowConfig {
+    /// The defaults for a tracked image whose flow is good to about a pixel.
+    pub fn new() -> Self {
+        WindowConfig {
+            keyframes: 8,
+            noise: Noise {
+                pixel_sigma: 0.7,
+                road_sigma: 0.05,
+                height_sigma: 0.03,
+                up_sigma_rad: 2f64.to_radians(),
+                acceleration_sigma: 3.0,
+                angular_acceleration_sigma: 1.0,
+                kernel: 2.0,
+            },
+            iterations: 5,
+            road_depth_heights: 25.0,
+            outlier_sigmas: 6.0,
+            min_parallax_rad: 0.3f64.to_radians(),
+        }
+    }
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Why a keyframe could not be added.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WindowError {
+    /// Too few points tracked into the keyframe.
+    #[error("only {0} points tracked")]
+    TooFewTracks(usize),
+    /// The first two keyframes' matches gave no essential matrix.
+    #[error("no relative pose from the first pair's {0} matches")]
+    NoInitialPose(usize),
+    /// Nothing in the first pair's view is on the ground: the metric scale is not observed.
+    #[error("no road points in the first pair: the metric scale is not observed")]
+    NoRoad,
+    /// The solve produced a non-finite pose.
+    #[error("the window's solve diverged")]
+    Diverged,
+}
+
+/// The newest step out of the window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowStep {
+    /// `previous_from_current` of the two newest keyframes.
+    pub previous_from_current: PoseState,
+    /// Its covariance, (translation, rotation) in the previous keyframe's frame.
+    pub covariance: Matrix6<f64>,
+    /// Points tracked into the newest keyframe.
+    pub tracked: usize,
+    /// Road points the solve kept on the ground (within the kernel's scale): how many hold the
+    /// metric scale.
+    pub road_inliers: usize,
+    /// The ground plane as solved.
+    pub ground: Ground,
+}
+
+/// A point's place in the newest keyframe while it is still tracked.
+type Tip = Option<Vector2<f64>>;
+
+/// The window.
+#[derive(Debug, Clone)]
+pub struct SlidingWindow {
+    config: WindowConfig,
+    intrinsics: Intrinsics,
+    stamps: Vec<i64>,
+    poses: Vec<PoseState>,
+    dt_s: Vec<f64>,
+    points: Vec<Point>,
+    tips: Vec<Tip>,
+    ground: Ground,
+    ground_prior: Ground,
+}
+
+impl SlidingWindow {
+    /// A window whose first keyframe, at `stamp_ns`, is the origin; its points start at
+    /// `pixels`. The camera sees the ground `ground_prior` as mounted.
+    pub fn start(
+        config: WindowConfig,
+        intrinsics: Intrinsics,
+        ground_prior: Ground,
+        stamp_ns: i64,
+        pixels: &[Vector2<f64>],
+    ) -> Self {
+        let mut window = SlidingWindow {
+            config,
+            intrinsics,
+            stamps: vec![stamp_ns],
+            poses: vec![PoseState::identity()],
+            dt_s: vec![0.0],
+            points: Vec::new(),
+            tips: Vec::new(),
+            ground: ground_prior,
+            ground_prior,
+        };
+        window.tips = pixels.iter().map(|p| Some(*p)).collect();
+        window.points = pixels.iter().map(|p| window.new_point(0, p)).collect();
+        window
+    }
+
+    /// The intrinsics the window tracks with.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
+    /// The newest keyframe's stamp.
+    pub fn newest_stamp(&self) -> i64 {
+        self.stamps.last().copied().unwrap_or(i64::MIN)
+    }
+
+    /// Keyframes in the window.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Never: a window starts with its first keyframe.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// The ground plane as last solved.
+    pub fn ground(&self) -> Ground {
+        self.ground
+    }
+
+    /// The next step, `dt_s` after the newest keyframe, if the window keeps its last step's
+    /// velocity and turn rate (`None` before it has a step).
+    pub fn predicted_step(&self, dt_s: f64) -> Option<PoseState> {
+        let n = self.poses.len();
+        (n >= 2).then(|| {
+            constant_velocity(&self.poses[n - 2].between(&self.poses[n - 1]), dt_s / self.dt_s[n - 1].max(1e-6))
+        })
+    }
+
+    /// Where the tracked points are in the newest keyframe (`None`: no longer tracked).
+    pub fn tips(&self) -> &[Tip] {
+        &self.tips
+    }
+
+    fn new_point(&self, host: usize, pixel: &Vector2<f64>) -> Point {
+        let bearing = self.intrinsics.bearing(pixel);
+        let along_up = self.ground.up.dot(&bearing);
+        let plane_depth = (along_up < 0.0).then(|| self.ground.height / -along_up);
+        let may_be_road = plane_depth.is_some_and(|d| d < self.config.road_depth_heights * self.ground.height);
+        Point {
+            host,
+            bearing,
+            host_pixel: *pixel,
+            inverse_depth: plane_depth.map(|d| 1.0 / d).unwrap_or(0.05),
+            sightings: Vec::new(),
+            may_be_road,
+        }
+    }
+
+    fn problem(&self) -> Problem {
+        Problem {
+            poses: self.poses.clone(),
+            dt_s: self.dt_s.clone(),
+            fixed: 1,
+            ground: self.ground,
+            ground_prior: self.ground_prior,
+            points: self.points.clone(),
+            intrinsics: self.intrinsics,
+            noise: self.config.noise,
+            motion_prior: true,
+            solve_ground: true,
+        }
+    }
+
+    /// Adds the keyframe at `stamp_ns`, `dt_s` after the newest: `moved[i]` is where tip `i`
+    /// went (`None`: lost), `started` the pairs (pixel in the newest keyframe, pixel in the new
+    /// one) of tracks starting now. Solves the window and returns the new step.
+    pub fn add_keyframe(
+        &mut self,
+        stamp_ns: i64,
+        dt_s: f64,
+        moved: &[Tip],
+        started: &[(Vector2<f64>, Vector2<f64>)],
+    ) -> Result<WindowStep, WindowError> {
+        let previous = self.poses.len() - 1;
+        let new = previous + 1;
+        // The matches between the two newest keyframes, for the essential matrix.
+        let mut matches: Vec<(Vector2<f64>, Vector2<f64>)> = Vec::new();
+        let mut tracked = 0;
+        for ((point, tip), to) in self.points.iter_mut().zip(self.tips.iter_mut()).zip(moved) {
+            match (tip.as_ref(), to) {
+                (Some(from), Some(to)) => {
+                    matches.push((*from, *to));
+                    point.sightings.push(Sighting { keyframe: new, pixel: *to });
+                    *tip = Some(*to);
+                    tracked += 1;
+                }
+                _ => *tip = None,
+            }
+        }
+        matches.extend(started.iter().copied());
+        tracked += started.len();
+        if tracked < MIN_TRACKS {
+            return Err(WindowError::TooFewTracks(tracked));
+        }
+        let established = self.points.len();
+        for (from, to) in started {
+            let mut point = self.new_point(previous, from);
+            point.sightings.push(Sighting { keyframe: new, pixel: *to });
+            self.points.push(point);
+            self.tips.push(Some(*to));
+        }
+        self.stamps.push(stamp_ns);
+        self.dt_s.push(dt_s);
+        let essential = self.essential_step(&matches);
+        let guess = match (new, essential) {
+            (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
+            (1, Some(unit)) => self.first_step(unit, established)?,
+            (_, essential) => self.tracked_step(essential, dt_s, established),
+        };
+        self.poses.push(self.poses[previous].compose(&guess));
+        for i in established..self.points.len() {
+            self.triangulate(i);
+        }
+        let mut problem = self.problem();
+        let report = problem.solve(Freed::All, self.config.iterations);
+        if problem.poses.iter().any(|p| !p.translation.iter().chain(p.rotation.iter()).all(|v| v.is_finite())) {
+            return Err(WindowError::Diverged);
+        }
+        let road_inliers = problem
+            .points
+            .iter()
+            .filter(|p| {
+                p.may_be_road
+                    && !p.sightings.is_empty()
+                    && (problem.ground.up.dot(&p.in_host()) + problem.ground.height).abs()
+                        < problem.noise.kernel * problem.noise.road_sigma * problem.ground.height
+                            / problem.ground_prior.height
+            })
+            .count();
+        self.poses = problem.poses;
+        self.ground = problem.ground;
+        self.points = problem.points;
+        let step = self.poses[previous].between(&self.poses[new]);
+        let covariance = step_covariance(report.covariance.as_ref(), &step, previous, new, 1);
+        self.drop_outliers();
+        while self.poses.len() > self.config.keyframes.max(2) {
+            self.drop_oldest();
+        }
+        Ok(WindowStep { previous_from_current: step, covariance, tracked, road_inliers, ground: self.ground })
+    }
+
+    /// The essential matrix's step between the two newest keyframes, unit length, as
+    /// `previous_from_current`.
+    fn essential_step(&self, matches: &[(Vector2<f64>, Vector2<f64>)]) -> Option<PoseState> {
+        let k = &self.intrinsics;
+        let norm = |p: &Vector2<f64>| {
+            let b = k.bearing(p);
+            Vector2::new(b.x, b.y)
+        };
+        let (x1, x2): (Vec<_>, Vec<_>) = matches.iter().map(|(a, b)| (norm(a), norm(b))).unzip();
+        let params = RansacParams { threshold: 1.0 / k.fx, iterations: 200, seed: 0x5eed };
+        let pose = relative_pose(&x1, &x2, &params)?;
+        let inliers = pose.inliers.iter().filter(|i| **i).count();
+        (inliers >= MIN_TRACKS).then(|| {
+            // camera2_from_camera1 = (R, t): the current camera seen from the previous is its inverse.
+            let rotation = pose.rotation.transpose();
+            PoseState { rotation, translation: -(rotation * pose.translation) }
+        })
+    }
+
+    /// The first step: the essential matrix's, its length from the road points it triangulates
+    /// (the camera height over their depth below it).
+    fn first_step(&mut self, unit: PoseState, established: usize) -> Result<PoseState, WindowError> {
+        let mut ratios: Vec<f64> = Vec::new();
+        let up = self.ground.up;
+        for i in 0..established {
+            let point = &self.points[i];
+            let Some(sighting) = point.sightings.last() else { continue };
+            if !point.may_be_road {
+                continue;
+            }
+            if let Some(depth) = self.triangulated_depth(&point.bearing, &sighting.pixel, &unit) {
+                let below = -up.dot(&(point.bearing * depth));
+                if below > 0.0 {
+                    ratios.push(self.ground.height / below);
+                }
+            }
+        }
+        if ratios.len() < MIN_ROAD_POINTS {
+            return Err(WindowError::NoRoad);
+        }
+        ratios.sort_by(f64::total_cmp);
+        let scale = ratios[ratios.len() / 2];
+        let step = PoseState { rotation: unit.rotation, translation: unit.translation * scale };
+        // The first keyframe's points are triangulated with the scaled step.
+        let poses = [self.poses[0], self.poses[0].compose(&step)];
+        for i in 0..established {
+            self.triangulate_with(i, &poses);
+        }
+        Ok(step)
+    }
+
+    /// A later step: tracked against the window's points from a constant-velocity prediction
+    /// and from the essential matrix's direction at the last speed, the better kept.
+    fn tracked_step(&self, essential: Option<PoseState>, dt_s: f64, established: usize) -> PoseState {
+        let n = self.poses.len();
+        let last = self.poses[n - 2].between(&self.poses[n - 1]);
+        let ratio = dt_s / self.dt_s[n - 1].max(1e-6);
+        let speed_step = last.translation.norm() * ratio;
+        let constant_velocity = constant_velocity(&last, ratio);
+        let mut candidates = vec![constant_velocity];
+        if let Some(e) = essential {
+            candidates.push(PoseState { rotation: e.rotation, translation: e.translation * speed_step });
+        }
+        let mut best: Option<(f64, PoseState)> = None;
+        for candidate in candidates {
+            let mut problem = self.problem();
+            problem.points.truncate(established);
+            problem.poses.push(self.poses[n - 1].compose(&candidate));
+            let report = problem.solve(Freed::NewestPose, self.config.iterations);
+            let step = self.poses[n - 1].between(&problem.poses[n]);
+            if best.as_ref().is_none_or(|(cost, _)| report.final_cost < *cost) {
+                best = Some((report.final_cost, step));
+            }
+        }
+        best.map(|(_, step)| step).unwrap_or(constant_velocity)
+    }
+
+    /// The depth along `bearing` (previous keyframe) of the point seen at `pixel` after `step`.
+    fn triangulated_depth(&self, bearing: &Vector3<f64>, pixel: &Vector2<f64>, step: &PoseState) -> Option<f64> {
+        let seen = step.rotation * self.intrinsics.bearing(pixel);
+        let a = bearing;
+        // λa·a − λb·seen = t, least squares.
+        let m = nalgebra::Matrix3x2::from_columns(&[*a, -seen]);
+        let mtm = m.transpose() * m;
+        let lambda = mtm.try_inverse()? * m.transpose() * step.translation;
+        let parallax = a.normalize().dot(&seen.normalize()).clamp(-1.0, 1.0).acos();
+        (lambda.x > 0.0 && lambda.y > 0.0 && parallax > self.config.min_parallax_rad).then_some(lambda.x)
+    }
+
+    /// Point `i`'s inverse depth from its host and its first sighting at the window's poses.
+    fn triangulate(&mut self, i: usize) {
+        let poses = self.poses.clone();
+        self.triangulate_with(i, &poses);
+    }
+
+    fn triangulate_with(&mut self, i: usize, poses: &[PoseState]) {
+        let point = &self.points[i];
+        let Some(sighting) = point.sightings.first() else { return };
+        let Some(target) = poses.get(sighting.keyframe) else { return };
+        let step = poses[point.host].between(target);
+        if let Some(depth) = self.triangulated_depth(&point.bearing, &sighting.pixel, &step) {
+            self.points[i].inverse_depth = 1.0 / depth;
+        }
+    }
+
+    /// Drops the points with a sighting far off their solved position (a mismatch the kernel
+    /// down-weighted), ending their tracks.
+    fn drop_outliers(&mut self) {
+        let problem = self.problem();
+        let limit = self.config.outlier_sigmas;
+        let keep: Vec<bool> = problem
+            .points
+            .iter()
+            .map(|p| p.sightings.iter().all(|s| problem.reprojection(p, s).is_some_and(|r| r.norm() < limit)))
+            .collect();
+        let mut keep_iter = keep.iter();
+        self.points.retain(|_| *keep_iter.next().unwrap_or(&true));
+        let mut keep_iter = keep.iter();
+        self.tips.retain(|_| *keep_iter.next().unwrap_or(&true));
+    }
+
+    /// The oldest keyframe leaves: its points move to the next keyframe that saw them.
+    fn drop_oldest(&mut self) {
+        let poses = self.poses.clone();
+        let mut points = Vec::with_capacity(self.points.len());
+        let mut tips = Vec::with_capacity(self.tips.len());
+        for (mut point, tip) in std::mem::take(&mut self.points).into_iter().zip(std::mem::take(&mut self.tips)) {
+            if point.host == 0 {
+                if point.sightings.is_empty() {
+                    continue;
+                }
+                let first = point.sightings.remove(0);
+                let world = poses[0].to_world(&point.in_host());
+                let depth = poses[first.keyframe].to_camera(&world).z;
+                if depth <= 0.0 {
+                    continue;
+                }
+                point.host = first.keyframe;
+                point.bearing = self.intrinsics.bearing(&first.pixel);
+                point.host_pixel = first.pixel;
+                point.inverse_depth = 1.0 / depth;
+            }
+            if point.sightings.is_empty() && tip.is_none() {
+                continue;
+            }
+            point.host -= 1;
+            for s in &mut point.sightings {
+                s.keyframe -= 1;
+            }
+            points.push(point);
+            tips.push(tip);
+        }
+        self.points = points;
+        self.tips = tips;
+        self.poses.remove(0);
+        self.stamps.remove(0);
+        self.dt_s.remove(0);
+    }
+}
+
+/// `step` at the same velocity and turn rate over `ratio` times its time.
+fn constant_velocity(step: &PoseState, ratio: f64) -> PoseState {
+    let turn = nalgebra::Rotation3::from_matrix_unchecked(step.rotation).scaled_axis() * ratio;
+    PoseState { rotation: nalgebra::Rotation3::new(turn).into_inner(), translation: step.translation * ratio }
+}
+
+/// Fewer points tracked than this and the keyframe is not added.
+const MIN_TRACKS: usize = 20;
+/// The first pair needs this many road points for its scale.
+const MIN_ROAD_POINTS: usize = 10;
+
+/// The covariance of the step between keyframes `a` and `b` (translation, rotation in `a`'s
+/// frame) from the solve's covariance of the free poses (the first `first_free` held); where
+/// the solve had none, a wide one (the step is then barely known).
+fn step_covariance(
+    covariance: Option<&DMatrix<f64>>,
+    step: &PoseState,
+    a: usize,
+    b: usize,
+    first_free: usize,
+) -> Matrix6<f64> {
+    let Some(covariance) = covariance else {
+        return Matrix6::identity();
+    };
+    // d t = −v_a + [t]ₓ ω_a + R v_b ; d φ = −ω_a + R ω_b.
+    let r = step.rotation;
+    let mut j = DMatrix::zeros(6, covariance.nrows());
+    let mut place = |index: usize, block: [[Matrix3<f64>; 2]; 2]| {
+        if index < first_free {
+            return;
+        }
+        let o = 6 * (index - first_free);
+        for (row, blocks) in block.iter().enumerate() {
+            for (col, m) in blocks.iter().enumerate() {
+                j.view_mut((3 * row, o + 3 * col), (3, 3)).copy_from(m);
+            }
+        }
+    };
+    let z = Matrix3::zeros();
+    place(a, [[-Matrix3::identity(), step.translation.cross_matrix()], [z, -Matrix3::identity()]]);
+    place(b, [[r, z], [z, r]]);
+    let c = &j * covariance * j.transpose();
+    let mut out = Matrix6::zeros();
+    out.copy_from(&c);
+    (out + out.transpose()) * 0.5
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rng::SplitMix64;
+    use nalgebra::Rotation3;
+
+    const K: Intrinsics = Intrinsics { fx: 320.0, fy: 320.0, cx: 320.0, cy: 96.0 };
+
+    /// A world of road points and walls either side of a road; a camera 1.5 m up drives along
+    /// it at 10 m/s, 10 Hz, turning gently. Tracks are exact projections.
+    pub(super) struct World {
+        pub(super) points: Vec<Vector3<f64>>,
+    }
+
+    impl World {
+        pub(super) fn new() -> Self {
+            let mut rng = SplitMix64::new(3);
+            let mut points = Vec::new();
+            for _ in 0..6000 {
+                let z = rng.unit() * 140.0;
+                points.push(Vector3::new(rng.unit() * 10.0 - 5.0, 1.5, z));
+                let side = if rng.unit() < 0.5 { -7.0 } else { 7.0 };
+                points.push(Vector3::new(side, 1.5 - rng.unit() * 5.0, z));
+            }
+            World { points }
+        }
+
+        /// A curve tightening as it goes: 1 m a keyframe, turning 0.05° more each keyframe.
+        pub(super) fn pose(i: usize) -> PoseState {
+            (0..i).fold(PoseState::identity(), |pose, k| {
+                let turn = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.05f64.to_radians() * k as f64);
+                pose.compose(&PoseState { rotation: turn.into_inner(), translation: Vector3::z() })
+            })
+        }
+
+        pub(super) fn pixel(&self, point: usize, pose: &PoseState) -> Option<Vector2<f64>> {
+            let p = K.project(&pose.to_camera(&self.points[point]))?;
+            (p.x > 2.0 && p.y > 2.0 && p.x < 637.0 && p.y < 189.0).then_some(p)
+        }
+    }
+
+    #[test]
+    fn a_drive_through_the_window_keeps_its_length_and_heading() {
+        let world = World::new();
+        let ground = Ground { up: Vector3::new(0.0, -1.0, 0.0), height: 1.5 };
+        // The world point seen at a pixel from a pose (tracks are exact, so it is exact).
+        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
+        let seen_from = |pose: &PoseState| -> std::collections::HashMap<(i64, i64), usize> {
+            (0..world.points.len()).filter_map(|i| world.pixel(i, pose).map(|p| (key(&p), i))).collect()
+        };
+        let first = World::pose(0);
+        let pixels: Vec<Vector2<f64>> =
+            (0..world.points.len()).step_by(25).filter_map(|i| world.pixel(i, &first)).collect();
+        let mut window = SlidingWindow::start(WindowConfig::new(), K, ground, 0, &pixels);
+        let mut odometry = PoseState::identity();
+        for k in 1..30 {
+            let (previous, pose) = (World::pose(k - 1), World::pose(k));
+            let seen = seen_from(&previous);
+            let tracked: Vec<Option<usize>> =
+                window.tips().iter().map(|tip| tip.and_then(|t| seen.get(&key(&t)).copied())).collect();
+            let moved: Vec<Tip> = tracked.iter().map(|id| id.and_then(|i| world.pixel(i, &pose))).collect();
+            let started: Vec<(Vector2<f64>, Vector2<f64>)> = (0..world.points.len())
+                .skip(k)
+                .step_by(25)
+                .filter(|i| !tracked.contains(&Some(*i)))
+                .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
+                .take(40)
+                .collect();
+            let step = window.add_keyframe(k as i64, 0.1, &moved, &started).expect("tracked");
+            odometry = odometry.compose(&step.previous_from_current);
+            assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");
+            let truth = previous.between(&pose);
+            let error = (step.previous_from_current.translation - truth.translation).norm();
+            // The first pair's scale comes from its road points alone (a few walls' feet among
+            // them); once the window holds a few keyframes every step is within millimetres.
+            let limit = if k < 4 {
+                0.02
+            } else if k < 8 {
+                0.01
+            } else {
+                0.003
+            };
+            assert!(error < limit, "keyframe {k}: {error} m off");
+            // The reported covariance is positive and covers the (tiny) error.
+            let sigma = (step.covariance[(0, 0)] + step.covariance[(1, 1)] + step.covariance[(2, 2)]).sqrt();
+            assert!(sigma > 0.0 && sigma < 0.5, "{sigma}");
+        }
+        assert!(window.len() <= WindowConfig::new().keyframes);
+        let truth = World::pose(29);
+        let error = (odometry.translation - truth.translation).norm();
+        assert!(error < 0.1, "{:?} against {:?}", odometry.translation, truth.translation);
+    }
+}

@@ -1,0 +1,1041 @@
+//! The window's least-squares problem — keyframe poses, the ground plane and the points' inverse
+//! depths, with reprojection, road-plane, prior and motion factors — and its Levenberg–Marquardt
+//! solve, the points eliminated by the Schur complement (each point's inverse depth is one
+//! unknown touching only the poses that see it, so the reduced system is the poses' and the
+//! ground's: at most a few dozen unknowns, solved dense).
+
+use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Rotation3, Vector2, Vector3, Vector6};
+
+/// Pinhole intrinsics of the tracked image, pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Focal length along x.
+    pub fx: f64,
+    /// Focal length along y.
+    pub fy: f64,
+    /// Principal point x.
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// The ray through `pixel`, with unit depth (z = 1).
+    pub fn bearing(&self, pixel: &Vector2<f64>) -> Vector3<f64> {
+        Vector3::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy, 1.0)
+    }
+
+    /// The pixel of a point in front of the camera (`None` behind it or on its plane).
+    pub fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+        (p.z > MIN_DEPTH).then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+}
+
+/// Points closer than this to a camera's plane (metres) are taken as not seen by it.
+const MIN_DEPTH: f64 = 1e-3;
+
+/// A keyframe's pose, `world_from_camera` (optical frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseState {
+    /// Rotation, camera to world.
+    pub rotation: Matrix3<f64>,
+    /// The camera's position in the world.
+    pub translation: Vector3<f64>,
+}
+
+impl PoseState {
+    /// The world's origin.
+    pub fn identity() -> Self {
+        PoseState { rotation: Matrix3::identity(), translation: Vector3::zeros() }
+    }
+
+    /// The pose moved by `delta` = (v, ω) in its own frame: `(R·exp(ω), t + R·v)`.
+    pub fn retract(&self, delta: &Vector6<f64>) -> Self {
+        let v = delta.fixed_rows::<3>(0).into_owned();
+        let w = delta.fixed_rows::<3>(3).into_owned();
+        let rotation = self.rotation * Rotation3::new(w).into_inner();
+        PoseState { rotation: orthonormalised(&rotation), translation: self.translation + self.rotation * v }
+    }
+
+    /// This pose followed by `relative` (`self · relative`).
+    pub fn compose(&self, relative: &PoseState) -> Self {
+        PoseState {
+            rotation: self.rotation * relative.rotation,
+            translation: self.translation + self.rotation * relative.translation,
+        }
+    }
+
+    /// `self⁻¹ · later`: the later pose seen from this one.
+    pub fn between(&self, later: &PoseState) -> Self {
+        PoseState {
+            rotation: self.rotation.transpose() * later.rotation,
+            translation: self.rotation.transpose() * (later.translation - self.translation),
+        }
+    }
+
+    /// A world point in this camera's frame.
+    pub fn to_camera(&self, world: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation.transpose() * (world - self.translation)
+    }
+
+    /// A point of this camera's frame in the world.
+    pub fn to_world(&self, camera: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation * camera + self.translation
+    }
+}
+
+/// The nearest rotation to `m` (Gram–Schmidt on its columns), so that products of many updates
+/// stay rotations.
+fn orthonormalised(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let x = m.column(0).normalize();
+    let y = (m.column(1) - x * x.dot(&m.column(1))).normalize();
+    let z = x.cross(&y);
+    Matrix3::from_columns(&[x, y, z])
+}
+
+/// The ground plane in the camera's frame (the camera is rigidly mounted, so it is one plane
+/// for every keyframe): points `X` on it have `up · X = −height`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ground {
+    /// The ground's up direction, unit.
+    pub up: Vector3<f64>,
+    /// The camera's height above it, metres.
+    pub height: f64,
+}
+
+/// Two unit vectors spanning the plane orthogonal to the unit vector `n`.
+fn tangent_basis(n: &Vector3<f64>) -> Matrix3x2<f64> {
+    let e = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let b1 = n.cross(&e).normalize();
+    let b2 = n.cross(&b1);
+    Matrix3x2::from_columns(&[b1, b2])
+}
+
+/// One tracked point's sighting in a keyframe other than its host.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// Window index of the keyframe.
+    pub keyframe: usize,
+    /// Where it was seen, pixels.
+    pub pixel: Vector2<f64>,
+}
+
+/// A point tracked across the window, parametrised by its inverse depth in its host keyframe.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// Window index of the keyframe that first saw it.
+    pub host: usize,
+    /// Its ray in the host (z = 1), from the host's pixel.
+    pub bearing: Vector3<f64>,
+    /// Its host pixel.
+    pub host_pixel: Vector2<f64>,
+    /// 1 / depth in the host, 1/metres.
+    pub inverse_depth: f64,
+    /// Its sightings in the other keyframes.
+    pub sightings: Vec<Sighting>,
+    /// Its ray meets the ground in front of the camera: it gets a road-plane factor (robust:
+    /// cars and kerbs there are down-weighted by the kernel).
+    pub may_be_road: bool,
+}
+
+impl Point {
+    /// The point in its host's frame.
+    pub fn in_host(&self) -> Vector3<f64> {
+        self.bearing / self.inverse_depth
+    }
+}
+
+/// The measurement noise and the robust kernels' scales.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// A tracked pixel's standard deviation, pixels (of the tracked image).
+    pub pixel_sigma: f64,
+    /// A road point's distance from the ground plane, metres (road unevenness and camber).
+    pub road_sigma: f64,
+    /// The configured camera height's standard deviation, metres.
+    pub height_sigma: f64,
+    /// The configured mount's up direction's standard deviation, radians.
+    pub up_sigma_rad: f64,
+    /// Change of velocity between consecutive steps, m/s², as a standard deviation.
+    pub acceleration_sigma: f64,
+    /// Change of angular velocity between consecutive steps, rad/s², as a standard deviation.
+    pub angular_acceleration_sigma: f64,
+    /// The Cauchy kernel's scale on whitened residuals (standard deviations).
+    pub kernel: f64,
+}
+
+/// The window's problem: states and measurements.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// Keyframe poses, oldest first.
+    pub poses: Vec<PoseState>,
+    /// Seconds from the keyframe before each keyframe (the first's is unused).
+    pub dt_s: Vec<f64>,
+    /// This many leading poses are held (the gauge: the oldest).
+    pub fixed: usize,
+    /// The ground plane.
+    pub ground: Ground,
+    /// The ground plane the mount declares (the prior's centre).
+    pub ground_prior: Ground,
+    /// Tracked points.
+    pub points: Vec<Point>,
+    /// The tracked image's intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Noise.
+    pub noise: Noise,
+    /// Motion factors between consecutive steps.
+    pub motion_prior: bool,
+    /// The ground plane is a state (else it is held at `ground`).
+    pub solve_ground: bool,
+}
+
+/// Which unknowns one solve frees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Freed {
+    /// Every pose but the held ones, the ground and the points.
+    All,
+    /// Only the newest pose (motion-only: tracking against the window's points).
+    NewestPose,
+}
+
+/// What a solve did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveReport {
+    /// Robust cost before and after.
+    pub initial_cost: f64,
+    /// Robust cost at the solution.
+    pub final_cost: f64,
+    /// Iterations taken.
+    pub iterations: usize,
+    /// Covariance of the freed poses' and the ground's unknowns at the solution (the points
+    /// marginalised), in the order of the unknowns: 6 per freed pose (v, ω), then the ground's
+    /// (two tangent angles, height) when it is solved. `None` where it is singular.
+    pub covariance: Option<DMatrix<f64>>,
+}
+
+/// The Cauchy kernel's cost and weight of a squared whitened residual `s`.
+fn cauchy(s: f64, c: f64) -> (f64, f64) {
+    let c2 = c * c;
+    (c2 * (s / c2).ln_1p(), 1.0 / (1.0 + s / c2))
+}
+
+/// The Geman–McClure kernel's cost and weight of a squared whitened residual `s`: its
+/// influence falls as the cube of the residual (Cauchy's as its inverse), so the many points
+/// below the horizon that are not road (walls, kerbs, cars) do not pull the ground together.
+fn geman_mcclure(s: f64, c: f64) -> (f64, f64) {
+    let c2 = c * c;
+    (s * c2 / (s + c2), (c2 / (s + c2)).powi(2))
+}
+
+/// One point's coupling to one block of reduced unknowns (a pose's 6 or the ground's 3).
+#[derive(Debug, Clone, Copy)]
+struct Coupling {
+    offset: usize,
+    len: usize,
+    values: [f64; 6],
+}
+
+/// One point's part of the linear system: its own 1×1 block and gradient, and its coupling to
+/// the reduced unknowns it touches.
+struct PointBlock {
+    hpp: f64,
+    gp: f64,
+    couplings: Vec<Coupling>,
+}
+
+impl PointBlock {
+    fn couple(&mut self, offset: usize, values: &[f64]) {
+        let entry = match self.couplings.iter_mut().position(|c| c.offset == offset) {
+            Some(i) => &mut self.couplings[i],
+            None => {
+                self.couplings.push(Coupling { offset, len: values.len(), values: [0.0; 6] });
+                let last = self.couplings.len() - 1;
+                &mut self.couplings[last]
+            }
+        };
+        for (e, v) in entry.values.iter_mut().zip(values) {
+            *e += v;
+        }
+    }
+}
+
+/// The linearised problem.
+struct Linear {
+    h: DMatrix<f64>,
+    g: DVector<f64>,
+    points: Vec<Option<PointBlock>>,
+}
+
+/// Where each unknown lives in the reduced system.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    first_free: usize,
+    ground: Option<usize>,
+    points_free: bool,
+    size: usize,
+}
+
+impl Layout {
+    fn of(problem: &Problem, freed: Freed) -> Self {
+        let n = problem.poses.len();
+        let (first_free, ground, points_free) = match freed {
+            Freed::All => (problem.fixed.min(n), problem.solve_ground, true),
+            Freed::NewestPose => (n.saturating_sub(1).max(problem.fixed.min(n)), false, false),
+        };
+        let poses = n - first_free;
+        let size = 6 * poses + if ground { 3 } else { 0 };
+        Layout { first_free, ground: ground.then_some(6 * poses), points_free, size }
+    }
+
+    fn pose(&self, index: usize) -> Option<usize> {
+        (index >= self.first_free).then(|| 6 * (index - self.first_free))
+    }
+}
+
+/// Adds `w · aᵀ b` into `h` at (`ra`, `rb`), `a` and `b` row-major with `rows` rows.
+fn add_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], rows: usize, w: f64) {
+    let (na, nb) = (a.len() / rows, b.len() / rows);
+    let n = h.nrows();
+    let data = h.as_mut_slice();
+    for j in 0..nb {
+        let column = &mut data[(rb + j) * n + ra..(rb + j) * n + ra + na];
+        for (i, entry) in column.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for r in 0..rows {
+                sum += a[r * na + i] * b[r * nb + j];
+            }
+            *entry += w * sum;
+        }
+    }
+}
+
+/// Adds `w · aᵀ r` into `g` at `ra` (`a` row-major with `r.len()` rows).
+fn add_gradient(g: &mut DVector<f64>, ra: usize, a: &[f64], r: &[f64], w: f64) {
+    let na = a.len() / r.len();
+    for i in 0..na {
+        g[ra + i] += w * (0..r.len()).map(|k| a[k * na + i] * r[k]).sum::<f64>();
+    }
+}
+
+/// A factor's Jacobian on one block of reduced unknowns, row-major (at most 2 × 6 for a
+/// reprojection, 6 × 6 for a motion factor).
+struct BlockJacobian {
+    offset: usize,
+    values: Vec<f64>,
+}
+
+/// The same for the factors of a point, on the stack: 2 × 6 at most.
+#[derive(Clone, Copy)]
+struct SmallJacobian {
+    offset: usize,
+    len: usize,
+    values: [f64; 12],
+}
+
+impl SmallJacobian {
+    fn new(offset: usize, values: &[f64]) -> Self {
+        let mut out = SmallJacobian { offset, len: values.len(), values: [0.0; 12] };
+        out.values[..values.len()].copy_from_slice(values);
+        out
+    }
+
+    fn values(&self) -> &[f64] {
+        &self.values[..self.len]
+    }
+}
+
+impl Problem {
+    /// The robust cost of the whole problem.
+    pub fn cost(&self) -> f64 {
+        let mut cost = 0.0;
+        for point in &self.points {
+            if point.sightings.is_empty() {
+                continue;
+            }
+            for s in &point.sightings {
+                if let Some(r) = self.reprojection(point, s) {
+                    cost += cauchy(r.norm_squared(), self.noise.kernel).0;
+                }
+            }
+            if let Some(r) = self.road_residual(point) {
+                cost += geman_mcclure(r * r, self.noise.kernel).0;
+            }
+        }
+        cost + self.prior_residuals().norm_squared()
+            + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
+    }
+
+    /// A sighting's whitened reprojection residual.
+    pub fn reprojection(&self, point: &Point, sighting: &Sighting) -> Option<Vector2<f64>> {
+        let world = self.poses[point.host].to_world(&point.in_host());
+        let seen = self.poses[sighting.keyframe].to_camera(&world);
+        self.intrinsics.project(&seen).map(|p| (p - sighting.pixel) / self.noise.pixel_sigma)
+    }
+
+    /// A road point's whitened distance from the ground plane, relative to the camera's height
+    /// (so that shrinking the whole scene, the plane with it, does not shrink it: only the
+    /// height's prior sets the scale, and every road point carries it to the poses).
+    fn road_residual(&self, point: &Point) -> Option<f64> {
+        point
+            .may_be_road
+            .then(|| (self.ground.up.dot(&point.in_host()) / self.ground.height + 1.0) / self.road_sigma_rel())
+    }
+
+    /// The road's unevenness relative to the configured camera height.
+    fn road_sigma_rel(&self) -> f64 {
+        self.noise.road_sigma / self.ground_prior.height.max(1e-3)
+    }
+
+    /// The ground's prior residuals (height, then the up direction's two tangent angles).
+    fn prior_residuals(&self) -> Vector3<f64> {
+        if !self.solve_ground {
+            return Vector3::zeros();
+        }
+        let b0 = tangent_basis(&self.ground_prior.up);
+        let angles = b0.transpose() * (self.ground.up - self.ground_prior.up) / self.noise.up_sigma_rad;
+        Vector3::new((self.ground.height - self.ground_prior.height) / self.noise.height_sigma, angles.x, angles.y)
+    }
+
+    /// The motion factors' whitened residuals: for each three consecutive keyframes, the change
+    /// of body velocity and angular velocity between their two steps.
+    fn motion_residuals(&self) -> Vec<Vector6<f64>> {
+        if !self.motion_prior {
+            return Vec::new();
+        }
+        (2..self.poses.len())
+            .map(|i| self.motion_residual(i, &self.poses[i - 2], &self.poses[i - 1], &self.poses[i]))
+            .collect()
+    }
+
+    fn motion_residual(&self, i: usize, a: &PoseState, b: &PoseState, c: &PoseState) -> Vector6<f64> {
+        let (dt_a, dt_b) = (self.dt_s[i - 1].max(1e-3), self.dt_s[i].max(1e-3));
+        let (first, second) = (a.between(b), b.between(c));
+        let rate = |step: &PoseState, dt: f64| {
+            let w = Rotation3::from_matrix_unchecked(step.rotation).scaled_axis() / dt;
+            (step.translation / dt, w)
+        };
+        let ((v1, w1), (v2, w2)) = (rate(&first, dt_a), rate(&second, dt_b));
+        let tau = 0.5 * (dt_a + dt_b);
+        let dv = (v2 - v1) / (self.noise.acceleration_sigma * tau);
+        let dw = (w2 - w1) / (self.noise.angular_acceleration_sigma * tau);
+        Vector6::new(dv.x, dv.y, dv.z, dw.x, dw.y, dw.z)
+    }
+
+    /// Linearises the problem about its current state for the unknowns of `layout`.
+    fn linearise(&self, layout: &Layout) -> Linear {
+        let mut h = DMatrix::zeros(layout.size, layout.size);
+        let mut g = DVector::zeros(layout.size);
+        let mut points = Vec::with_capacity(self.points.len());
+        let c = self.noise.kernel;
+        let k = &self.intrinsics;
+        let sigma = self.noise.pixel_sigma;
+        for point in &self.points {
+            if point.sightings.is_empty() {
+                points.push(None);
+                continue;
+            }
+            let mut block = PointBlock { hpp: 0.0, gp: 0.0, couplings: Vec::new() };
+            let host = &self.poses[point.host];
+            let x_host = point.in_host();
+            let world = host.to_world(&x_host);
+            let d_xhost_d_rho = -point.bearing / (point.inverse_depth * point.inverse_depth);
+            let host_offset = layout.pose(point.host);
+            for s in &point.sightings {
+                let target = &self.poses[s.keyframe];
+                let x = target.to_camera(&world);
+                if x.z <= MIN_DEPTH {
+                    continue;
+                }
+                let r = (Vector2::new(k.fx * x.x / x.z + k.cx, k.fy * x.y / x.z + k.cy) - s.pixel) / sigma;
+                let (_, w) = cauchy(r.norm_squared(), c);
+                let z2 = x.z * x.z;
+                let d_pix =
+                    Matrix2x3::new(k.fx / x.z, 0.0, -k.fx * x.x / z2, 0.0, k.fy / x.z, -k.fy * x.y / z2) / sigma;
+                let rt = target.rotation.transpose();
+                let mut jacobians = [SmallJacobian::new(0, &[]); 2];
+                let mut count = 0;
+                if let Some(offset) = layout.pose(s.keyframe) {
+                    let jw = d_pix * x.cross_matrix();
+                    jacobians[count] = SmallJacobian::new(offset, &row_major(&(-d_pix), &jw));
+                    count += 1;
+                }
+                if let Some(offset) = host_offset {
+                    let d_world = d_pix * rt * host.rotation;
+                    let jw = -(d_world * x_host.cross_matrix());
+                    jacobians[count] = SmallJacobian::new(offset, &row_major(&d_world, &jw));
+                    count += 1;
+                }
+                let j_rho = d_pix * (rt * (host.rotation * d_xhost_d_rho));
+                let jacobians = &jacobians[..count];
+                accumulate(&mut h, &mut g, &mut block, layout, jacobians, r.as_slice(), j_rho.as_slice(), w);
+            }
+            if let Some(r) = self.road_residual(point) {
+                let (_, w) = geman_mcclure(r * r, c);
+                let height = self.ground.height;
+                let sigma = self.road_sigma_rel() * height;
+                let up = self.ground.up;
+                let mut jacobians = Vec::with_capacity(1);
+                if let Some(offset) = layout.ground {
+                    let basis = tangent_basis(&up);
+                    let angles = (up.cross(&x_host)).transpose() * basis / sigma;
+                    let d_height = -up.dot(&x_host) / (height * sigma);
+                    jacobians.push(SmallJacobian::new(offset, &[angles[0], angles[1], d_height]));
+                }
+                let j_rho = up.dot(&d_xhost_d_rho) / sigma;
+                accumulate(&mut h, &mut g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
+            }
+            points.push(Some(block));
+        }
+        if let Some(offset) = layout.ground {
+            let r = self.prior_residuals();
+            let b0 = tangent_basis(&self.ground_prior.up);
+            let d_up = b0.transpose() * -(self.ground.up.cross_matrix() * tangent_basis(&self.ground.up))
+                / self.noise.up_sigma_rad;
+            let j = [
+                0.0,
+                0.0,
+                1.0 / self.noise.height_sigma,
+                d_up[(0, 0)],
+                d_up[(0, 1)],
+                0.0,
+                d_up[(1, 0)],
+                d_up[(1, 1)],
+                0.0,
+            ];
+            add_block(&mut h, offset, offset, &j, &j, 3, 1.0);
+            add_gradient(&mut g, offset, &j, r.as_slice(), 1.0);
+        }
+        if self.motion_prior {
+            self.linearise_motion(layout, &mut h, &mut g);
+        }
+        Linear { h, g, points }
+    }
+
+    /// The motion factors' part, by central differences (a handful of factors a window).
+    fn linearise_motion(&self, layout: &Layout, h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
+        const STEP: f64 = 1e-6;
+        for i in 2..self.poses.len() {
+            let indices = [i - 2, i - 1, i];
+            if indices.iter().all(|k| layout.pose(*k).is_none()) {
+                continue;
+            }
+            let base = [self.poses[i - 2], self.poses[i - 1], self.poses[i]];
+            let r = self.motion_residual(i, &base[0], &base[1], &base[2]);
+            let mut jacobians = Vec::new();
+            for (slot, k) in indices.iter().enumerate() {
+                let Some(offset) = layout.pose(*k) else { continue };
+                let mut j = DMatrix::zeros(6, 6);
+                for d in 0..6 {
+                    let mut delta = Vector6::zeros();
+                    delta[d] = STEP;
+                    let (mut plus, mut minus) = (base, base);
+                    plus[slot] = base[slot].retract(&delta);
+                    minus[slot] = base[slot].retract(&(-delta));
+                    let rp = self.motion_residual(i, &plus[0], &plus[1], &plus[2]);
+                    let rm = self.motion_residual(i, &minus[0], &minus[1], &minus[2]);
+                    j.set_column(d, &((rp - rm) / (2.0 * STEP)));
+                }
+                let values: Vec<f64> =
+                    (0..6).flat_map(|row| (0..6).map(move |col| (row, col))).map(|(row, col)| j[(row, col)]).collect();
+                jacobians.push(BlockJacobian { offset, values });
+            }
+            for ja in &jacobians {
+                for jb in &jacobians {
+                    add_block(h, ja.offset, jb.offset, &ja.values, &jb.values, 6, 1.0);
+                }
+                add_gradient(g, ja.offset, &ja.values, r.as_slice(), 1.0);
+            }
+        }
+    }
+
+    /// Applies a step of the unknowns of `layout`: `reduced` for poses and ground, `points` for
+    /// the inverse depths.
+    fn apply(&mut self, layout: &Layout, reduced: &DVector<f64>, points: &[f64]) {
+        for i in layout.first_free..self.poses.len() {
+            let Some(offset) = layout.pose(i) else { continue };
+            let delta = Vector6::from_iterator(reduced.rows(offset, 6).iter().copied());
+            self.poses[i] = self.poses[i].retract(&delta);
+        }
+        if let Some(offset) = layout.ground {
+            let basis = tangent_basis(&self.ground.up);
+            let turn = basis * Vector2::new(reduced[offset], reduced[offset + 1]);
+            self.ground.up = (Rotation3::new(turn) * self.ground.up).normalize();
+            self.ground.height += reduced[offset + 2];
+        }
+        if layout.points_free {
+            for (point, d) in self.points.iter_mut().zip(points) {
+                // A point pushed behind its host or to infinity is kept far, not flipped.
+                point.inverse_depth = (point.inverse_depth + d).max(1e-4);
+            }
+        }
+    }
+
+    /// Scales the scene by `s` about the held pose (every other pose's
+    /// position, every point's depth): the reprojections do not change, only the road's and
+    /// the motion's factors.
+    fn scale_in_place(&mut self, s: f64) {
+        let origin = self.poses[0].translation;
+        for pose in self.poses.iter_mut() {
+            pose.translation = origin + (pose.translation - origin) * s;
+        }
+        for point in self.points.iter_mut() {
+            point.inverse_depth /= s;
+        }
+    }
+
+    /// Moves the scene along the scale's direction to where the cost is least, trying the scale
+    /// that puts the median road point on the ground and a ladder around it. Levenberg–Marquardt
+    /// cannot take this step: with inverse depths the scale's direction is curved, so its
+    /// linear steps along it are short (a window started at half the scale crept back by a few
+    /// per cent an iteration).
+    fn align_scale(&mut self) {
+        let mut ratios: Vec<f64> = self
+            .points
+            .iter()
+            .filter(|p| p.may_be_road && !p.sightings.is_empty())
+            .map(|p| -self.ground.height / self.ground.up.dot(&p.in_host()))
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .collect();
+        if ratios.len() < 3 {
+            return;
+        }
+        let mid = ratios.len() / 2;
+        let median = *ratios.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let saved = self.state();
+        let mut best = (self.cost(), 1.0);
+        for factor in [0.8, 0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1, 1.25] {
+            let s = median * factor;
+            self.scale_in_place(s);
+            let cost = self.cost();
+            self.restore(saved.clone());
+            if cost < best.0 {
+                best = (cost, s);
+            }
+        }
+        if best.1 != 1.0 {
+            self.scale_in_place(best.1);
+        }
+        self.align_height(best.0);
+    }
+
+    /// Moves the scene and the ground's height together (the road factors, relative to the
+    /// height, do not change: only the height's prior and the motion's factors do) to where the
+    /// cost is least, from the scale that puts the height at its prior. Levenberg–Marquardt's
+    /// damping, scaled by the Hessian's diagonal, all but stops along this direction: the
+    /// reprojections' curvature on each of its coordinates is thousands of times the prior's
+    /// on it.
+    /// Returns the cost after the move (`cost`: before it).
+    fn align_height(&mut self, cost: f64) -> f64 {
+        let back = self.ground_prior.height / self.ground.height;
+        if !back.is_finite() || back <= 0.0 || back == 1.0 {
+            return cost;
+        }
+        let saved = self.state();
+        let mut best = (cost, 1.0);
+        for fraction in [1.0, 0.5] {
+            let s = 1.0 + (back - 1.0) * fraction;
+            self.scale_in_place(s);
+            self.ground.height *= s;
+            let trial = self.cost();
+            self.restore(saved.clone());
+            if trial < best.0 {
+                best = (trial, s);
+            }
+        }
+        if best.1 != 1.0 {
+            self.scale_in_place(best.1);
+            self.ground.height *= best.1;
+        }
+        best.0
+    }
+
+    /// The unknowns' values, to go back to after a rejected step.
+    fn state(&self) -> (Vec<PoseState>, Ground, Vec<f64>) {
+        (self.poses.clone(), self.ground, self.points.iter().map(|p| p.inverse_depth).collect())
+    }
+
+    fn restore(&mut self, (poses, ground, depths): (Vec<PoseState>, Ground, Vec<f64>)) {
+        self.poses = poses;
+        self.ground = ground;
+        for (point, d) in self.points.iter_mut().zip(depths) {
+            point.inverse_depth = d;
+        }
+    }
+
+    /// Levenberg–Marquardt on the unknowns `freed` sets free, at most `max_iterations` steps
+    /// (with every pose free, first the scale aligned: [`Self::align_scale`]).
+    pub fn solve(&mut self, freed: Freed, max_iterations: usize) -> SolveReport {
+        let layout = Layout::of(self, freed);
+        let initial_cost = self.cost();
+        if freed == Freed::All && self.solve_ground {
+            self.align_scale();
+        }
+        let mut cost = initial_cost;
+        let mut lambda = 1e-4;
+        let mut iterations = 0;
+        while iterations < max_iterations && layout.size > 0 {
+            iterations += 1;
+            let linear = self.linearise(&layout);
+            let mut improved = false;
+            for _ in 0..8 {
+                let Some((reduced, points)) = solve_damped(&linear, &layout, lambda) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let saved = self.state();
+                self.apply(&layout, &reduced, &points);
+                let trial_cost = self.cost();
+                if trial_cost.is_finite() && trial_cost < cost {
+                    let gain = (cost - trial_cost) / cost.max(1e-12);
+                    cost = trial_cost;
+                    if layout.ground.is_some() {
+                        cost = self.align_height(cost);
+                    }
+                    lambda = (lambda / 3.0).max(1e-7);
+                    improved = gain > 1e-7;
+                    break;
+                }
+                self.restore(saved);
+                lambda *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        let covariance = (layout.size > 0).then(|| marginal_covariance(&self.linearise(&layout), &layout)).flatten();
+        SolveReport { initial_cost, final_cost: cost, iterations, covariance }
+    }
+}
+
+/// Adds one factor's whitened residual `r`, its Jacobians on reduced unknowns and on the point's
+/// inverse depth `j_rho`, with robust weight `w`.
+#[allow(clippy::too_many_arguments)]
+fn accumulate(
+    h: &mut DMatrix<f64>,
+    g: &mut DVector<f64>,
+    block: &mut PointBlock,
+    layout: &Layout,
+    jacobians: &[SmallJacobian],
+    r: &[f64],
+    j_rho: &[f64],
+    w: f64,
+) {
+    let rows = r.len();
+    for ja in jacobians {
+        for jb in jacobians {
+            add_block(h, ja.offset, jb.offset, ja.values(), jb.values(), rows, w);
+        }
+        add_gradient(g, ja.offset, ja.values(), r, w);
+        if layout.points_free {
+            let n = ja.len / rows;
+            let mut coupling = [0.0; 6];
+            for (i, c) in coupling.iter_mut().enumerate().take(n) {
+                *c = w * (0..rows).map(|k| ja.values[k * n + i] * j_rho[k]).sum::<f64>();
+            }
+            block.couple(ja.offset, &coupling[..n]);
+        }
+    }
+    if layout.points_free {
+        block.hpp += w * j_rho.iter().map(|v| v * v).sum::<f64>();
+        block.gp += w * j_rho.iter().zip(r).map(|(a, b)| a * b).sum::<f64>();
+    }
+}
+
+/// The 2×6 Jacobian `[a | b]`, row-major.
+fn row_major(a: &Matrix2x3<f64>, b: &Matrix2x3<f64>) -> [f64; 12] {
+    let mut out = [0.0; 12];
+    for row in 0..2 {
+        for col in 0..3 {
+            out[row * 6 + col] = a[(row, col)];
+            out[row * 6 + 3 + col] = b[(row, col)];
+        }
+    }
+    out
+}
+
+/// A point's own block, damped, never zero (a point seen without parallax is then held).
+fn damped_hpp(block: &PointBlock, lambda: f64) -> f64 {
+    block.hpp * (1.0 + lambda) + 1e-9
+}
+
+/// The reduced system after eliminating the points: `(S, b)` with `S Δ = b`.
+fn reduced_system(linear: &Linear, layout: &Layout, lambda: f64) -> (DMatrix<f64>, DVector<f64>) {
+    let mut s = linear.h.clone();
+    let mut b = -&linear.g;
+    for i in 0..layout.size {
+        s[(i, i)] += lambda * linear.h[(i, i)] + 1e-12;
+    }
+    if layout.points_free {
+        for block in linear.points.iter().flatten() {
+            let hpp = damped_hpp(block, lambda);
+            for ca in &block.couplings {
+                for i in 0..ca.len {
+                    b[ca.offset + i] += ca.values[i] * block.gp / hpp;
+                }
+                let n = s.nrows();
+                let data = s.as_mut_slice();
+                for cb in &block.couplings {
+                    for j in 0..cb.len {
+                        let scaled = cb.values[j] / hpp;
+                        let start = (cb.offset + j) * n + ca.offset;
+                        for (entry, a) in data[start..start + ca.len].iter_mut().zip(&ca.values) {
+                            *entry -= a * scaled;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (s, b)
+}
+
+/// The damped step: the reduced unknowns' and each point's.
+fn solve_damped(linear: &Linear, layout: &Layout, lambda: f64) -> Option<(DVector<f64>, Vec<f64>)> {
+    let (s, b) = reduced_system(linear, layout, lambda);
+    let reduced = s.cholesky()?.solve(&b);
+    if reduced.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let points = linear
+        .points
+        .iter()
+        .map(|block| match (block, layout.points_free) {
+            (Some(block), true) => {
+                let coupled: f64 = block
+                    .couplings
+                    .iter()
+                    .map(|c| (0..c.len).map(|i| c.values[i] * reduced[c.offset + i]).sum::<f64>())
+                    .sum();
+                (-block.gp - coupled) / damped_hpp(block, lambda)
+            }
+            _ => 0.0,
+        })
+        .collect();
+    Some((reduced, points))
+}
+
+/// The covariance of the reduced unknowns: the inverse of the undamped reduced system.
+fn marginal_covariance(linear: &Linear, layout: &Layout) -> Option<DMatrix<f64>> {
+    let (s, _) = reduced_system(linear, layout, 0.0);
+    let inverse = s.cholesky()?.inverse();
+    inverse.iter().all(|v| v.is_finite()).then_some(inverse)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rng::SplitMix64;
+
+    const K: Intrinsics = Intrinsics { fx: 300.0, fy: 300.0, cx: 160.0, cy: 96.0 };
+
+    fn noise() -> Noise {
+        Noise {
+            pixel_sigma: 0.5,
+            road_sigma: 0.05,
+            height_sigma: 0.03,
+            up_sigma_rad: 0.03,
+            acceleration_sigma: 3.0,
+            angular_acceleration_sigma: 1.0,
+            kernel: 2.0,
+        }
+    }
+
+    /// A camera 1.5 m above flat ground driving 1 m a keyframe along its optical axis, turning
+    /// a little, with road points and points on walls either side; sightings exact.
+    fn drive(keyframes: usize) -> (Problem, Vec<PoseState>, Vec<f64>) {
+        let up = Vector3::new(0.0, -1.0, 0.0);
+        let mut rng = SplitMix64::new(7);
+        // The same step every keyframe (constant body velocity: the motion factors are zero).
+        let step = PoseState {
+            rotation: Rotation3::from_axis_angle(&Vector3::y_axis(), 0.01).into_inner(),
+            translation: Vector3::new(0.02, 0.0, 1.0),
+        };
+        let poses: Vec<PoseState> =
+            std::iter::successors(Some(PoseState::identity()), |p| Some(p.compose(&step))).take(keyframes).collect();
+        let mut points = Vec::new();
+        let mut depths = Vec::new();
+        while points.len() < 120 {
+            let road = points.len() % 2 == 0;
+            let world = if road {
+                Vector3::new(rng.unit() * 8.0 - 4.0, 1.5, 4.0 + rng.unit() * 20.0)
+            } else {
+                let side = if rng.unit() < 0.5 { -6.0 } else { 6.0 };
+                Vector3::new(side, rng.unit() * 4.0 - 3.0, 4.0 + rng.unit() * 25.0)
+            };
+            let host = rng.below(keyframes / 2);
+            let x_host = poses[host].to_camera(&world);
+            let Some(host_pixel) = K.project(&x_host) else { continue };
+            let sightings: Vec<Sighting> = (host + 1..keyframes)
+                .filter_map(|k| K.project(&poses[k].to_camera(&world)).map(|pixel| Sighting { keyframe: k, pixel }))
+                .collect();
+            if sightings.len() < 2 {
+                continue;
+            }
+            depths.push(1.0 / x_host.z);
+            points.push(Point {
+                host,
+                bearing: K.bearing(&host_pixel),
+                host_pixel,
+                inverse_depth: 1.0 / x_host.z,
+                sightings,
+                may_be_road: road,
+            });
+        }
+        let ground = Ground { up, height: 1.5 };
+        let problem = Problem {
+            poses: poses.clone(),
+            dt_s: vec![0.1; keyframes],
+            fixed: 1,
+            ground,
+            ground_prior: ground,
+            points,
+            intrinsics: K,
+            noise: noise(),
+            motion_prior: true,
+            solve_ground: true,
+        };
+        (problem, poses, depths)
+    }
+
+    #[test]
+    fn a_perturbed_window_returns_to_the_truth_at_its_metric_scale() {
+        let (mut problem, truth, depths) = drive(6);
+        // Every pose but the held first off by 0.3 m and 1°, the scale 20 % long, depths 30 % off.
+        for (i, pose) in problem.poses.iter_mut().enumerate().skip(1) {
+            let mut p = *pose;
+            p.translation *= 1.2;
+            *pose = p.retract(&Vector6::new(0.3, -0.1, 0.2, 0.01, -0.017, 0.01 * (i % 2) as f64));
+        }
+        for point in &mut problem.points {
+            point.inverse_depth *= 0.7;
+        }
+        let report = problem.solve(Freed::All, 30);
+        assert!(
+            report.final_cost < 1e-6 * report.initial_cost.max(1.0),
+            "{} of {}",
+            report.final_cost,
+            report.initial_cost
+        );
+        for (solved, true_pose) in problem.poses.iter().zip(&truth) {
+            assert!((solved.translation - true_pose.translation).norm() < 1e-3, "{solved:?} vs {true_pose:?}");
+            assert!((solved.rotation - true_pose.rotation).norm() < 1e-5);
+        }
+        for (point, depth) in problem.points.iter().zip(&depths) {
+            assert!((point.inverse_depth / depth - 1.0).abs() < 1e-4);
+        }
+        assert!((problem.ground.height - 1.5).abs() < 1e-5);
+        // 6 × 5 pose unknowns and the ground's 3, positive definite.
+        let cov = report.covariance.expect("observable");
+        assert_eq!(cov.nrows(), 33);
+        assert!(cov.symmetric_eigenvalues().iter().all(|e| *e > 0.0));
+    }
+
+    #[test]
+    fn the_road_sets_the_scale_even_against_a_wrong_motion_history() {
+        // Only road factors and the height prior tell the scale: halve everything and it returns.
+        let (mut problem, truth, _) = drive(5);
+        problem.motion_prior = false;
+        for pose in problem.poses.iter_mut() {
+            pose.translation *= 0.5;
+        }
+        for point in &mut problem.points {
+            point.inverse_depth *= 2.0;
+        }
+        problem.solve(Freed::All, 40);
+        let last = truth.len() - 1;
+        let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
+        assert!((ratio - 1.0).abs() < 1e-4, "{ratio}");
+    }
+
+    #[test]
+    fn a_car_in_the_road_does_not_move_the_scale() {
+        // A fifth of the road points lie 1 m above the road (the back of a car): the kernel
+        // down-weights them and the scale stays within 1 %.
+        let (mut problem, truth, _) = drive(6);
+        let mut raised = 0;
+        for point in problem.points.iter_mut().filter(|p| p.may_be_road).step_by(5) {
+            // Same rays, a point 1 m higher: closer along the ray by the ratio of heights.
+            point.inverse_depth *= 1.5 / 0.5;
+            raised += 1;
+        }
+        assert!(raised >= 10);
+        // Their sightings are regenerated from the raised position, so they are consistent
+        // points of a car, not noise.
+        let poses = problem.poses.clone();
+        for point in problem.points.iter_mut() {
+            let world = poses[point.host].to_world(&point.in_host());
+            for s in &mut point.sightings {
+                if let Some(p) = K.project(&poses[s.keyframe].to_camera(&world)) {
+                    s.pixel = p;
+                }
+            }
+        }
+        for pose in problem.poses.iter_mut().skip(1) {
+            pose.translation *= 1.1;
+        }
+        problem.solve(Freed::All, 40);
+        let last = truth.len() - 1;
+        let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
+        assert!((ratio - 1.0).abs() < 0.01, "{ratio}");
+    }
+
+    #[test]
+    fn motion_only_tracking_recovers_the_newest_pose() {
+        let (mut problem, truth, _) = drive(5);
+        let last = truth.len() - 1;
+        problem.poses[last] = problem.poses[last].retract(&Vector6::new(0.4, 0.1, -0.5, 0.02, 0.03, -0.01));
+        problem.solve(Freed::NewestPose, 20);
+        assert!((problem.poses[last].translation - truth[last].translation).norm() < 1e-4);
+        for (solved, true_pose) in problem.poses.iter().zip(&truth).take(last) {
+            assert_eq!(solved, true_pose);
+        }
+    }
+
+    #[test]
+    fn every_gradient_matches_finite_differences() {
+        // Away from the truth (kernel weights below 1, the motion factors on): the gradient of
+        // every unknown — poses, ground, inverse depths — against the cost's central difference
+        // (the cost is Σ ρ(‖r‖²), whose gradient is 2 Σ w Jᵀ r).
+        let (mut problem, _, _) = drive(4);
+        problem.poses[2] = problem.poses[2].retract(&Vector6::new(0.05, 0.02, -0.06, 0.002, 0.003, -0.002));
+        problem.poses[3] = problem.poses[3].retract(&Vector6::new(-0.04, 0.01, 0.08, -0.001, 0.002, 0.001));
+        problem.ground.height = 1.4;
+        problem.ground.up = (problem.ground.up + Vector3::new(0.01, 0.0, 0.02)).normalize();
+        for (i, point) in problem.points.iter_mut().enumerate() {
+            point.inverse_depth *= 1.0 + 0.05 * ((i % 5) as f64 - 2.0);
+        }
+        let layout = Layout::of(&problem, Freed::All);
+        let linear = problem.linearise(&layout);
+        let h = 1e-6;
+        let check = |numeric: f64, analytic: f64, what: &str| {
+            assert!((numeric - analytic).abs() < 1e-4 * (1.0 + analytic.abs()), "{what}: {numeric} vs {analytic}");
+        };
+        for pose in 1..problem.poses.len() {
+            for d in 0..6 {
+                let mut delta = Vector6::zeros();
+                delta[d] = h;
+                let (mut plus, mut minus) = (problem.clone(), problem.clone());
+                plus.poses[pose] = problem.poses[pose].retract(&delta);
+                minus.poses[pose] = problem.poses[pose].retract(&(-delta));
+                let analytic = 2.0 * linear.g[layout.pose(pose).unwrap() + d];
+                check((plus.cost() - minus.cost()) / (2.0 * h), analytic, &format!("pose {pose} axis {d}"));
+            }
+        }
+        let ground = layout.ground.unwrap();
+        for d in 0..3 {
+            let (mut plus, mut minus) = (problem.clone(), problem.clone());
+            let mut delta = DVector::zeros(layout.size);
+            delta[ground + d] = h;
+            plus.apply(&layout, &delta, &vec![0.0; problem.points.len()]);
+            minus.apply(&layout, &(-delta), &vec![0.0; problem.points.len()]);
+            check((plus.cost() - minus.cost()) / (2.0 * h), 2.0 * linear.g[ground + d], &format!("ground {d}"));
+        }
+        for (i, block) in linear.points.iter().enumerate().step_by(7) {
+            let block = block.as_ref().unwrap();
+            let (mut plus, mut minus) = (problem.clone(), problem.clone());
+            plus.points[i].inverse_depth += h;
+            minus.points[i].inverse_depth -= h;
+            check((plus.cost() - minus.cost()) / (2.0 * h), 2.0 * block.gp, &format!("point {i}"));
+        }
+    }
+}

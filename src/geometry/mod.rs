@@ -1,6 +1,5 @@
-//! Multiple-view geometry for the geometric estimator: the essential matrix with RANSAC, its
-//! decomposition, triangulation, and a robust plane fit.
+//! Two-view geometry for the window's new keyframes: the essential matrix with RANSAC, its
+//! decomposition and triangulation.
 
-pub mod plane;
 pub mod rng;
 pub mod two_view;

@@ -303,11 +303,13 @@ impl MotionEstimator for GeometricEstimator {
         out
     }
 
-    /// The new camera height and road normal; the other settings stay.
+    /// The new camera height and road normal, the window started again on them; the other
+    /// settings stay.
     fn set_mount(&mut self, base_from_camera: &Pose3) {
         let mount = GeometricConfig::for_mount(base_from_camera);
         self.config.camera_height = mount.camera_height;
         self.config.ground_up_in_camera = mount.ground_up_in_camera;
+        self.window = None;
     }
 
     fn reset(&mut self) {

@@ -274,12 +274,13 @@ impl SlidingWindow {
                             / problem.ground_prior.height
             })
             .count();
+        let keep = self.inliers(&problem);
         self.poses = problem.poses;
         self.ground = problem.ground;
         self.points = problem.points;
         let step = self.poses[previous].between(&self.poses[new]);
         let covariance = step_covariance(report.covariance.as_ref(), &step, previous, new, 1);
-        self.drop_outliers();
+        self.drop_outliers(&keep);
         while self.poses.len() > self.config.keyframes.max(2) {
             self.drop_oldest();
         }
@@ -391,16 +392,19 @@ impl SlidingWindow {
         }
     }
 
-    /// Drops the points with a sighting far off their solved position (a mismatch the kernel
-    /// down-weighted), ending their tracks.
-    fn drop_outliers(&mut self) {
-        let problem = self.problem();
+    /// Which of the solved `problem`'s points have every sighting within the outlier limit.
+    fn inliers(&self, problem: &Problem) -> Vec<bool> {
         let limit = self.config.outlier_sigmas;
-        let keep: Vec<bool> = problem
+        problem
             .points
             .iter()
             .map(|p| p.sightings.iter().all(|s| problem.reprojection(p, s).is_some_and(|r| r.norm() < limit)))
-            .collect();
+            .collect()
+    }
+
+    /// Drops the points with a sighting far off their solved position (a mismatch the kernel
+    /// down-weighted), ending their tracks.
+    fn drop_outliers(&mut self, keep: &[bool]) {
         let mut keep_iter = keep.iter();
         self.points.retain(|_| *keep_iter.next().unwrap_or(&true));
         let mut keep_iter = keep.iter();

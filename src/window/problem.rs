@@ -601,21 +601,36 @@ impl Problem {
         }
         let mid = ratios.len() / 2;
         let median = *ratios.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let candidates = [0.8, 0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1, 1.25].map(|f| median * f);
+        let cost = self.cost();
+        let cost = self.rescale_to_best(cost, &candidates, false);
+        self.align_height(cost);
+    }
+
+    /// Scales the scene (and the ground's height with it where `with_height`) by the one of
+    /// `candidates` that lowers the cost most below `cost`, if any; returns the cost after.
+    fn rescale_to_best(&mut self, cost: f64, candidates: &[f64], with_height: bool) -> f64 {
         let saved = self.state();
-        let mut best = (self.cost(), 1.0);
-        for factor in [0.8, 0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1, 1.25] {
-            let s = median * factor;
-            self.scale_in_place(s);
-            let cost = self.cost();
+        let mut best = (cost, 1.0);
+        for &s in candidates {
+            self.rescale(s, with_height);
+            let trial = self.cost();
             self.restore(saved.clone());
-            if cost < best.0 {
-                best = (cost, s);
+            if trial < best.0 {
+                best = (trial, s);
             }
         }
         if best.1 != 1.0 {
-            self.scale_in_place(best.1);
+            self.rescale(best.1, with_height);
         }
-        self.align_height(best.0);
+        best.0
+    }
+
+    fn rescale(&mut self, s: f64, with_height: bool) {
+        self.scale_in_place(s);
+        if with_height {
+            self.ground.height *= s;
+        }
     }
 
     /// Moves the scene and the ground's height together (the road factors, relative to the
@@ -630,23 +645,8 @@ impl Problem {
         if !back.is_finite() || back <= 0.0 || back == 1.0 {
             return cost;
         }
-        let saved = self.state();
-        let mut best = (cost, 1.0);
-        for fraction in [1.0, 0.5] {
-            let s = 1.0 + (back - 1.0) * fraction;
-            self.scale_in_place(s);
-            self.ground.height *= s;
-            let trial = self.cost();
-            self.restore(saved.clone());
-            if trial < best.0 {
-                best = (trial, s);
-            }
-        }
-        if best.1 != 1.0 {
-            self.scale_in_place(best.1);
-            self.ground.height *= best.1;
-        }
-        best.0
+        let candidates = [1.0, 0.5].map(|fraction| 1.0 + (back - 1.0) * fraction);
+        self.rescale_to_best(cost, &candidates, true)
     }
 
     /// The unknowns' values, to go back to after a rejected step.

@@ -4,9 +4,11 @@
 #    given (self-calibration; the clip does not turn, so the 80 deg default) and with its
 #    calibration;
 #  - held-out synthetic drives (seeds no test or tuning uses) at 2.5-20 Hz, 60 and 90 deg FoV.
-# Estimators (OPENVO_ESTIMATORS): network (the default: the OpenVO network, each step's length
-# and direction measured on the road), network-own (the network's own steps, --no-road-scale),
-# network-rot-kept (--no-rotation-refinement), geometric.
+# Estimators (OPENVO_ESTIMATORS; default window network geometric): window (the keyframe window
+# with the network's step of every pair as a factor), network (the default: the OpenVO network,
+# each step's length and direction measured on the road), network-own (the network's own steps,
+# --no-road-scale), network-rot-kept (--no-rotation-refinement), geometric (the window without
+# network factors).
 # Usage: benches/accuracy.sh [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +16,7 @@ BIN=${1:-target/release/openvo}
 . benches/common.sh
 KITTI=../shared/data/kitti/06_f0000-0050
 
-read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-network network-own geometric}"
+read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-window network geometric}"
 estimator_args() {
   case "$1" in
     network-own) echo "--estimator network --no-road-scale" ;;

@@ -12,7 +12,7 @@ use openvo::convert::outputs::{odometry_msg, pose_stamped_msg, OutputFrames};
 use openvo::core::clock::ClockPolicy;
 use openvo::core::frame::Frame;
 use openvo::core::pipeline::Pipeline;
-use openvo::estimators::geometric::{GeometricConfig, GeometricEstimator};
+use openvo::estimators::windowed::{WindowedConfig, WindowedEstimator};
 use openvo::msgs::cdr::to_payload;
 use openvo::msgs::nav_msgs::Path;
 use openvo::msgs::sensor_msgs::CompressedImage;
@@ -46,7 +46,7 @@ fn main() {
 
     let base_from_camera = seq.config.mount.base_from_camera();
     let mut pipeline = Pipeline::new(
-        GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera)),
+        WindowedEstimator::new(WindowedConfig::for_mount(&base_from_camera)),
         base_from_camera,
         ClockPolicy::default(),
     );

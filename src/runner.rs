@@ -185,7 +185,7 @@ impl std::fmt::Display for SelfCalibration {
                  pairs); assumed the default {:.0} deg FoV — give --hfov, --fx or --calib if known",
                 self.frames,
                 e.map_or(0, |e| e.pairs),
-                crate::estimators::geometric::DEFAULT_HFOV_DEG
+                crate::estimators::windowed::DEFAULT_HFOV_DEG
             ),
         }
     }

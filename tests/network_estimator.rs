@@ -6,8 +6,8 @@ use openvo::core::clock::ClockPolicy;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::core::pipeline::{Pipeline, PoseOutput};
-use openvo::estimators::geometric::{GeometricConfig, GeometricEstimator};
 use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
+use openvo::estimators::windowed::{WindowedConfig, WindowedEstimator};
 use openvo::eval::metrics::{evaluate, EvalOptions};
 use openvo::eval::trajectory::Trajectory;
 use openvo::synth::trajectory::VehicleModel;
@@ -564,7 +564,7 @@ fn a_camera_looking_sideways_is_measured_by_the_geometric_estimator() {
     assert!((priors.mount_yaw_deg + 90.0).abs() < 1e-6, "{}", priors.mount_yaw_deg);
     assert!(priors.looks_sideways());
     let mut network = NetworkEstimator::shipped(priors).unwrap();
-    let mut geometric = GeometricEstimator::new(GeometricConfig::for_mount(&base_from_camera));
+    let mut geometric = WindowedEstimator::new(WindowedConfig::for_mount(&base_from_camera));
     let frames = frames(&seq);
     for pair in frames.windows(2) {
         let dt = (pair[1].stamp_ns - pair[0].stamp_ns) as f64 * 1e-9;

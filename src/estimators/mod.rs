@@ -1,19 +1,21 @@
 //! Motion estimators that plug into the core pipeline, and the choice between them.
 
 pub mod epipolar;
-pub mod geometric;
 pub mod mount_yaw;
 pub mod network;
+pub mod network_step;
 pub mod road_scale;
 pub mod travel;
+pub mod windowed;
 
 use std::path::PathBuf;
 
 use crate::core::estimator::BoxedEstimator;
 use crate::core::geometry::Pose3;
 use crate::priors::depth_model::{DepthModelError, OnnxDepthModel};
-use geometric::{GeometricConfig, GeometricEstimator};
 use network::{NetworkEstimator, NetworkPriors, WeightsError};
+use network_step::NetworkStepper;
+use windowed::{WindowedConfig, WindowedEstimator};
 
 /// Why an estimator could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -51,7 +53,12 @@ pub enum EstimatorChoice {
         /// A user's ONNX depth model for the depth prior instead of the road plane.
         depth_model: Option<PathBuf>,
     },
-    /// The weight-free geometric estimator (essential matrix + road-plane scale).
+    /// The keyframe window over flow tracks with the network's step of every pair as a factor.
+    Window {
+        /// Shipped weights (`None`) or a burnpack file.
+        weights: Option<PathBuf>,
+    },
+    /// The weight-free geometric estimator: the keyframe window without network factors.
     Geometric,
 }
 
@@ -77,8 +84,9 @@ impl EstimatorChoice {
                 measure_mount_yaw: true,
                 depth_model: None,
             }),
+            "window" => Ok(EstimatorChoice::Window { weights: (!weights.is_empty()).then(|| PathBuf::from(weights)) }),
             "geometric" => Ok(EstimatorChoice::Geometric),
-            other => Err(format!("unknown estimator {other:?} (network, geometric)")),
+            other => Err(format!("unknown estimator {other:?} (network, window, geometric)")),
         }
     }
 
@@ -133,8 +141,8 @@ impl EstimatorChoice {
         let model = model.filter(|p| !p.as_os_str().is_empty());
         match (&mut self, model) {
             (EstimatorChoice::Network { depth_model, .. }, model) => *depth_model = model,
-            (EstimatorChoice::Geometric, None) => {}
-            (EstimatorChoice::Geometric, Some(path)) => {
+            (EstimatorChoice::Geometric | EstimatorChoice::Window { .. }, None) => {}
+            (EstimatorChoice::Geometric | EstimatorChoice::Window { .. }, Some(path)) => {
                 return Err(format!(
                     "a depth model ({}) needs the network estimator (--estimator network)",
                     path.display()
@@ -173,9 +181,11 @@ impl EstimatorChoice {
                 }
                 Box::new(estimator)
             }
-            EstimatorChoice::Geometric => {
-                Box::new(GeometricEstimator::new(GeometricConfig::for_mount(base_from_camera)))
+            EstimatorChoice::Window { weights } => {
+                let network = NetworkStepper::new(weights.as_deref())?;
+                Box::new(WindowedEstimator::new(WindowedConfig::for_mount(base_from_camera)).with_network(network))
             }
+            EstimatorChoice::Geometric => Box::new(WindowedEstimator::new(WindowedConfig::for_mount(base_from_camera))),
         })
     }
 }

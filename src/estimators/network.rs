@@ -5,9 +5,7 @@
 
 use std::path::Path;
 
-use burn::module::Module;
 use burn::prelude::*;
-use burn::store::{BurnpackStore, ModuleSnapshot};
 use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
@@ -20,7 +18,7 @@ use crate::model::input::{
 };
 use crate::model::level_view::{levelling_rotation, rotate_grid_flow, yaw_turn};
 use crate::model::loss::matrices;
-use crate::model::{ContextTokens, OpenVoConfig, OpenVoNet};
+use crate::model::{ContextTokens, OpenVoNet};
 use crate::priors::depth_model::OnnxDepthModel;
 use crate::priors::flow::{dense_flow_between, photometric_consistency, FlowField};
 use crate::priors::pyramid::ImageF32;
@@ -28,37 +26,12 @@ use crate::priors::road::RoadNormalEstimate;
 use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
-use super::geometric::{intrinsics, GeometricConfig, GeometricEstimator};
 use super::mount_yaw::{one_decimal, MountYawTracker};
+use super::network_step::load_network;
+pub use super::network_step::WeightsError;
 use super::road_scale::{direction_sigma, measure_step_from, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
-
-/// The shipped weights, aligned for zero-copy loading.
-#[repr(C, align(256))]
-struct Aligned<T: ?Sized>(T);
-static SHIPPED_WEIGHTS: &Aligned<[u8]> = &Aligned(*include_bytes!("../../models/openvo-cpu.bpk"));
-static SHIPPED_CONFIG: &str = include_str!("../../models/openvo-cpu.json");
-
-/// Why weights could not be loaded.
-#[derive(Debug, thiserror::Error)]
-pub enum WeightsError {
-    /// The configuration file.
-    #[error("network configuration {path}: {why}")]
-    Config {
-        /// The file.
-        path: String,
-        /// The cause.
-        why: String,
-    },
-    /// The weights file.
-    #[error("network weights {path}: {why}")]
-    Weights {
-        /// The file.
-        path: String,
-        /// The cause.
-        why: String,
-    },
-}
+use super::windowed::{intrinsics, WindowedConfig, WindowedEstimator};
 
 /// The mount prior the network's depth prior is built from.
 #[derive(Debug, Clone, PartialEq)]
@@ -349,14 +322,14 @@ pub struct NetworkEstimator {
     /// Whether the last pair was measured backwards in time (the camera reversing).
     last_reversed: bool,
     /// What measures the motion of a camera looking to the side instead of the network.
-    sideways: Option<GeometricEstimator>,
+    sideways: Option<WindowedEstimator>,
     /// The camera's yaw measured from the direction of travel.
     mount_yaw: MountYawTracker,
 }
 
 /// The geometric estimator for a camera whose `priors` say it looks to the side.
-fn sideways_estimator(priors: &NetworkPriors) -> Option<GeometricEstimator> {
-    priors.looks_sideways().then(|| GeometricEstimator::new(GeometricConfig::for_mount(&priors.base_from_camera)))
+fn sideways_estimator(priors: &NetworkPriors) -> Option<WindowedEstimator> {
+    priors.looks_sideways().then(|| WindowedEstimator::new(WindowedConfig::for_mount(&priors.base_from_camera)))
 }
 
 /// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
@@ -395,42 +368,20 @@ impl NetworkEstimator {
 
     /// The estimator with the weights shipped in the binary (`models/openvo-cpu.*`).
     pub fn shipped(priors: NetworkPriors) -> Result<Self, WeightsError> {
-        let config: OpenVoConfig = serde_json::from_str(SHIPPED_CONFIG)
-            .map_err(|e| WeightsError::Config { path: "models/openvo-cpu.json".into(), why: e.to_string() })?;
-        let device = Device::flex();
-        let mut net = config.init(&device);
-        let mut store = BurnpackStore::from_static(&SHIPPED_WEIGHTS.0);
-        net.load_from(&mut store)
-            .map_err(|e| WeightsError::Weights { path: "models/openvo-cpu.bpk".into(), why: e.to_string() })?;
+        let (net, device) = load_network(None)?;
         Ok(Self::with_net(net, device, priors))
     }
 
-    /// The estimator with weights from `weights` (burnpack) and the configuration beside them
-    /// (`model.json` in the same folder, or the file with the same stem and `.json`).
+    /// The estimator with weights from `weights` (burnpack; see [`load_network`]).
     pub fn from_file(weights: &Path, priors: NetworkPriors) -> Result<Self, WeightsError> {
-        let config_path = [weights.with_extension("json"), weights.with_file_name("model.json")]
-            .into_iter()
-            .find(|p| p.exists())
-            .ok_or_else(|| WeightsError::Config {
-                path: weights.with_extension("json").display().to_string(),
-                why: "no configuration beside the weights".into(),
-            })?;
-        let text = std::fs::read_to_string(&config_path)
-            .map_err(|e| WeightsError::Config { path: config_path.display().to_string(), why: e.to_string() })?;
-        let config: OpenVoConfig = serde_json::from_str(&text)
-            .map_err(|e| WeightsError::Config { path: config_path.display().to_string(), why: e.to_string() })?;
-        let device = Device::flex();
-        let mut net = config.init(&device);
-        let mut store = BurnpackStore::from_file(weights).auto_extension(false);
-        net.load_from(&mut store)
-            .map_err(|e| WeightsError::Weights { path: weights.display().to_string(), why: e.to_string() })?;
+        let (net, device) = load_network(Some(weights))?;
         Ok(Self::with_net(net, device, priors))
     }
 
     fn with_net(net: OpenVoNet, device: Device, priors: NetworkPriors) -> Self {
         let road = RoadTrackerWorker::new(priors.ground_up_in_camera);
         NetworkEstimator {
-            net: net.valid(),
+            net,
             device,
             road,
             depth_model: None,

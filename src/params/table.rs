@@ -103,8 +103,8 @@ fn frame_name(v: &ParamValue) -> Result<(), String> {
 }
 fn estimator_choice(v: &ParamValue) -> Result<(), String> {
     match v {
-        ParamValue::String(s) if s == "network" || s == "geometric" => Ok(()),
-        _ => Err("must be 'network' or 'geometric'".into()),
+        ParamValue::String(s) if s == "network" || s == "window" || s == "geometric" => Ok(()),
+        _ => Err("must be 'network', 'window' or 'geometric'".into()),
     }
 }
 fn mount_choice(v: &ParamValue) -> Result<(), String> {

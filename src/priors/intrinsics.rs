@@ -137,7 +137,7 @@ impl FocalSearch {
 
     /// The focal length the free fits assume: that of the default field of view.
     fn nominal_focal(&self) -> f64 {
-        self.width as f64 / 2.0 / (crate::estimators::geometric::DEFAULT_HFOV_DEG.to_radians() / 2.0).tan()
+        self.width as f64 / 2.0 / (crate::estimators::windowed::DEFAULT_HFOV_DEG.to_radians() / 2.0).tan()
     }
 
     /// The flow pyramid of a frame as the search uses it; `None` when the frame is not of the

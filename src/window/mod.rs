@@ -15,7 +15,12 @@ pub mod problem;
 use nalgebra::{DMatrix, Matrix3, Matrix6, Vector2, Vector3};
 
 use crate::geometry::two_view::{relative_pose, RansacParams};
-use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, Sighting};
+use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, RelativePose, Sighting};
+
+/// The χ²(3) value 99 % of a correct 3-vector measurement's squared whitened residual stays
+/// under: where a measured relative pose's translation or rotation lies beyond it, the Cauchy
+/// kernel scaled by it down-weights that half.
+pub const RELATIVE_GATE_CHI2: f64 = 11.34;
 
 /// Settings of the window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +53,7 @@ impl WindowConfig {
                 acceleration_sigma: 3.0,
                 angular_acceleration_sigma: 1.0,
                 kernel: 2.0,
+                relative_gate_chi2: RELATIVE_GATE_CHI2,
             },
             iterations: 5,
             road_depth_heights: 25.0,
@@ -94,6 +100,21 @@ pub struct WindowStep {
     pub road_inliers: usize,
     /// The ground plane as solved.
     pub ground: Ground,
+    /// Measured relative poses in the window, and how many of them lie within the χ² gate of
+    /// the solution.
+    pub measured_steps: (usize, usize),
+}
+
+/// A relative pose measured by something other than the tracks (the network), from a keyframe
+/// in the window to the new one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredStep {
+    /// The keyframe it starts from, counted back from the new one (1: the newest in the window).
+    pub keyframes_back: usize,
+    /// The new keyframe seen from that one.
+    pub step: PoseState,
+    /// Its covariance, (translation, rotation) in that keyframe's frame.
+    pub covariance: Matrix6<f64>,
 }
 
 /// A point's place in the newest keyframe while it is still tracked.
@@ -111,6 +132,7 @@ pub struct SlidingWindow {
     tips: Vec<Tip>,
     ground: Ground,
     ground_prior: Ground,
+    relative: Vec<RelativePose>,
 }
 
 impl SlidingWindow {
@@ -133,6 +155,7 @@ impl SlidingWindow {
             tips: Vec::new(),
             ground: ground_prior,
             ground_prior,
+            relative: Vec::new(),
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
         window.points = pixels.iter().map(|p| window.new_point(0, p)).collect();
@@ -205,18 +228,22 @@ impl SlidingWindow {
             noise: self.config.noise,
             motion_prior: true,
             solve_ground: true,
+            relative: self.relative.clone(),
         }
     }
 
     /// Adds the keyframe at `stamp_ns`, `dt_s` after the newest: `moved[i]` is where tip `i`
     /// went (`None`: lost), `started` the pairs (pixel in the newest keyframe, pixel in the new
-    /// one) of tracks starting now. Solves the window and returns the new step.
+    /// one) of tracks starting now; `measured` the steps into it measured otherwise (factors
+    /// weighted by their covariance, gated by their consistency with the rest). Solves the
+    /// window and returns the new step.
     pub fn add_keyframe(
         &mut self,
         stamp_ns: i64,
         dt_s: f64,
         moved: &[Tip],
         started: &[(Vector2<f64>, Vector2<f64>)],
+        measured: &[MeasuredStep],
     ) -> Result<WindowStep, WindowError> {
         let previous = self.poses.len() - 1;
         let new = previous + 1;
@@ -249,11 +276,17 @@ impl SlidingWindow {
         self.stamps.push(stamp_ns);
         self.dt_s.push(dt_s);
         let essential = self.essential_step(&matches);
+        let last_measured = measured.iter().find(|m| m.keyframes_back == 1).map(|m| m.step);
         let guess = match (new, essential) {
             (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
             (1, Some(unit)) => self.first_step(unit, established)?,
-            (_, essential) => self.tracked_step(essential, dt_s, established),
+            (_, essential) => self.tracked_step(essential, last_measured, dt_s, established),
         };
+        for m in measured.iter().filter(|m| (1..=previous + 1).contains(&m.keyframes_back)) {
+            if let Some(factor) = RelativePose::new(new - m.keyframes_back, new, m.step, &m.covariance) {
+                self.relative.push(factor);
+            }
+        }
         self.poses.push(self.poses[previous].compose(&guess));
         for i in established..self.points.len() {
             self.triangulate(i);
@@ -274,6 +307,7 @@ impl SlidingWindow {
                             / problem.ground_prior.height
             })
             .count();
+        let measured_steps = (problem.relative.len(), problem.relative_within_gate());
         let keep = self.inliers(&problem);
         self.poses = problem.poses;
         self.ground = problem.ground;
@@ -284,7 +318,14 @@ impl SlidingWindow {
         while self.poses.len() > self.config.keyframes.max(2) {
             self.drop_oldest();
         }
-        Ok(WindowStep { previous_from_current: step, covariance, tracked, road_inliers, ground: self.ground })
+        Ok(WindowStep {
+            previous_from_current: step,
+            covariance,
+            tracked,
+            road_inliers,
+            ground: self.ground,
+            measured_steps,
+        })
     }
 
     /// The essential matrix's step between the two newest keyframes, unit length, as
@@ -338,9 +379,16 @@ impl SlidingWindow {
         Ok(step)
     }
 
-    /// A later step: tracked against the window's points from a constant-velocity prediction
-    /// and from the essential matrix's direction at the last speed, the better kept.
-    fn tracked_step(&self, essential: Option<PoseState>, dt_s: f64, established: usize) -> PoseState {
+    /// A later step: tracked against the window's points from a constant-velocity prediction,
+    /// from the essential matrix's direction at the last speed and from the `measured` step,
+    /// the best kept.
+    fn tracked_step(
+        &self,
+        essential: Option<PoseState>,
+        measured: Option<PoseState>,
+        dt_s: f64,
+        established: usize,
+    ) -> PoseState {
         let n = self.poses.len();
         let last = self.poses[n - 2].between(&self.poses[n - 1]);
         let ratio = dt_s / self.dt_s[n - 1].max(1e-6);
@@ -350,6 +398,7 @@ impl SlidingWindow {
         if let Some(e) = essential {
             candidates.push(PoseState { rotation: e.rotation, translation: e.translation * speed_step });
         }
+        candidates.extend(measured);
         let mut best: Option<(f64, PoseState)> = None;
         for candidate in candidates {
             let mut problem = self.problem();
@@ -447,6 +496,11 @@ impl SlidingWindow {
         self.poses.remove(0);
         self.stamps.remove(0);
         self.dt_s.remove(0);
+        self.relative.retain(|f| f.from > 0);
+        for factor in &mut self.relative {
+            factor.from -= 1;
+            factor.to -= 1;
+        }
     }
 }
 
@@ -565,7 +619,7 @@ mod tests {
                 .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
                 .take(40)
                 .collect();
-            let step = window.add_keyframe(k as i64, 0.1, &moved, &started).expect("tracked");
+            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[]).expect("tracked");
             odometry = odometry.compose(&step.previous_from_current);
             assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");
             let truth = previous.between(&pose);

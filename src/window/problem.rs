@@ -4,7 +4,7 @@
 //! unknown touching only the poses that see it, so the reduced system is the poses' and the
 //! ground's: at most a few dozen unknowns, solved dense).
 
-use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Rotation3, Vector2, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Matrix6, Rotation3, Vector2, Vector3, Vector6};
 
 /// Pinhole intrinsics of the tracked image, pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -162,6 +162,50 @@ pub struct Noise {
     pub angular_acceleration_sigma: f64,
     /// The Cauchy kernel's scale on whitened residuals (standard deviations).
     pub kernel: f64,
+    /// The Cauchy kernel's scale on a measured relative pose's whitened rotation and
+    /// translation (each a 3-vector), as a squared norm: the χ²(3) gate beyond which a
+    /// measurement that disagrees with the rest of the window is down-weighted.
+    pub relative_gate_chi2: f64,
+}
+
+/// A measured relative pose between two keyframes (the network's step), each half whitened by
+/// its own covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RelativePose {
+    /// Window index of the earlier keyframe.
+    pub from: usize,
+    /// Window index of the later keyframe.
+    pub to: usize,
+    /// The later keyframe seen from the earlier (`from⁻¹ · to`).
+    pub measured: PoseState,
+    /// `L⁻¹` of the translation's covariance `L Lᵀ` (metres, the earlier keyframe's frame).
+    pub translation_whitening: Matrix3<f64>,
+    /// `L⁻¹` of the rotation's covariance (radians, right perturbation of `measured`).
+    pub rotation_whitening: Matrix3<f64>,
+}
+
+impl RelativePose {
+    /// The measurement `measured` with covariance `covariance` ((translation, rotation)), or
+    /// `None` where the covariance is not positive definite.
+    pub fn new(from: usize, to: usize, measured: PoseState, covariance: &Matrix6<f64>) -> Option<Self> {
+        let whiten = |m: Matrix3<f64>| m.cholesky().and_then(|c| c.l().try_inverse());
+        Some(RelativePose {
+            from,
+            to,
+            measured,
+            translation_whitening: whiten(covariance.fixed_view::<3, 3>(0, 0).into_owned())?,
+            rotation_whitening: whiten(covariance.fixed_view::<3, 3>(3, 3).into_owned())?,
+        })
+    }
+
+    /// Whitened residuals of the translation and of the rotation at poses `a` (`from`) and `b`
+    /// (`to`).
+    pub fn residuals(&self, a: &PoseState, b: &PoseState) -> (Vector3<f64>, Vector3<f64>) {
+        let seen = a.between(b);
+        let dt = self.translation_whitening * (seen.translation - self.measured.translation);
+        let turn = Rotation3::from_matrix_unchecked(self.measured.rotation.transpose() * seen.rotation);
+        (dt, self.rotation_whitening * turn.scaled_axis())
+    }
 }
 
 /// The window's problem: states and measurements.
@@ -187,6 +231,8 @@ pub struct Problem {
     pub motion_prior: bool,
     /// The ground plane is a state (else it is held at `ground`).
     pub solve_ground: bool,
+    /// Measured relative poses between keyframes.
+    pub relative: Vec<RelativePose>,
 }
 
 /// Which unknowns one solve frees.
@@ -363,6 +409,27 @@ impl Problem {
         }
         cost + self.prior_residuals().norm_squared()
             + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
+            + self.relative.iter().map(|f| self.relative_cost(f)).sum::<f64>()
+    }
+
+    /// A relative pose's robust cost: its translation and its rotation each under the Cauchy
+    /// kernel at the χ² gate.
+    fn relative_cost(&self, factor: &RelativePose) -> f64 {
+        let (dt, dr) = factor.residuals(&self.poses[factor.from], &self.poses[factor.to]);
+        let c = self.noise.relative_gate_chi2.sqrt();
+        cauchy(dt.norm_squared(), c).0 + cauchy(dr.norm_squared(), c).0
+    }
+
+    /// The relative poses whose translation and rotation both lie within the χ² gate at the
+    /// current state.
+    pub fn relative_within_gate(&self) -> usize {
+        self.relative
+            .iter()
+            .filter(|f| {
+                let (dt, dr) = f.residuals(&self.poses[f.from], &self.poses[f.to]);
+                dt.norm_squared().max(dr.norm_squared()) < self.noise.relative_gate_chi2
+            })
+            .count()
     }
 
     /// A sighting's whitened reprojection residual.
@@ -508,43 +575,31 @@ impl Problem {
         if self.motion_prior {
             self.linearise_motion(layout, &mut h, &mut g);
         }
+        self.linearise_relative(layout, &mut h, &mut g);
         Linear { h, g, points }
+    }
+
+    /// The relative poses' part, by central differences, each half (translation, rotation)
+    /// re-weighted by its kernel.
+    fn linearise_relative(&self, layout: &Layout, h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
+        let c = self.noise.relative_gate_chi2.sqrt();
+        for factor in &self.relative {
+            let (dt, dr) = factor.residuals(&self.poses[factor.from], &self.poses[factor.to]);
+            let weights = [cauchy(dt.norm_squared(), c).1, cauchy(dr.norm_squared(), c).1];
+            let residual = |poses: &[PoseState]| {
+                let (dt, dr) = factor.residuals(&poses[0], &poses[1]);
+                let (st, sr) = (weights[0].sqrt(), weights[1].sqrt());
+                Vector6::new(dt.x * st, dt.y * st, dt.z * st, dr.x * sr, dr.y * sr, dr.z * sr)
+            };
+            add_pose_factor(layout, h, g, &[factor.from, factor.to], &self.poses, residual);
+        }
     }
 
     /// The motion factors' part, by central differences (a handful of factors a window).
     fn linearise_motion(&self, layout: &Layout, h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
-        const STEP: f64 = 1e-6;
         for i in 2..self.poses.len() {
-            let indices = [i - 2, i - 1, i];
-            if indices.iter().all(|k| layout.pose(*k).is_none()) {
-                continue;
-            }
-            let base = [self.poses[i - 2], self.poses[i - 1], self.poses[i]];
-            let r = self.motion_residual(i, &base[0], &base[1], &base[2]);
-            let mut jacobians = Vec::new();
-            for (slot, k) in indices.iter().enumerate() {
-                let Some(offset) = layout.pose(*k) else { continue };
-                let mut j = DMatrix::zeros(6, 6);
-                for d in 0..6 {
-                    let mut delta = Vector6::zeros();
-                    delta[d] = STEP;
-                    let (mut plus, mut minus) = (base, base);
-                    plus[slot] = base[slot].retract(&delta);
-                    minus[slot] = base[slot].retract(&(-delta));
-                    let rp = self.motion_residual(i, &plus[0], &plus[1], &plus[2]);
-                    let rm = self.motion_residual(i, &minus[0], &minus[1], &minus[2]);
-                    j.set_column(d, &((rp - rm) / (2.0 * STEP)));
-                }
-                let values: Vec<f64> =
-                    (0..6).flat_map(|row| (0..6).map(move |col| (row, col))).map(|(row, col)| j[(row, col)]).collect();
-                jacobians.push(BlockJacobian { offset, values });
-            }
-            for ja in &jacobians {
-                for jb in &jacobians {
-                    add_block(h, ja.offset, jb.offset, &ja.values, &jb.values, 6, 1.0);
-                }
-                add_gradient(g, ja.offset, &ja.values, r.as_slice(), 1.0);
-            }
+            let residual = |poses: &[PoseState]| self.motion_residual(i, &poses[0], &poses[1], &poses[2]);
+            add_pose_factor(layout, h, g, &[i - 2, i - 1, i], &self.poses, residual);
         }
     }
 
@@ -583,25 +638,39 @@ impl Problem {
         }
     }
 
-    /// Moves the scene along the scale's direction to where the cost is least, trying the scale
-    /// that puts the median road point on the ground and a ladder around it. Levenberg–Marquardt
-    /// cannot take this step: with inverse depths the scale's direction is curved, so its
-    /// linear steps along it are short (a window started at half the scale crept back by a few
-    /// per cent an iteration).
+    /// Moves the scene along the scale's direction to where the cost is least, trying the scales
+    /// that put the median road point on the ground and that give the measured relative poses
+    /// their median length, and a ladder around each. Levenberg–Marquardt cannot take this
+    /// step: with inverse depths the scale's direction is curved, so its linear steps along it
+    /// are short (a window started at half the scale crept back by a few per cent an iteration).
     fn align_scale(&mut self) {
-        let mut ratios: Vec<f64> = self
+        let road: Vec<f64> = self
             .points
             .iter()
             .filter(|p| p.may_be_road && !p.sightings.is_empty())
             .map(|p| -self.ground.height / self.ground.up.dot(&p.in_host()))
             .filter(|r| r.is_finite() && *r > 0.0)
             .collect();
-        if ratios.len() < 3 {
+        let measured: Vec<f64> = self
+            .relative
+            .iter()
+            .map(|f| {
+                let seen = self.poses[f.from].between(&self.poses[f.to]).translation.norm();
+                f.measured.translation.norm() / seen
+            })
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .collect();
+        let anchors = [(road, 3), (measured, 1)].into_iter().filter_map(|(mut ratios, least)| {
+            (ratios.len() >= least).then(|| {
+                let mid = ratios.len() / 2;
+                *ratios.select_nth_unstable_by(mid, f64::total_cmp).1
+            })
+        });
+        let candidates: Vec<f64> =
+            anchors.flat_map(|a| [0.8, 0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1, 1.25].map(|f| a * f)).collect();
+        if candidates.is_empty() {
             return;
         }
-        let mid = ratios.len() / 2;
-        let median = *ratios.select_nth_unstable_by(mid, f64::total_cmp).1;
-        let candidates = [0.8, 0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1, 1.25].map(|f| median * f);
         let cost = self.cost();
         let cost = self.rescale_to_best(cost, &candidates, false);
         self.align_height(cost);
@@ -741,6 +810,46 @@ fn accumulate(
     }
 }
 
+/// Adds a factor on poses only — its 6-vector whitened residual of the poses at `indices`,
+/// `residual` — linearised by central differences on the free ones.
+fn add_pose_factor(
+    layout: &Layout,
+    h: &mut DMatrix<f64>,
+    g: &mut DVector<f64>,
+    indices: &[usize],
+    poses: &[PoseState],
+    residual: impl Fn(&[PoseState]) -> Vector6<f64>,
+) {
+    const STEP: f64 = 1e-6;
+    if indices.iter().all(|k| layout.pose(*k).is_none()) {
+        return;
+    }
+    let base: Vec<PoseState> = indices.iter().map(|k| poses[*k]).collect();
+    let r = residual(&base);
+    let mut jacobians = Vec::with_capacity(indices.len());
+    for (slot, k) in indices.iter().enumerate() {
+        let Some(offset) = layout.pose(*k) else { continue };
+        let mut j = DMatrix::zeros(6, 6);
+        for d in 0..6 {
+            let mut delta = Vector6::zeros();
+            delta[d] = STEP;
+            let (mut plus, mut minus) = (base.clone(), base.clone());
+            plus[slot] = base[slot].retract(&delta);
+            minus[slot] = base[slot].retract(&(-delta));
+            j.set_column(d, &((residual(&plus) - residual(&minus)) / (2.0 * STEP)));
+        }
+        let values: Vec<f64> =
+            (0..6).flat_map(|row| (0..6).map(move |col| (row, col))).map(|(row, col)| j[(row, col)]).collect();
+        jacobians.push(BlockJacobian { offset, values });
+    }
+    for ja in &jacobians {
+        for jb in &jacobians {
+            add_block(h, ja.offset, jb.offset, &ja.values, &jb.values, 6, 1.0);
+        }
+        add_gradient(g, ja.offset, &ja.values, r.as_slice(), 1.0);
+    }
+}
+
 /// The 2×6 Jacobian `[a | b]`, row-major.
 fn row_major(a: &Matrix2x3<f64>, b: &Matrix2x3<f64>) -> [f64; 12] {
     let mut out = [0.0; 12];
@@ -837,6 +946,7 @@ mod tests {
             acceleration_sigma: 3.0,
             angular_acceleration_sigma: 1.0,
             kernel: 2.0,
+            relative_gate_chi2: 11.34,
         }
     }
 
@@ -893,6 +1003,7 @@ mod tests {
             noise: noise(),
             motion_prior: true,
             solve_ground: true,
+            relative: Vec::new(),
         };
         (problem, poses, depths)
     }
@@ -979,6 +1090,55 @@ mod tests {
         assert!((ratio - 1.0).abs() < 0.01, "{ratio}");
     }
 
+    /// Relative poses between consecutive keyframes of `truth`, their translations `length`
+    /// times the truth's, with standard deviations `sigma_m` (translation) and `sigma_rad`.
+    fn measured_steps(truth: &[PoseState], sigma_m: f64, sigma_rad: f64, length: f64) -> Vec<RelativePose> {
+        let (st, sr) = (sigma_m * sigma_m, sigma_rad * sigma_rad);
+        let covariance = Matrix6::from_diagonal(&Vector6::new(st, st, st, sr, sr, sr));
+        (1..truth.len())
+            .map(|k| {
+                let mut step = truth[k - 1].between(&truth[k]);
+                step.translation *= length;
+                RelativePose::new(k - 1, k, step, &covariance).expect("positive definite")
+            })
+            .collect()
+    }
+
+    #[test]
+    fn measured_steps_set_the_scale_where_no_road_is_seen() {
+        // No road factors, no motion prior: only the measured steps say how long the window is.
+        let (mut problem, truth, _) = drive(5);
+        problem.motion_prior = false;
+        for point in &mut problem.points {
+            point.may_be_road = false;
+            point.inverse_depth *= 2.0;
+        }
+        for pose in problem.poses.iter_mut() {
+            pose.translation *= 0.5;
+        }
+        problem.relative = measured_steps(&truth, 0.05, 0.002, 1.0);
+        problem.solve(Freed::All, 40);
+        let last = truth.len() - 1;
+        let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
+        assert!((ratio - 1.0).abs() < 1e-3, "{ratio}");
+    }
+
+    #[test]
+    fn an_overconfident_wrong_step_does_not_drag_the_window() {
+        // Every measured step 30 % long and claiming 2 cm: 15 sigma off the road's scale, so the
+        // χ² gate's kernel leaves the road in charge (within 2 %); all are reported outside it.
+        let (mut problem, truth, _) = drive(6);
+        problem.relative = measured_steps(&truth, 0.02, 0.002, 1.3);
+        problem.solve(Freed::All, 40);
+        let last = truth.len() - 1;
+        let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
+        assert!((ratio - 1.0).abs() < 0.02, "{ratio}");
+        assert_eq!(problem.relative_within_gate(), 0);
+        // The same steps at their true length all pass the gate.
+        problem.relative = measured_steps(&truth, 0.02, 0.002, 1.0);
+        assert_eq!(problem.relative_within_gate(), problem.relative.len());
+    }
+
     #[test]
     fn motion_only_tracking_recovers_the_newest_pose() {
         let (mut problem, truth, _) = drive(5);
@@ -996,7 +1156,7 @@ mod tests {
         // Away from the truth (kernel weights below 1, the motion factors on): the gradient of
         // every unknown — poses, ground, inverse depths — against the cost's central difference
         // (the cost is Σ ρ(‖r‖²), whose gradient is 2 Σ w Jᵀ r).
-        let (mut problem, _, _) = drive(4);
+        let (mut problem, truth, _) = drive(4);
         problem.poses[2] = problem.poses[2].retract(&Vector6::new(0.05, 0.02, -0.06, 0.002, 0.003, -0.002));
         problem.poses[3] = problem.poses[3].retract(&Vector6::new(-0.04, 0.01, 0.08, -0.001, 0.002, 0.001));
         problem.ground.height = 1.4;
@@ -1004,6 +1164,9 @@ mod tests {
         for (i, point) in problem.points.iter_mut().enumerate() {
             point.inverse_depth *= 1.0 + 0.05 * ((i % 5) as f64 - 2.0);
         }
+        // Two measured relative poses, one far enough off for its kernel to bite.
+        problem.relative = measured_steps(&truth, 0.05, 0.002, 1.0);
+        problem.relative[1].measured.translation *= 1.3;
         let layout = Layout::of(&problem, Freed::All);
         let linear = problem.linearise(&layout);
         let h = 1e-6;

@@ -1,11 +1,14 @@
-//! The geometric estimator: weight-free, metric, monocular — the keyframe window
-//! ([`crate::window`]) with no network factors.
+//! The estimator: the keyframe window ([`crate::window`]) over flow tracks, with the OpenVO
+//! network's step of every pair as a factor — or without it, the weight-free geometric
+//! estimator.
 //!
 //! Every frame: dense flow both ways ([`crate::priors::flow`]) carries the window's point tracks
 //! into it (forward–backward checked, [`crate::frontend::tracks`]) and starts new ones where the
-//! view has none; the window then solves its keyframes' poses, the ground plane and the points'
-//! depths together — reprojection factors, road points on the ground at the camera height (the
-//! metric scale), the motion's smoothness — each weighted by its noise under a robust kernel.
+//! view has none; the network measures the pair ([`super::network_step`]); the window then
+//! solves its keyframes' poses, the ground plane and the points' depths together —
+//! reprojection factors, road points on the ground at the camera height (the metric scale), the
+//! motion's smoothness, the network's step (its covariance its weight, gated by its consistency
+//! with the rest) — each weighted by its noise under a robust kernel.
 
 use nalgebra::{Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
@@ -18,7 +21,9 @@ use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
 use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowError, FlowParams};
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, Intrinsics, PoseState};
-use crate::window::{SlidingWindow, WindowConfig, WindowStep};
+use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowStep};
+
+use super::network_step::{NetworkMeasurement, NetworkStepper};
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
 /// FoV is known, degrees. (A dashcam-like default; a wrong FoV goes almost straight into the
@@ -55,7 +60,7 @@ fn is_standing(
 
 /// Settings of the geometric estimator.
 #[derive(Debug, Clone, PartialEq)]
-pub struct GeometricConfig {
+pub struct WindowedConfig {
     /// Camera height above the ground, metres (the metric-scale prior).
     pub camera_height: f64,
     /// Up direction of the ground plane in the camera's optical frame.
@@ -70,11 +75,11 @@ pub struct GeometricConfig {
     pub window: WindowConfig,
 }
 
-impl GeometricConfig {
+impl WindowedConfig {
     /// Defaults for a camera mounted at `base_from_camera` (height = its z).
     pub fn for_mount(base_from_camera: &Pose3) -> Self {
         let up_in_camera = base_from_camera.rotation.inverse() * Vector3::z();
-        GeometricConfig {
+        WindowedConfig {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: up_in_camera,
             max_width: 640,
@@ -86,8 +91,8 @@ impl GeometricConfig {
 }
 
 /// The estimator.
-pub struct GeometricEstimator {
-    config: GeometricConfig,
+pub struct WindowedEstimator {
+    config: WindowedConfig,
     window: Option<SlidingWindow>,
     /// The flow pyramid of the last current frame, by stamp: it is the next step's previous
     /// frame, so each image is resized and pyramided once.
@@ -96,12 +101,30 @@ pub struct GeometricEstimator {
     flow_confidence: Option<f64>,
     /// The last step out of the window.
     last_step: Option<WindowStep>,
+    /// The network whose step of every pair is a factor (none: the geometric estimator).
+    network: Option<NetworkStepper>,
+    /// Why the network's last pair gave no factor, if it did not.
+    network_error: Option<String>,
 }
 
-impl GeometricEstimator {
-    /// A new estimator.
-    pub fn new(config: GeometricConfig) -> Self {
-        GeometricEstimator { config, window: None, cache: None, flow_confidence: None, last_step: None }
+impl WindowedEstimator {
+    /// The geometric estimator: the window without network factors.
+    pub fn new(config: WindowedConfig) -> Self {
+        WindowedEstimator {
+            config,
+            window: None,
+            cache: None,
+            flow_confidence: None,
+            last_step: None,
+            network: None,
+            network_error: None,
+        }
+    }
+
+    /// The same window with `network`'s step of every pair as a factor.
+    pub fn with_network(mut self, network: NetworkStepper) -> Self {
+        self.network = Some(network);
+        self
     }
 
     /// The ground as the mount declares it.
@@ -118,6 +141,7 @@ impl GeometricEstimator {
         intrinsics: Intrinsics,
         (stamp0, stamp1): (i64, i64),
         dt_s: f64,
+        network: Option<&NetworkMeasurement>,
     ) -> Result<MotionStep, EstimateError> {
         // A window that does not end at the previous frame (a restart, a failed frame) or whose
         // camera changed starts again from it.
@@ -133,7 +157,7 @@ impl GeometricEstimator {
         };
         let mut tracked = match window.predicted_step(dt_s) {
             Some(prediction) => track(window, p0, p1, Some(&prediction), &self.config)?,
-            None => track_first_pair(window, p0, p1, dt_s, &self.config)?,
+            None => track_first_pair(window, p0, p1, dt_s, network.map(|n| &n.step), &self.config)?,
         };
         if window.len() == 1 {
             if is_standing(window.tips(), &tracked.moved, &tracked.started) {
@@ -148,7 +172,7 @@ impl GeometricEstimator {
             // again after the flow of the step measured (the plain flow's underestimate of the
             // road's large motion would otherwise start the window short).
             for _ in 0..FIRST_PAIR_RETRACKS {
-                let Ok(first) = window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started) else {
+                let Ok(first) = window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started, &[]) else {
                     break;
                 };
                 tracked = track(window, p0, p1, Some(&first.previous_from_current), &self.config)?;
@@ -156,7 +180,11 @@ impl GeometricEstimator {
         }
         self.flow_confidence = Some(tracked.kept_share);
         let (moved, started) = (tracked.moved, tracked.started);
-        let result = window.add_keyframe(stamp1, dt_s, &moved, &started);
+        let measured: Vec<MeasuredStep> = network
+            .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })
+            .into_iter()
+            .collect();
+        let result = window.add_keyframe(stamp1, dt_s, &moved, &started, &measured);
         let step = match result {
             Ok(step) => step,
             Err(e) => {
@@ -211,7 +239,7 @@ fn track(
     p0: &[ImageF32],
     p1: &[ImageF32],
     step: Option<&PoseState>,
-    config: &GeometricConfig,
+    config: &WindowedConfig,
 ) -> Result<Tracked, EstimateError> {
     let tracker = &config.tracker;
     let predicted = step.map(|step| {
@@ -244,21 +272,25 @@ const FIRST_PAIR_SPEEDS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0];
 /// each time the flow left to find is smaller, and dense flow finds a small flow more fully.
 const FIRST_PAIR_RETRACKS: usize = 2;
 
-/// The first pair's tracks: from the plain flow and after the flow of driving straight ahead
-/// at each of [`FIRST_PAIR_SPEEDS`], the one that keeps the most tracks consistent both ways.
+/// The first pair's tracks: from the plain flow, after the flow of driving straight ahead at
+/// each of [`FIRST_PAIR_SPEEDS`] and after that of the `network`'s step, the one that keeps the
+/// most tracks consistent both ways.
 fn track_first_pair(
     window: &SlidingWindow,
     p0: &[ImageF32],
     p1: &[ImageF32],
     dt_s: f64,
-    config: &GeometricConfig,
+    network: Option<&PoseState>,
+    config: &WindowedConfig,
 ) -> Result<Tracked, EstimateError> {
     let up = window.ground().up;
     let ahead = (Vector3::z() - up * up.z).try_normalize(1e-6).unwrap_or_else(Vector3::z);
+    let straight = FIRST_PAIR_SPEEDS.into_iter().map(|speed| {
+        (speed > 0.0).then(|| PoseState { rotation: nalgebra::Matrix3::identity(), translation: ahead * speed * dt_s })
+    });
     let mut best: Option<(usize, Tracked)> = None;
-    for speed in FIRST_PAIR_SPEEDS {
-        let step = PoseState { rotation: nalgebra::Matrix3::identity(), translation: ahead * speed * dt_s };
-        let tracked = track(window, p0, p1, (speed > 0.0).then_some(&step), config)?;
+    for step in straight.chain(network.map(|n| Some(*n))) {
+        let tracked = track(window, p0, p1, step.as_ref(), config)?;
         let consistent = tracked.moved.iter().filter(|m| m.is_some()).count() + tracked.started.len();
         if best.as_ref().is_none_or(|(most, _)| consistent > *most) {
             best = Some((consistent, tracked));
@@ -279,9 +311,12 @@ fn scaled(camera: &PinholeCamera, width: usize, original_width: u32) -> Intrinsi
     }
 }
 
-impl MotionEstimator for GeometricEstimator {
+impl MotionEstimator for WindowedEstimator {
     fn name(&self) -> &str {
-        "geometric"
+        match self.network {
+            Some(_) => "openvo-window",
+            None => "geometric",
+        }
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
@@ -300,13 +335,26 @@ impl MotionEstimator for GeometricEstimator {
             _ => "n/a".into(),
         };
         out.push(("window".into(), window));
+        if self.network.is_some() {
+            let factors = match (&self.network_error, &self.last_step) {
+                (Some(e), _) => format!("none this pair: {e}"),
+                (None, Some(step)) => format!(
+                    "{} of {} network steps in the window within the chi-square gate ({} sigma^2)",
+                    step.measured_steps.1,
+                    step.measured_steps.0,
+                    crate::window::RELATIVE_GATE_CHI2
+                ),
+                (None, None) => "n/a".into(),
+            };
+            out.push(("network_factors".into(), factors));
+        }
         out
     }
 
     /// The new camera height and road normal, the window started again on them; the other
     /// settings stay.
     fn set_mount(&mut self, base_from_camera: &Pose3) {
-        let mount = GeometricConfig::for_mount(base_from_camera);
+        let mount = WindowedConfig::for_mount(base_from_camera);
         self.config.camera_height = mount.camera_height;
         self.config.ground_up_in_camera = mount.ground_up_in_camera;
         self.window = None;
@@ -316,6 +364,9 @@ impl MotionEstimator for GeometricEstimator {
         self.window = None;
         self.cache = None;
         self.last_step = None;
+        if let Some(network) = &mut self.network {
+            network.reset();
+        }
     }
 
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
@@ -327,10 +378,17 @@ impl MotionEstimator for GeometricEstimator {
             });
         }
         let camera = intrinsics(current)?;
+        let ground = match &self.window {
+            Some(window) if window.newest_stamp() == previous.stamp_ns => window.ground(),
+            _ => self.ground_prior(),
+        };
+        let network = self.network.as_mut().map(|n| n.measure(previous, current, &camera, &ground, dt_s));
+        self.network_error = network.as_ref().and_then(|n| n.as_ref().err().map(|e| e.to_string()));
+        let network = network.and_then(Result::ok);
         let p0 = self.pyramid_of(previous);
         let p1 = flow_pyramid(resize_to_width(&current.image, self.config.max_width), &self.config.flow);
-        let measured =
-            self.measure(&p0, &p1, scaled(&camera, p0[0].width, pw), (previous.stamp_ns, current.stamp_ns), dt_s);
+        let stamps = (previous.stamp_ns, current.stamp_ns);
+        let measured = self.measure(&p0, &p1, scaled(&camera, p0[0].width, pw), stamps, dt_s, network.as_ref());
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));
         measured

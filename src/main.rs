@@ -322,7 +322,8 @@ struct DemoArgs {
     #[command(flatten)]
     common: SynthCommon,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
-    /// road) or geometric (weight-free essential matrix and road-plane scale).
+    /// road), window (the keyframe window over flow tracks with the network's steps as factors)
+    /// or geometric (the same window without the network).
     #[arg(long, default_value = "network")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
@@ -352,7 +353,8 @@ struct RunArgs {
     #[arg(long)]
     camera_height: Option<f64>,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
-    /// road) or geometric (weight-free essential matrix and road-plane scale).
+    /// road), window (the keyframe window over flow tracks with the network's steps as factors)
+    /// or geometric (the same window without the network).
     #[arg(long, default_value = "network")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.

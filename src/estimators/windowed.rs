@@ -58,7 +58,7 @@ fn is_standing(
     *motion.select_nth_unstable_by(mid, f64::total_cmp).1 < STANDING_FLOW_PX
 }
 
-/// Settings of the geometric estimator.
+/// Settings of the window estimators (window and geometric).
 #[derive(Debug, Clone, PartialEq)]
 pub struct WindowedConfig {
     /// Camera height above the ground, metres (the metric-scale prior).

@@ -100,8 +100,14 @@ export OPENVO_REQUIRE_PEERS=1
 stage "cargo fetch" cargo fetch --locked
 stage "release build" cargo build --release --all-targets
 # The fuzz targets (a crate of their own, for cargo-fuzz on nightly) must keep building on stable:
-# their drivers are the library's (`openvo::fuzzing`), which tests/fuzz_corpus.rs replays.
-stage "fuzz targets (cargo check)" cargo check --locked --quiet --manifest-path fuzz/Cargo.toml --bins
+# their drivers are the library's (`openvo::fuzzing`), which tests/fuzz_corpus.rs replays. Built
+# into this target directory without the fuzz profile's debug info, they reuse the release build's
+# dependencies and library (82 s here, where a check in their own directory took 197 s).
+fuzz_build() {
+  CARGO_PROFILE_RELEASE_DEBUG=false cargo build --locked --quiet --release --manifest-path fuzz/Cargo.toml \
+    --bins --target-dir target
+}
+stage "fuzz targets (release build)" fuzz_build
 LOG=$(mktemp)
 run_tests() {
   if unshare -n true 2>/dev/null; then

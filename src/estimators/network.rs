@@ -13,12 +13,11 @@ use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::model::fisher;
 use crate::model::input::{
-    batch, context_input, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, GridCamera, PairInput, FLOW_HEIGHT,
+    context_input, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, GridCamera, PairInput, FLOW_HEIGHT,
     FLOW_WIDTH, GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
 };
 use crate::model::level_view::{levelling_rotation, rotate_grid_flow, yaw_turn};
-use crate::model::loss::matrices;
-use crate::model::{ContextTokens, OpenVoNet};
+use crate::model::OpenVoNet;
 use crate::priors::depth_model::OnnxDepthModel;
 use crate::priors::flow::{dense_flow_between, photometric_consistency, FlowField};
 use crate::priors::pyramid::ImageF32;
@@ -27,8 +26,8 @@ use crate::priors::road_worker::RoadTrackerWorker;
 
 use super::epipolar::{refine_rotation, RotationFit};
 use super::mount_yaw::{one_decimal, MountYawTracker};
-use super::network_step::load_network;
 pub use super::network_step::WeightsError;
+use super::network_step::{load_network, run_network, NetworkStep};
 use super::road_scale::{direction_sigma, measure_step_from, LengthFusion, LengthSource, RoadScale, RoadView};
 use super::travel::check_travel;
 use super::windowed::{intrinsics, WindowedConfig, WindowedEstimator};
@@ -332,29 +331,6 @@ fn sideways_estimator(priors: &NetworkPriors) -> Option<WindowedEstimator> {
     priors.looks_sideways().then(|| WindowedEstimator::new(WindowedConfig::for_mount(&priors.base_from_camera)))
 }
 
-/// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
-/// rotation and its translation with the variance head's covariance.
-#[derive(Debug, Clone)]
-struct NetworkStep {
-    fisher: Matrix3<f64>,
-    translation: Vector3<f64>,
-    translation_covariance: Matrix3<f64>,
-}
-
-impl NetworkStep {
-    /// The step the other way (`current_from_previous`): the rotation transposed (the Fisher
-    /// parameter with it), the translation `−Rᵀ t`, its covariance turned by `Rᵀ`.
-    fn inverse(&self) -> Self {
-        let r = fisher::mode(&self.fisher);
-        let rt = r.matrix().transpose();
-        NetworkStep {
-            fisher: self.fisher.transpose(),
-            translation: -(rt * self.translation),
-            translation_covariance: rt * self.translation_covariance * r.matrix(),
-        }
-    }
-}
-
 impl NetworkEstimator {
     /// The step out: its scale confidence from the translation's reported spread, and the road
     /// tracker told the motion.
@@ -458,30 +434,6 @@ impl NetworkEstimator {
         PlanePrior { level, up_seen, depth }
     }
 
-    /// The network on one pair: its step in the frame of the flow it was given (`context`: its
-    /// context tokens, when computed beforehand from the pair's first depth prior).
-    fn run_network(&self, input: &PairInput, context: Option<ContextTokens>) -> Result<NetworkStep, EstimateError> {
-        let net_input = batch(std::slice::from_ref(input), &self.device);
-        let out = match context {
-            Some(context) => self.net.infer_with_context(net_input, context),
-            None => self.net.infer(net_input),
-        };
-        let failed = |e: String| EstimateError::TrackingFailed(e);
-        let t = out.translation.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
-        let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
-        let step = NetworkStep {
-            fisher: matrices(&out.fisher)[0],
-            translation: Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64),
-            translation_covariance: Matrix3::from_diagonal(&Vector3::from_iterator(
-                lv.iter().map(|v| (*v as f64).exp().max(1e-6)),
-            )),
-        };
-        if !(step.fisher.iter().all(|x| x.is_finite()) && step.translation.iter().all(|x| x.is_finite())) {
-            return Err(failed("non-finite network output".into()));
-        }
-        Ok(step)
-    }
-
     /// The pair measured the other way round in time (for a front camera reversing, the current
     /// frame first, which looks like driving forward) and the step inverted, where the road's
     /// flow says the camera went against the network's step `seen` ([`check_travel`];
@@ -525,7 +477,7 @@ impl NetworkEstimator {
             depth_current: input.depth_previous.clone(),
             ..*input
         };
-        let reversed = self.run_network(&reversed_input, None)?.inverse();
+        let reversed = run_network(&self.net, &self.device, &reversed_input, None)?.inverse();
         // Kept only where the inverted step is the road's way round.
         Ok(check(&reversed).is_some_and(|c| c.as_given_px < c.reversed_px).then_some(reversed))
     }
@@ -640,7 +592,7 @@ impl MotionEstimator for NetworkEstimator {
         let (depth_previous, depth_current) = model_depth.unwrap_or_else(|| (plane.clone(), plane));
         let input =
             PairInput { flow: flow_seen, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
-        let mut seen = self.run_network(&input, context)?;
+        let mut seen = run_network(&self.net, &self.device, &input, context)?;
         // The network knows only forward driving: where the road's flow says the camera went the
         // other way, the pair is measured the other way round in time.
         let already_reversing = std::mem::take(&mut self.last_reversed);
@@ -654,12 +606,9 @@ impl MotionEstimator for NetworkEstimator {
         if time_reversed {
             seen = seen.inverse();
         }
-        // Back from the level camera: the step conjugated by the levelling rotation q (real =
-        // qᵀ · virtual), the Fisher parameter with it (A_real = qᵀ A q), the variances turned.
-        let q = level.unwrap_or_else(Rotation3::identity);
-        let qm = q.matrix();
-        let (a, t) = (qm.transpose() * seen.fisher * qm, q.inverse() * seen.translation);
-        let translation_covariance = qm.transpose() * seen.translation_covariance * qm;
+        // Back from the level camera.
+        let real = seen.unlevelled(&level.unwrap_or_else(Rotation3::identity));
+        let (a, t, translation_covariance) = (real.fisher, real.translation, real.translation_covariance);
         if still && t.norm() < STANDING_MAX_NETWORK_SPEED * dt_s {
             // Nothing moves in the view: the camera stands (a car at a light). The network's few
             // centimetres a frame there would add up while it waits.

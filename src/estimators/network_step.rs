@@ -22,7 +22,7 @@ use crate::model::input::{
 };
 use crate::model::level_view::{levelling_rotation, rotate_grid_flow};
 use crate::model::loss::matrices;
-use crate::model::{OpenVoConfig, OpenVoNet};
+use crate::model::{ContextTokens, OpenVoConfig, OpenVoNet};
 use crate::priors::flow::dense_flow_between;
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, PoseState};
@@ -84,6 +84,70 @@ pub fn load_network(weights: Option<&Path>) -> Result<(OpenVoNet, Device), Weigh
     net.load_from(&mut store)
         .map_err(|e| WeightsError::Weights { path: weights.display().to_string(), why: e.to_string() })?;
     Ok((net.valid(), device))
+}
+
+/// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
+/// rotation and its translation with the variance head's covariance.
+#[derive(Debug, Clone)]
+pub(super) struct NetworkStep {
+    pub(super) fisher: Matrix3<f64>,
+    pub(super) translation: Vector3<f64>,
+    pub(super) translation_covariance: Matrix3<f64>,
+}
+
+impl NetworkStep {
+    /// The step the other way (`current_from_previous`): the rotation transposed (the Fisher
+    /// parameter with it), the translation `−Rᵀ t`, its covariance turned by `Rᵀ`.
+    pub(super) fn inverse(&self) -> Self {
+        let r = fisher::mode(&self.fisher);
+        let rt = r.matrix().transpose();
+        NetworkStep {
+            fisher: self.fisher.transpose(),
+            translation: -(rt * self.translation),
+            translation_covariance: rt * self.translation_covariance * r.matrix(),
+        }
+    }
+
+    /// The step of a pair shown from a camera turned by `level` (virtual = q · real) back in the
+    /// real camera: conjugated by q (real = qᵀ · virtual), the Fisher parameter with it
+    /// (A_real = qᵀ A q), the variances turned.
+    pub(super) fn unlevelled(&self, level: &Rotation3<f64>) -> Self {
+        let qm = level.matrix();
+        NetworkStep {
+            fisher: qm.transpose() * self.fisher * qm,
+            translation: level.inverse() * self.translation,
+            translation_covariance: qm.transpose() * self.translation_covariance * qm,
+        }
+    }
+}
+
+/// `net` on one pair: its step in the frame of the flow it was given (`context`: its context
+/// tokens, when computed beforehand from the pair's first depth prior).
+pub(super) fn run_network(
+    net: &OpenVoNet,
+    device: &Device,
+    input: &PairInput,
+    context: Option<ContextTokens>,
+) -> Result<NetworkStep, EstimateError> {
+    let net_input = batch(std::slice::from_ref(input), device);
+    let out = match context {
+        Some(context) => net.infer_with_context(net_input, context),
+        None => net.infer(net_input),
+    };
+    let failed = |e: String| EstimateError::TrackingFailed(e);
+    let t = out.translation.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
+    let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
+    let step = NetworkStep {
+        fisher: matrices(&out.fisher)[0],
+        translation: Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+        translation_covariance: Matrix3::from_diagonal(&Vector3::from_iterator(
+            lv.iter().map(|v| (*v as f64).exp().max(1e-6)),
+        )),
+    };
+    if !(step.fisher.iter().all(|x| x.is_finite()) && step.translation.iter().all(|x| x.is_finite())) {
+        return Err(failed("non-finite network output".into()));
+    }
+    Ok(step)
 }
 
 /// The network's step of one pair, `previous_from_current` in the camera's optical frame.
@@ -169,22 +233,15 @@ impl NetworkStepper {
             camera: grid_camera,
             dt_s: dt_s as f32,
         };
-        let out = self.net.infer_with_context(batch(std::slice::from_ref(&input), &self.device), context);
-        let t = out.translation.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
-        let lv = out.log_variance.try_to_vec_as::<f32>().map_err(|e| failed(e.to_string()))?;
-        let fisher_seen = matrices(&out.fisher)[0];
-        let t_seen = Vector3::new(t[0] as f64, t[1] as f64, t[2] as f64);
-        let variance_seen =
-            Matrix3::from_diagonal(&Vector3::from_iterator(lv.iter().map(|v| (*v as f64).exp().max(1e-6))));
-        // Back from the level camera: real = qᵀ · virtual, the Fisher parameter A = qᵀ A' q.
-        let q = level.unwrap_or_else(Rotation3::identity);
-        let qm = q.matrix();
-        let a = qm.transpose() * fisher_seen * qm;
-        let translation = q.inverse() * t_seen;
+        let seen = run_network(&self.net, &self.device, &input, Some(context)).map_err(|e| match e {
+            EstimateError::TrackingFailed(why) => failed(why),
+            other => other,
+        })?;
+        let real = seen.unlevelled(&level.unwrap_or_else(Rotation3::identity));
         let mut covariance = Matrix6::zeros();
-        covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&(qm.transpose() * variance_seen * qm));
-        covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&a, 1e-8));
-        let step = PoseState { rotation: *fisher::mode(&a).matrix(), translation };
+        covariance.fixed_view_mut::<3, 3>(0, 0).copy_from(&real.translation_covariance);
+        covariance.fixed_view_mut::<3, 3>(3, 3).copy_from(&fisher::rotation_covariance(&real.fisher, 1e-8));
+        let step = PoseState { rotation: *fisher::mode(&real.fisher).matrix(), translation: real.translation };
         let finite =
             step.rotation.iter().chain(step.translation.iter()).chain(covariance.iter()).all(|v| v.is_finite());
         if !finite {

@@ -13,16 +13,9 @@ use openvo::eval::trajectory::Trajectory;
 use openvo::synth::trajectory::VehicleModel;
 use openvo::synth::{RouteSource, Sequence, SynthConfig};
 
-fn frames(seq: &Sequence) -> Vec<Frame> {
-    (0..seq.len())
-        .map(|k| Frame {
-            stamp_ns: (seq.stamps[k] * 1e9).round() as i64,
-            image: seq.render(k).image,
-            camera: Some(seq.camera),
-            depth: None,
-        })
-        .collect()
-}
+mod common;
+
+use common::synth_frames as frames;
 
 #[test]
 fn shipped_weights_track_a_held_out_drive() {

@@ -6,7 +6,6 @@
 
 use openvo::core::clock::ClockPolicy;
 use openvo::core::estimator::MotionEstimator;
-use openvo::core::frame::Frame;
 use openvo::core::geometry::Pose3;
 use openvo::core::pipeline::Pipeline;
 use openvo::estimators::EstimatorChoice;
@@ -14,16 +13,9 @@ use openvo::eval::metrics::{evaluate, EvalOptions, EvalReport};
 use openvo::eval::trajectory::Trajectory;
 use openvo::synth::{Sequence, SynthConfig};
 
-fn frames(seq: &Sequence) -> Vec<Frame> {
-    (0..seq.len())
-        .map(|k| Frame {
-            stamp_ns: (seq.stamps[k] * 1e9).round() as i64,
-            image: seq.render(k).image,
-            camera: Some(seq.camera),
-            depth: None,
-        })
-        .collect()
-}
+mod common;
+
+use common::synth_frames as frames;
 
 /// `choice` over the drive: its report against the truth and the estimator's last diagnostics.
 fn run(seq: &Sequence, choice: &EstimatorChoice) -> (EvalReport, Vec<(String, String)>) {

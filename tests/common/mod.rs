@@ -2,6 +2,7 @@
 
 /// Reports a missing peer or data file: skips the test (returns) normally, fails when
 /// `OPENVO_REQUIRE_PEERS` is set (as `tests/run_all.sh` and CI do), so CI never skips silently.
+#[allow(dead_code)]
 pub fn skip(why: &str) {
     if std::env::var_os("OPENVO_REQUIRE_PEERS").is_some() {
         panic!("required peer missing: {why}");
@@ -51,4 +52,17 @@ pub mod dds_domain {
     pub const NODE_KITTI_CLIP: u16 = 43;
     /// `tests/bag_play_node.rs`.
     pub const BAG_PLAY_NODE: u16 = 49;
+}
+
+/// Every frame of a synthetic sequence as the pipeline takes it: stamped, with its intrinsics.
+#[allow(dead_code)]
+pub fn synth_frames(seq: &openvo::synth::Sequence) -> Vec<openvo::core::frame::Frame> {
+    (0..seq.len())
+        .map(|k| openvo::core::frame::Frame {
+            stamp_ns: (seq.stamps[k] * 1e9).round() as i64,
+            image: seq.render(k).image,
+            camera: Some(seq.camera),
+            depth: None,
+        })
+        .collect()
 }

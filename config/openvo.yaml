@@ -26,6 +26,7 @@
     camera:
       mount_source: parameters  # parameters (below) | tf (base_frame -> the images' frame, e.g. from robot_state_publisher)
       height: 1.65              # metres above the ground: the metric-scale prior
+      height_sigma: 0.05        # its standard deviation, metres: carried by the pose covariance
       x: 0.0
       y: 0.0
       roll_deg: 0.0

@@ -352,6 +352,10 @@ struct RunArgs {
     /// Camera height above the ground, metres (default: a bag's TF, else 1.65).
     #[arg(long)]
     camera_height: Option<f64>,
+    /// Standard deviation of the camera height, metres: with the focal length's, the
+    /// uncertainty of the metric scale that the pose covariance carries.
+    #[arg(long, default_value_t = openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M)]
+    camera_height_sigma: f64,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
     /// road), window (the keyframe window over flow tracks with the network's steps as factors)
     /// or geometric (the same window without the network).
@@ -763,6 +767,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
         self_calibration_frames: args.self_calibration_frames,
         keyframe_interval_s: args.keyframe_interval,
         tf_base_frame: (!mount_given).then(|| args.base_frame.clone()),
+        camera_height_sigma_m: args.camera_height_sigma,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -811,6 +816,9 @@ fn run_offline(args: RunArgs) -> Result<()> {
             bail!("frames were lost, so the estimate no longer matches the ground truth frame for frame");
         }
         let report = eval::evaluate(&gt, &est, EvalOptions { stride: args.stride })?;
+        let truth: Vec<_> = gt.poses.iter().step_by(args.stride.max(1)).copied().collect();
+        let consistency =
+            eval::consistency::position_consistency(&truth, &result.camera_poses, &result.camera_position_covariances)?;
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
@@ -818,6 +826,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
                 "r_err_deg_per_100m": report.r_err_deg_per_100m, "ate_m": report.ate_m, "s_err": report.s_err,
                 "rpe_trans_rmse_m": report.rpe_trans_rmse_m, "rpe_rot_mean_deg": report.rpe_rot_mean_deg,
                 "fx_px": result.intrinsics.map(|c| c.fx),
+                "within_3_sigma": consistency.within_3_sigma, "median_nees": consistency.median_nees,
             }))?
         );
         if let Some(plot) = &args.plot {
@@ -906,6 +915,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         fps: None,
         stride: 1,
         camera_height: Some(args.common.camera_height),
+        camera_height_sigma: openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M,
         estimator: args.estimator,
         weights: args.weights,
         camera_pitch_deg: Some(args.common.camera_pitch_deg),

@@ -2,6 +2,8 @@
 //! bag, as the node would run it live (same pipeline, same estimator, same conversions).
 
 use std::path::Path;
+
+use nalgebra::{Matrix3, Matrix3x6};
 use std::time::Instant;
 
 use crate::bag::{BagError, BagReader};
@@ -15,6 +17,7 @@ use crate::core::estimator::BoxedEstimator;
 use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
+use crate::core::scale_prior::{prior_bias, IntrinsicsSource};
 use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::estimators::EstimatorChoice;
 use crate::io::calib::{read_distortion, read_projection};
@@ -59,6 +62,9 @@ pub struct RunOptions {
     pub self_calibration_frames: usize,
     /// Time between keyframes, seconds (`None`: the estimator's own; 0: every frame).
     pub keyframe_interval_s: Option<f64>,
+    /// Standard deviation of the camera height, metres: the scale's uncertainty that no step
+    /// measures (with the focal length's), carried by the pose covariance.
+    pub camera_height_sigma_m: f64,
     /// Bags: look the camera mount up in the bag's `/tf_static` and `/tf`, from this frame (its
     /// origin on the ground) to the images' frame_id; when found it replaces `mount`. `None`:
     /// `mount` as given.
@@ -81,9 +87,14 @@ impl Default for RunOptions {
             self_calibration_frames: crate::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
             keyframe_interval_s: None,
             tf_base_frame: Some("base_link".into()),
+            camera_height_sigma_m: DEFAULT_CAMERA_HEIGHT_SIGMA_M,
         }
     }
 }
+
+/// The camera height's standard deviation when none is given, metres: a mount measured with a
+/// tape, the car's load on its springs and the road's camber (5 cm is 3 % of 1.65 m).
+pub const DEFAULT_CAMERA_HEIGHT_SIGMA_M: f64 = 0.05;
 
 /// How the focal length of a run without intrinsics was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,6 +114,10 @@ pub struct RunResult {
     pub outputs: Vec<PoseOutput>,
     /// `camera_first_from_camera_k` per output (optical frames, the KITTI convention).
     pub camera_poses: Vec<Pose3>,
+    /// The covariance of each camera pose's position, in the first camera's frame (from the
+    /// published pose covariance, the rotation's uncertainty carried through the mount's lever
+    /// arm).
+    pub camera_position_covariances: Vec<Matrix3<f64>>,
     /// Frames that could not be read, with the reason.
     pub unreadable: Vec<String>,
     /// Frames whose step could not be measured (pose held), with the reason.
@@ -126,6 +141,8 @@ pub struct RunResult {
     /// The intrinsics the last frame was processed with (given, from a CameraInfo or
     /// self-calibrated); `None` where the estimator assumed its default field of view.
     pub intrinsics: Option<PinholeCamera>,
+    /// Where those intrinsics came from.
+    pub intrinsics_source: IntrinsicsSource,
 }
 
 /// Why a run could not happen.
@@ -210,6 +227,8 @@ struct Session {
     calib_undistorter: Option<((u32, u32), Option<Undistorter>)>,
     /// Self-calibration in progress: the search and the frames held back until it ends.
     calibrating: Option<Calibrating>,
+    /// [`RunOptions::camera_height_sigma_m`].
+    camera_height_sigma_m: f64,
     result: RunResult,
     bar: indicatif::ProgressBar,
     start: Instant,
@@ -245,9 +264,11 @@ impl Session {
             camera_cache: None,
             calib_undistorter: None,
             calibrating: None,
+            camera_height_sigma_m: options.camera_height_sigma_m,
             result: RunResult {
                 outputs: Vec::new(),
                 camera_poses: Vec::new(),
+                camera_position_covariances: Vec::new(),
                 unreadable: Vec::new(),
                 degraded: Vec::new(),
                 dropped: 0,
@@ -258,6 +279,7 @@ impl Session {
                 priors: Vec::new(),
                 mount: None,
                 intrinsics: None,
+                intrinsics_source: IntrinsicsSource::DefaultFov,
             },
             bar,
             start: Instant::now(),
@@ -291,6 +313,7 @@ impl Session {
             None => self.undistort_with_calib(image)?,
             Some(_) => image,
         };
+        let from_info = camera.is_some();
         let camera = match camera {
             Some(c) => Some(c),
             None => match &self.camera_cache {
@@ -317,7 +340,15 @@ impl Session {
                 return Ok(());
             }
         }
-        self.process(label, stamp_ns, image, camera);
+        let source = match (&camera, &self.result.self_calibration) {
+            (None, _) => IntrinsicsSource::DefaultFov,
+            _ if from_info || self.priors.calib.is_some() => IntrinsicsSource::Calibrated,
+            _ if self.priors.fx.is_some() => IntrinsicsSource::ConfiguredFocal,
+            _ if self.priors.hfov_deg.is_some() => IntrinsicsSource::ConfiguredFov,
+            (Some(_), Some(c)) => estimated(c),
+            (Some(_), None) => IntrinsicsSource::DefaultFov,
+        };
+        self.process(label, stamp_ns, image, camera, source);
         Ok(())
     }
 
@@ -354,14 +385,28 @@ impl Session {
         self.result.self_calibration =
             Some(SelfCalibration { estimate, used: camera.is_some(), frames: c.calibration.frames() });
         self.camera_cache = Some((c.size, camera));
+        let source = match (&camera, &self.result.self_calibration) {
+            (Some(_), Some(c)) => estimated(c),
+            _ => IntrinsicsSource::DefaultFov,
+        };
         for (label, stamp_ns, image) in c.held {
-            self.process(&label, stamp_ns, image, camera);
+            self.process(&label, stamp_ns, image, camera, source);
         }
     }
 
     /// Runs the pipeline on one frame and records the result.
-    fn process(&mut self, label: &str, stamp_ns: i64, image: GrayImage, camera: Option<PinholeCamera>) {
+    fn process(
+        &mut self,
+        label: &str,
+        stamp_ns: i64,
+        image: GrayImage,
+        camera: Option<PinholeCamera>,
+        source: IntrinsicsSource,
+    ) {
         self.result.intrinsics = camera;
+        self.result.intrinsics_source = source;
+        let height = self.pipeline.base_from_camera().translation.vector.z;
+        self.pipeline.set_prior_bias(prior_bias(height, self.camera_height_sigma_m, source));
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
             Ok(out) => {
                 if let Tracking::Degraded(why) = &out.tracking {
@@ -372,6 +417,11 @@ impl Session {
                 let camera_pose =
                     self.base_from_camera.inverse() * out.odom_from_base * self.pipeline.base_from_camera();
                 self.result.camera_poses.push(camera_pose);
+                self.result.camera_position_covariances.push(camera_position_covariance(
+                    &out,
+                    &self.base_from_camera,
+                    self.pipeline.base_from_camera(),
+                ));
                 self.result.outputs.push(out);
             }
             Err(reason) => {
@@ -392,6 +442,32 @@ impl Session {
         }
         Ok(self.result)
     }
+}
+
+/// The intrinsics source of a self-calibration's estimate.
+fn estimated(calibration: &SelfCalibration) -> IntrinsicsSource {
+    match calibration.estimate {
+        Some(e) if calibration.used => IntrinsicsSource::Estimated { relative_sigma: e.relative_sigma },
+        _ => IntrinsicsSource::DefaultFov,
+    }
+}
+
+/// The covariance of the position of the camera at `base_from_camera` on the base of `out`, in
+/// the frame of the first camera (at `first_base_from_camera` on the odometry origin): the
+/// camera sits at `p + R·t_c` in the odometry frame, so a rotation error `δθ` (odometry frame)
+/// moves it by `−[R·t_c]× δθ` besides the base's own position error.
+fn camera_position_covariance(
+    out: &PoseOutput,
+    first_base_from_camera: &Pose3,
+    base_from_camera: &Pose3,
+) -> Matrix3<f64> {
+    let lever = out.odom_from_base.rotation * base_from_camera.translation.vector;
+    let mut jacobian = Matrix3x6::zeros();
+    jacobian.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
+    jacobian.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-lever.cross_matrix()));
+    let to_first = first_base_from_camera.rotation.inverse().to_rotation_matrix().into_inner();
+    let in_odom = jacobian * out.pose_covariance * jacobian.transpose();
+    to_first * in_odom * to_first.transpose()
 }
 
 /// Runs the pipeline over a KITTI-layout folder.

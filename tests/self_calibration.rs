@@ -101,8 +101,8 @@ fn the_node_core_switches_to_the_estimated_focal_length_and_says_so() {
         }
         sources.push(value(&core, "intrinsics_source"));
     }
-    assert_eq!(sources[0], "DefaultFov", "the default FoV until the estimate is reliable");
-    assert_eq!(sources.last().unwrap(), "Estimated", "{:?}", value(&core, "intrinsics_estimate"));
+    assert_eq!(sources[0], "default field of view", "the default FoV until the estimate is reliable");
+    assert_eq!(sources.last().unwrap(), "self-calibrated", "{:?}", value(&core, "intrinsics_estimate"));
     let summary = value(&core, "intrinsics_estimate");
     assert!(summary.contains("used"), "{summary}");
     let fx: f64 = summary.split_whitespace().nth(1).unwrap().parse().unwrap();

@@ -4,6 +4,7 @@ use nalgebra::Matrix6;
 
 use super::frame::Frame;
 use super::geometry::Pose3;
+use super::integrator::SharedBias;
 
 /// Motion of the camera between two frames, in the camera's optical frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,6 +16,34 @@ pub struct MotionStep {
     pub covariance: Matrix6<f64>,
     /// How much the estimator trusts the metric scale of this step, in `[0, 1]`.
     pub scale_confidence: f64,
+}
+
+/// What holds the metric scale of an estimator's steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScaleSource {
+    /// The road plane at the camera height, seen in this step.
+    Road,
+    /// The road seen in recent steps, carried over (this step saw too little of it).
+    RecentRoad,
+    /// Metric depth (an input depth image or a depth model).
+    Depth,
+    /// The network's learnt metric translation alone.
+    NetworkPrior,
+    /// The camera stands still: there is no length to scale.
+    Standing,
+}
+
+impl ScaleSource {
+    /// For diagnostics and the run summary.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            ScaleSource::Road => "road plane at the camera height",
+            ScaleSource::RecentRoad => "road plane of recent steps (none seen in the last)",
+            ScaleSource::Depth => "metric depth",
+            ScaleSource::NetworkPrior => "the network's metric prior alone (no road or depth)",
+            ScaleSource::Standing => "none needed (standing still)",
+        }
+    }
 }
 
 /// Why an estimator could not give a step.
@@ -67,6 +96,19 @@ pub trait MotionEstimator {
         0.0
     }
 
+    /// Standard deviations of the errors all its steps share — of their scale and of their
+    /// direction of travel — which its step covariances do not hold because they do not
+    /// average out over steps (the estimator's model error, measured on development drives);
+    /// the pose covariance carries them. None where the steps' errors are independent.
+    fn shared_bias(&self) -> SharedBias {
+        SharedBias::default()
+    }
+
+    /// What holds the metric scale of the last step; `None` where the estimator does not say.
+    fn scale_source(&self) -> Option<ScaleSource> {
+        None
+    }
+
     /// The state of the estimator's priors as diagnostics key/value pairs (for example where its
     /// metric depth prior comes from and how confident it is).
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
@@ -95,6 +137,12 @@ impl MotionEstimator for BoxedEstimator {
     }
     fn mount_yaw_correction_deg(&self) -> f64 {
         self.as_ref().mount_yaw_correction_deg()
+    }
+    fn shared_bias(&self) -> SharedBias {
+        self.as_ref().shared_bias()
+    }
+    fn scale_source(&self) -> Option<ScaleSource> {
+        self.as_ref().scale_source()
     }
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         self.as_ref().prior_diagnostics()

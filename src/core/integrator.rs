@@ -1,6 +1,6 @@
 //! Chains relative steps into `odom_from_base` and keeps its covariance honest.
 
-use nalgebra::{Matrix3, Matrix6, Vector3};
+use nalgebra::{Matrix3, Matrix3x4, Matrix4, Matrix6, Matrix6x4, Vector3, Vector4};
 
 use super::geometry::{is_finite, Pose3};
 
@@ -45,13 +45,54 @@ pub struct IntegratedStep {
     pub covariance: Matrix6<f64>,
     /// The body twist over the step.
     pub twist: BodyTwist,
+    /// `covariance` without the shared biases' part (what the steps chain).
+    chained: Matrix6<f64>,
+    /// The position's derivative by the shared biases after the step.
+    bias_jacobian: Matrix3x4<f64>,
+    /// The yaw turned since the start after the step, radians.
+    turned: f64,
 }
 
 /// The running pose of the base in the odometry frame.
 #[derive(Debug, Clone)]
 pub struct PoseIntegrator {
     odom_from_base: Pose3,
+    /// The chained steps' covariance: each step's own error, independent of the others'.
     covariance: Matrix6<f64>,
+    /// The errors every step shares ([`SharedBias`]).
+    bias: SharedBias,
+    /// The position's derivative by the shared biases (scale, pitch, yaw, turn): the sum of the
+    /// steps' `R·[t, −[t]× y, −[t]× z, ψ·(z × t)]`, `ψ` the yaw turned before the step.
+    bias_jacobian: Matrix3x4<f64>,
+    /// The yaw turned since the start, radians (the steps' rotations about the base's up axis).
+    turned: f64,
+}
+
+/// Standard deviations of the errors every step of a trajectory shares, which no step's own
+/// covariance holds because they do not average out over steps: the position they move grows
+/// with the distance driven, not with its square root.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SharedBias {
+    /// Relative error of the metric scale (a camera height or a focal length assumed, not
+    /// measured).
+    pub scale: f64,
+    /// Error of the direction of travel about the base's lateral axis, radians: a camera pitch
+    /// the steps do not see, or the estimator's own bias; it lifts the path out of the road.
+    pub pitch: f64,
+    /// Error of the direction of travel about the base's up axis, radians.
+    pub yaw: f64,
+    /// Relative error of every step's turn (a wrong focal length scales the rotation read from
+    /// the flow as it scales the translation): the heading drifts by this share of the yaw
+    /// turned since the start.
+    pub turn: f64,
+}
+
+impl SharedBias {
+    /// Each standard deviation finite and non-negative (else 0).
+    fn sanitized(self) -> Self {
+        let clean = |v: f64| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        SharedBias { scale: clean(self.scale), pitch: clean(self.pitch), yaw: clean(self.yaw), turn: clean(self.turn) }
+    }
 }
 
 impl Default for PoseIntegrator {
@@ -63,7 +104,36 @@ impl Default for PoseIntegrator {
 impl PoseIntegrator {
     /// Starts at the odometry origin with a tiny covariance.
     pub fn new() -> Self {
-        PoseIntegrator { odom_from_base: Pose3::identity(), covariance: Matrix6::identity() * VARIANCE_FLOOR }
+        PoseIntegrator {
+            odom_from_base: Pose3::identity(),
+            covariance: Matrix6::identity() * VARIANCE_FLOOR,
+            bias: SharedBias::default(),
+            bias_jacobian: Matrix3x4::zeros(),
+            turned: 0.0,
+        }
+    }
+
+    /// Every later step shares errors of these standard deviations: each step's translation
+    /// `t` (base frame) is in truth `(1 + s)·t + [ε]× t`, `ε = (0, pitch, yaw)`, and its turn
+    /// `(1 + τ)` times the one measured, with the same `s`, `ε` and `τ` throughout. The
+    /// position's covariance then holds `J·diag(σ²)·Jᵀ`, `J` the sum of the steps'
+    /// `R·[t, −[t]× y, −[t]× z, ψ·(z × t)]` (for the scale alone `σ²·p·pᵀ`), and the yaw's
+    /// `(σ_τ·ψ)²`, `ψ` the yaw turned.
+    pub fn set_shared_bias(&mut self, bias: SharedBias) {
+        self.bias = bias.sanitized();
+    }
+
+    /// `chained` with the shared biases' part, `jacobian` the position's derivative by them and
+    /// `turned` the yaw turned since the start.
+    fn published(&self, chained: &Matrix6<f64>, jacobian: &Matrix3x4<f64>, turned: f64) -> Matrix6<f64> {
+        let b = self.bias;
+        let variances =
+            Vector4::new(b.scale, b.pitch, b.yaw, b.turn).component_mul(&Vector4::new(b.scale, b.pitch, b.yaw, b.turn));
+        // Position and yaw's derivatives by the biases; the yaw's by the turn's error is `ψ`.
+        let mut full = Matrix6x4::zeros();
+        full.fixed_view_mut::<3, 4>(0, 0).copy_from(jacobian);
+        full[(5, 3)] = turned;
+        sanitize(chained + full * Matrix4::from_diagonal(&variances) * full.transpose())
     }
 
     /// The current `odom_from_base`.
@@ -73,12 +143,12 @@ impl PoseIntegrator {
 
     /// Covariance of (x, y, z, roll, pitch, yaw) of the pose, in the odometry frame.
     pub fn covariance(&self) -> Matrix6<f64> {
-        self.covariance
+        self.published(&self.covariance, &self.bias_jacobian, self.turned)
     }
 
-    /// Back to the origin.
+    /// Back to the origin (the shared biases' standard deviations kept).
     pub fn reset(&mut self) {
-        *self = Self::new();
+        *self = PoseIntegrator { bias: self.bias, ..Self::new() };
     }
 
     /// Applies a step `base_previous_from_base_current` with its covariance (in the previous base
@@ -93,7 +163,9 @@ impl PoseIntegrator {
     /// Moves the pose to a step [`preview`](Self::preview) gave (from the current pose).
     pub fn accept(&mut self, step: &IntegratedStep) {
         self.odom_from_base = step.odom_from_base;
-        self.covariance = step.covariance;
+        self.covariance = step.chained;
+        self.bias_jacobian = step.bias_jacobian;
+        self.turned = step.turned;
     }
 
     /// What [`apply`](Self::apply) would give, without moving the pose: the pose and covariance
@@ -110,10 +182,23 @@ impl PoseIntegrator {
         next.rotation.renormalize();
         let linear = step.translation.vector / dt_s;
         let angular = step.rotation.scaled_axis() / dt_s;
+        let t = step.translation.vector;
+        let chained = sanitize(compose_covariance(&self.covariance, step_covariance, &rotation, &t));
+        let by_bias = Matrix3x4::from_columns(&[
+            t,
+            -t.cross(&Vector3::y()),
+            -t.cross(&Vector3::z()),
+            Vector3::z().cross(&t) * self.turned,
+        ]);
+        let bias_jacobian = self.bias_jacobian + rotation * by_bias;
+        let turned = self.turned + step.rotation.scaled_axis().z;
         Some(IntegratedStep {
             odom_from_base: next,
-            covariance: sanitize(self.covariance + rotate_blocks(step_covariance, &rotation)),
+            covariance: self.published(&chained, &bias_jacobian, turned),
             twist: BodyTwist { linear, angular, covariance: sanitize(step_covariance / (dt_s * dt_s)) },
+            chained,
+            bias_jacobian,
+            turned,
         })
     }
 
@@ -139,6 +224,22 @@ impl PoseIntegrator {
         }
         self.covariance = sanitize(self.covariance + added);
     }
+}
+
+/// The covariance of `pose · step` (first order, errors as odometry-frame perturbations of
+/// position and rotation), `pose` of covariance `pose_covariance` with rotation `rotation`, the
+/// step (translation `step_translation`) of covariance `step_covariance` in `pose`'s frame: the
+/// pose's rotation error turns the step, so it moves the new position by `−[R·t]× δθ`; that is
+/// how a heading error grows into a position error the farther the vehicle drives.
+pub fn compose_covariance(
+    pose_covariance: &Matrix6<f64>,
+    step_covariance: &Matrix6<f64>,
+    rotation: &Matrix3<f64>,
+    step_translation: &Vector3<f64>,
+) -> Matrix6<f64> {
+    let mut carried = Matrix6::identity();
+    carried.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(rotation * step_translation).cross_matrix()));
+    carried * pose_covariance * carried.transpose() + rotate_blocks(step_covariance, rotation)
 }
 
 /// `diag(R, R) · C · diag(R, R)ᵀ`: re-expresses a (translation, rotation) covariance in a rotated
@@ -187,8 +288,53 @@ mod tests {
         let pose = integrator.odom_from_base();
         assert!(pose.translation.vector.norm() < 1e-9, "{pose:?}");
         assert!(pose.rotation.angle() < 1e-9);
-        // Covariance grew by the four steps.
-        assert!((integrator.covariance()[(0, 0)] - 4e-4).abs() < 1e-9);
+        // Covariance grew by the four steps, and by their headings' errors turning the later ones.
+        assert!(integrator.covariance()[(0, 0)] > 4e-4);
+    }
+
+    #[test]
+    fn a_heading_error_grows_into_a_position_error() {
+        // Heading known to 0.01 rad, then 10 m straight ahead with a perfect step: 0.1 m sideways.
+        let mut integrator = PoseIntegrator::new();
+        let mut yaw_only = Matrix6::zeros();
+        yaw_only[(5, 5)] = 1e-4;
+        integrator.apply(&step(0.0, 0.0), &yaw_only, 0.1).unwrap();
+        integrator.apply(&step(10.0, 0.0), &Matrix6::zeros(), 1.0).unwrap();
+        let c = integrator.covariance();
+        assert!((c[(1, 1)] - 1e-2).abs() < 1e-6, "{c}");
+        assert!(c[(0, 0)] < 1e-6, "{c}");
+        assert!((c[(1, 5)] - 1e-3).abs() < 1e-7, "{c}");
+    }
+
+    #[test]
+    fn a_shared_scale_error_grows_with_the_distance() {
+        let mut integrator = PoseIntegrator::new();
+        integrator.set_shared_bias(SharedBias { scale: 0.05, ..SharedBias::default() });
+        let mut translation_only = Matrix6::zeros();
+        translation_only.fixed_view_mut::<3, 3>(0, 0).copy_from(&(Matrix3::identity() * 1e-6));
+        for _ in 0..100 {
+            integrator.apply(&step(1.0, 0.0), &translation_only, 0.1).unwrap();
+        }
+        // 100 m at 5 %: 5 m along, the steps' own 1e-6 each adding 1e-4 m² beside it.
+        let c = integrator.covariance();
+        assert!((c[(0, 0)].sqrt() - 5.0).abs() < 1e-3, "{c}");
+        assert!(c[(1, 1)] < 1e-3, "{c}");
+        integrator.reset();
+        assert!(integrator.covariance()[(0, 0)] < 1e-6);
+    }
+
+    #[test]
+    fn a_shared_pitch_error_lifts_the_path_by_the_distance_driven() {
+        // Out 50 m, a U-turn, back 50 m: 0.01 rad of pitch bias lifts the end by 1 m (it rides
+        // with the base, so it does not cancel), while the position's own error is ~0.
+        let mut integrator = PoseIntegrator::new();
+        integrator.set_shared_bias(SharedBias { pitch: 0.01, ..SharedBias::default() });
+        let zero = Matrix6::zeros();
+        integrator.apply(&step(50.0, std::f64::consts::PI), &zero, 1.0).unwrap();
+        integrator.apply(&step(50.0, 0.0), &zero, 1.0).unwrap();
+        let c = integrator.covariance();
+        assert!((c[(2, 2)].sqrt() - 1.0).abs() < 1e-6, "{c}");
+        assert!(c[(0, 0)] < 1e-6 && c[(1, 1)] < 1e-6, "{c}");
     }
 
     #[test]

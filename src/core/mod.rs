@@ -10,4 +10,5 @@ pub mod frame;
 pub mod geometry;
 pub mod integrator;
 pub mod pipeline;
+pub mod scale_prior;
 pub mod transform_tree;

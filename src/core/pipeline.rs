@@ -11,7 +11,7 @@ use super::clock::{ClockEvent, ClockPolicy, FrameClock};
 use super::estimator::{MotionEstimator, MotionStep};
 use super::frame::Frame;
 use super::geometry::Pose3;
-use super::integrator::{rotate_blocks, BodyTwist, PoseIntegrator};
+use super::integrator::{rotate_blocks, BodyTwist, PoseIntegrator, SharedBias};
 
 /// How well the pipeline is tracking, as reported with every output.
 #[derive(Debug, Clone, PartialEq)]
@@ -98,6 +98,8 @@ pub struct Pipeline<E: MotionEstimator> {
     keyframe: Option<Frame>,
     /// The interval asked for ([`Self::set_keyframe_interval`]), before the gap limit.
     requested_keyframe_interval_s: f64,
+    /// [`Self::set_prior_bias`].
+    prior_bias: SharedBias,
     counters: PipelineCounters,
 }
 
@@ -116,6 +118,7 @@ impl<E: MotionEstimator> Pipeline<E> {
             integrator: PoseIntegrator::new(),
             keyframe: None,
             requested_keyframe_interval_s: 0.0,
+            prior_bias: SharedBias::default(),
             counters: PipelineCounters::default(),
         };
         pipeline.set_keyframe_interval(keyframe_interval_s);
@@ -136,6 +139,14 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.base_from_camera = base_from_camera;
         self.mount_yaw_correction_deg = 0.0;
         self.estimator.set_mount(&base_from_camera);
+    }
+
+    /// The errors all steps share through what the scale rests on — the camera height and the
+    /// focal length ([`crate::core::scale_prior::prior_bias`]) — which the pose covariance
+    /// carries with the estimator's own ([`MotionEstimator::shared_bias`], added in quadrature;
+    /// [`PoseIntegrator::set_shared_bias`]).
+    pub fn set_prior_bias(&mut self, bias: SharedBias) {
+        self.prior_bias = bias;
     }
 
     /// The camera mount in use (`base_from_camera`, optical frame): the one given, turned about
@@ -274,6 +285,13 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.follow_measured_mount();
         // Half a frame of slack, so that stamp jitter does not skip a keyframe.
         let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
+        let (own, prior) = (self.estimator.shared_bias(), self.prior_bias);
+        self.integrator.set_shared_bias(SharedBias {
+            scale: own.scale.hypot(prior.scale),
+            pitch: own.pitch.hypot(prior.pitch),
+            yaw: own.yaw.hypot(prior.yaw),
+            turn: own.turn.hypot(prior.turn),
+        });
         let applied = measured.and_then(|step| {
             let (base_step, base_covariance) = self.to_base(&step);
             self.integrator

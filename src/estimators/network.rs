@@ -8,9 +8,10 @@ use std::path::Path;
 use burn::prelude::*;
 use nalgebra::{Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3, Vector6};
 
-use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
+use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSource};
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
+use crate::core::integrator::SharedBias;
 use crate::model::fisher;
 use crate::model::input::{
     context_input, flow_input_pyramid, flow_to_grid, road_plane_depth, Crop, GridCamera, PairInput, FLOW_HEIGHT,
@@ -501,6 +502,13 @@ impl NetworkEstimator {
     }
 }
 
+/// The errors this estimator's steps share ([`MotionEstimator::shared_bias`]): the RMS over six
+/// development drives (synthetic seeds 201–203, 2.5–10 Hz, 60–110° FoV, given) of the scale and
+/// direction biases that best explain each drive's position errors (least squares of the error
+/// on the biases' effect); the heading drift, which the steps' rotation covariances
+/// underestimate, shows up as the yaw (0.3–2.5° there).
+const NETWORK_SHARED_BIAS: SharedBias = SharedBias { scale: 0.002, pitch: 0.0007, yaw: 0.023, turn: 0.0 };
+
 impl MotionEstimator for NetworkEstimator {
     fn name(&self) -> &str {
         match &self.sideways {
@@ -762,6 +770,25 @@ impl MotionEstimator for NetworkEstimator {
         }
     }
 
+    fn shared_bias(&self) -> SharedBias {
+        NETWORK_SHARED_BIAS
+    }
+
+    fn scale_source(&self) -> Option<ScaleSource> {
+        if let Some(sideways) = &self.sideways {
+            return sideways.scale_source();
+        }
+        if self.depth_model.is_some() {
+            return Some(ScaleSource::Depth);
+        }
+        Some(match self.last_length.as_ref()? {
+            LengthSource::Road(_) => ScaleSource::Road,
+            LengthSource::RecentRoad { .. } => ScaleSource::RecentRoad,
+            LengthSource::Network => ScaleSource::NetworkPrior,
+            LengthSource::Standing => ScaleSource::Standing,
+        })
+    }
+
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
         if let Some(sideways) = &self.sideways {
             let mut out = sideways.prior_diagnostics();
@@ -784,6 +811,7 @@ impl MotionEstimator for NetworkEstimator {
             (Some(source), true) => source.to_string(),
         };
         out.push(("step_length".into(), length));
+        out.push(("scale_source".into(), self.scale_source().map_or("n/a", |s| s.describe()).into()));
         let rotation = match (&self.last_rotation_fit, self.priors.refine_rotation) {
             (_, false) => "the network's (refinement off)".to_string(),
             (None, true) => "the network's".to_string(),

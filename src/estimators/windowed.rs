@@ -13,9 +13,10 @@
 use nalgebra::{Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::core::camera::PinholeCamera;
-use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep};
+use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSource};
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
+use crate::core::integrator::SharedBias;
 use crate::frontend::prediction::predicted_flow;
 use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
 use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowError, FlowParams};
@@ -311,12 +312,37 @@ fn scaled(camera: &PinholeCamera, width: usize, original_width: u32) -> Intrinsi
     }
 }
 
+/// The errors the window's steps share ([`MotionEstimator::shared_bias`]): the RMS over six
+/// development drives (synthetic seeds 201–203, 2.5–10 Hz, 60–110° FoV, given; with the network)
+/// of the scale and direction biases that best explain each drive's position errors (least
+/// squares of the error on the biases' effect). The pitch is one-sided there (the path sinks by
+/// 0.2–0.85°: the ground plane's tilt leaks into the direction), the scale 0.2–2.5 % short or
+/// long.
+const WINDOW_SHARED_BIAS: SharedBias = SharedBias { scale: 0.016, pitch: 0.0093, yaw: 0.0133, turn: 0.0 };
+
 impl MotionEstimator for WindowedEstimator {
     fn name(&self) -> &str {
         match self.network {
             Some(_) => "openvo-window",
             None => "geometric",
         }
+    }
+
+    fn shared_bias(&self) -> SharedBias {
+        WINDOW_SHARED_BIAS
+    }
+
+    /// The road where the newest keyframe saw enough of it; else the network's steps where the
+    /// window has them, else the road of the window's older keyframes, which its points carry.
+    fn scale_source(&self) -> Option<ScaleSource> {
+        let step = self.last_step.as_ref()?;
+        Some(if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
+            ScaleSource::Road
+        } else if step.measured_steps.0 > 0 {
+            ScaleSource::NetworkPrior
+        } else {
+            ScaleSource::RecentRoad
+        })
     }
 
     fn prior_diagnostics(&self) -> Vec<(String, String)> {
@@ -335,6 +361,7 @@ impl MotionEstimator for WindowedEstimator {
             _ => "n/a".into(),
         };
         out.push(("window".into(), window));
+        out.push(("scale_source".into(), self.scale_source().map_or("n/a", |s| s.describe()).into()));
         if self.network.is_some() {
             let factors = match (&self.network_error, &self.last_step) {
                 (Some(e), _) => format!("none this pair: {e}"),

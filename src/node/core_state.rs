@@ -17,6 +17,7 @@ use crate::core::estimator::MotionEstimator;
 use crate::core::frame::{DepthImage, Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, Tracking};
+use crate::core::scale_prior::{prior_bias, IntrinsicsSource};
 use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use crate::msgs::geometry_msgs::{PoseStamped, TransformStamped};
@@ -96,21 +97,6 @@ impl LatencyWindow {
         let i = ((v.len() - 1) as f64 * q).round() as usize;
         v.get(i).map(|s| s * 1e3)
     }
-}
-
-/// Where the intrinsics of the frames come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum IntrinsicsSource {
-    /// A `CameraInfo` message.
-    CameraInfo,
-    /// The `camera.fx` parameter.
-    ConfiguredFocal,
-    /// The `camera.hfov_deg` parameter.
-    ConfiguredFov,
-    /// Estimated from the first frames ([`FocalCalibration`]).
-    Estimated,
-    /// None known: the estimator's default field of view is used.
-    DefaultFov,
 }
 
 /// The node's focal-length self-calibration.
@@ -414,7 +400,7 @@ impl NodeCore {
     fn intrinsics(&mut self, width: u32, height: u32, params: &NodeParams) -> Option<PinholeCamera> {
         if let Some(info) = &self.camera_info {
             if let Ok(cam) = pinhole_from_camera_info(info, width, height) {
-                self.last_intrinsics = IntrinsicsSource::CameraInfo;
+                self.last_intrinsics = IntrinsicsSource::Calibrated;
                 return Some(cam);
             }
         }
@@ -436,7 +422,7 @@ impl NodeCore {
         if let SelfCalibration::Finished(Some(e), size, true) = &self.self_calibration {
             if *size == (width, height) {
                 if let Ok(cam) = PinholeCamera::new(e.fx, e.fx, cx, cy, width, height) {
-                    self.last_intrinsics = IntrinsicsSource::Estimated;
+                    self.last_intrinsics = IntrinsicsSource::Estimated { relative_sigma: e.relative_sigma };
                     return Some(cam);
                 }
             }
@@ -518,7 +504,7 @@ impl NodeCore {
             self.calibrate(&image, &params);
         }
         let image = match (&self.camera_info, &camera) {
-            (Some(info), Some(cam)) if self.last_intrinsics == IntrinsicsSource::CameraInfo => {
+            (Some(info), Some(cam)) if self.last_intrinsics == IntrinsicsSource::Calibrated => {
                 match self.undistort.apply(info, cam, &image) {
                     Ok(Some(pinhole)) => {
                         self.distortion_status = format!("undistorted ({})", info.distortion_model);
@@ -561,6 +547,8 @@ impl NodeCore {
             }
             return None;
         };
+        let height = pipeline.base_from_camera().translation.vector.z;
+        pipeline.set_prior_bias(prior_bias(height, params.double("camera.height_sigma"), self.last_intrinsics));
         pipeline.set_clock_policy(ClockPolicy {
             max_gap_s: params.double("max_gap_s"),
             backward_reset_s: params.double("backward_reset_s"),
@@ -687,7 +675,7 @@ impl NodeCore {
             kv("latency_p50_ms", fmt_ms(self.latencies.percentile_ms(0.5))),
             kv("latency_p99_ms", fmt_ms(self.latencies.percentile_ms(0.99))),
             kv("scale_confidence", format!("{:.3}", self.last_scale_confidence)),
-            kv("intrinsics_source", format!("{:?}", self.last_intrinsics)),
+            kv("intrinsics_source", self.last_intrinsics.name().to_string()),
             kv("intrinsics_estimate", self.calibration_summary()),
             kv("distortion", self.distortion_status.clone()),
             kv(

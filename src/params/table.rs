@@ -151,6 +151,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("diagnostics_period_s", ParamValue::Double(1.0), false, positive, "Period of /diagnostics."),
     spec!("camera.mount_source", ParamValue::String("parameters".into()), false, mount_choice, "Where the camera mount (height, pitch, roll, yaw, offsets) comes from: 'parameters' (camera.*) or 'tf' (the transform base_frame -> the images' frame_id, or camera_frame when they carry none, from /tf_static and /tf, e.g. a robot_state_publisher; base_frame's origin must be on the ground, as base_footprint is; the camera.* values are used until it arrives)."),
     spec!("camera.height", ParamValue::Double(1.65), false, positive, "Height of the camera above the base origin (the ground for a car), metres; the metric-scale prior."),
+    spec!("camera.height_sigma", ParamValue::Double(0.05), true, non_negative, "Standard deviation of camera.height, metres: with the focal length's (calibrated, configured, estimated or the default FoV's wide one), the uncertainty of the metric scale that the published pose covariance carries."),
     spec!("camera.x", ParamValue::Double(0.0), false, finite, "Forward offset of the camera from the base origin, metres."),
     spec!("camera.y", ParamValue::Double(0.0), false, finite, "Left offset of the camera from the base origin, metres."),
     spec!("camera.roll_deg", ParamValue::Double(0.0), false, finite, "Camera roll about its viewing direction, degrees."),

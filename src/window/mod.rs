@@ -512,8 +512,9 @@ fn constant_velocity(step: &PoseState, ratio: f64) -> PoseState {
 
 /// Fewer points tracked than this and the keyframe is not added.
 const MIN_TRACKS: usize = 20;
-/// The first pair needs this many road points for its scale.
-const MIN_ROAD_POINTS: usize = 10;
+/// The first pair needs this many road points for its scale (and a keyframe that sees fewer
+/// takes its scale from the window's older ones).
+pub const MIN_ROAD_POINTS: usize = 10;
 
 /// The covariance of the step between keyframes `a` and `b` (translation, rotation in `a`'s
 /// frame) from the solve's covariance of the free poses (the first `first_free` held); where

@@ -11,6 +11,7 @@
     publish_camera_tf: true
     input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
     estimator: network          # network (OpenVO, shipped weights) | geometric (weight-free)
+    platform: car               # car (70 m/s) | robot (3 m/s) | handheld (5 m/s): faster steps are limited to it and reported
     weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
     use_depth: false
     track_road_plane: true      # network: measure the road's tilt for the depth prior

@@ -356,6 +356,10 @@ struct RunArgs {
     /// uncertainty of the metric scale that the pose covariance carries.
     #[arg(long, default_value_t = openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M)]
     camera_height_sigma: f64,
+    /// What carries the camera: car (up to 70 m/s), robot (3 m/s) or handheld (5 m/s); a step
+    /// faster than that is limited to it, its covariance widened, and reported.
+    #[arg(long, default_value = "car")]
+    platform: openvo::core::platform::Platform,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
     /// road), window (the keyframe window over flow tracks with the network's steps as factors)
     /// or geometric (the same window without the network).
@@ -768,6 +772,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
         keyframe_interval_s: args.keyframe_interval,
         tf_base_frame: (!mount_given).then(|| args.base_frame.clone()),
         camera_height_sigma_m: args.camera_height_sigma,
+        platform: args.platform,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -784,12 +789,14 @@ fn run_offline(args: RunArgs) -> Result<()> {
     }
     let n = result.outputs.len();
     eprintln!(
-        "{n} frames in {:.1} s ({:.1} frames/s); {} unreadable, {} dropped, {} without a measured step",
+        "{n} frames in {:.1} s ({:.1} frames/s); {} unreadable, {} dropped, {} without a measured step, {} faster than a {} goes",
         result.seconds,
         n as f64 / result.seconds.max(1e-9),
         result.unreadable.len(),
         result.dropped,
-        result.degraded.len()
+        result.degraded.len(),
+        result.implausible.len(),
+        options.platform.name()
     );
     if let Some(calibration) = &result.self_calibration {
         eprintln!("{calibration}");
@@ -803,7 +810,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
     for (key, value) in &result.priors {
         eprintln!("{key}: {value}");
     }
-    for why in result.unreadable.iter().chain(&result.degraded).take(20) {
+    for why in result.unreadable.iter().chain(&result.degraded).chain(&result.implausible).take(20) {
         eprintln!("  {why}");
     }
     if let Some(damage) = &result.damage {
@@ -916,6 +923,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         stride: 1,
         camera_height: Some(args.common.camera_height),
         camera_height_sigma: openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M,
+        platform: openvo::core::platform::Platform::Car,
         estimator: args.estimator,
         weights: args.weights,
         camera_pitch_deg: Some(args.common.camera_pitch_deg),

@@ -17,6 +17,7 @@ use crate::core::estimator::BoxedEstimator;
 use crate::core::frame::{Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
+use crate::core::platform::Platform;
 use crate::core::scale_prior::{prior_bias, IntrinsicsSource};
 use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::estimators::EstimatorChoice;
@@ -62,6 +63,8 @@ pub struct RunOptions {
     pub self_calibration_frames: usize,
     /// Time between keyframes, seconds (`None`: the estimator's own; 0: every frame).
     pub keyframe_interval_s: Option<f64>,
+    /// What carries the camera (a step faster than it goes is limited and reported).
+    pub platform: Platform,
     /// Standard deviation of the camera height, metres: the scale's uncertainty that no step
     /// measures (with the focal length's), carried by the pose covariance.
     pub camera_height_sigma_m: f64,
@@ -88,6 +91,7 @@ impl Default for RunOptions {
             keyframe_interval_s: None,
             tf_base_frame: Some("base_link".into()),
             camera_height_sigma_m: DEFAULT_CAMERA_HEIGHT_SIGMA_M,
+            platform: Platform::default(),
         }
     }
 }
@@ -122,6 +126,8 @@ pub struct RunResult {
     pub unreadable: Vec<String>,
     /// Frames whose step could not be measured (pose held), with the reason.
     pub degraded: Vec<String>,
+    /// Frames whose step was faster than the platform goes (limited to its speed), with why.
+    pub implausible: Vec<String>,
     /// Frames dropped by the clock.
     pub dropped: usize,
     /// Where and why the input ended early (a damaged bag), if it did.
@@ -256,6 +262,7 @@ impl Session {
                 if let Some(seconds) = options.keyframe_interval_s {
                     pipeline.set_keyframe_interval(seconds);
                 }
+                pipeline.set_platform(options.platform);
                 pipeline
             },
             base_from_camera,
@@ -271,6 +278,7 @@ impl Session {
                 camera_position_covariances: Vec::new(),
                 unreadable: Vec::new(),
                 degraded: Vec::new(),
+                implausible: Vec::new(),
                 dropped: 0,
                 damage: None,
                 seconds: 0.0,
@@ -409,8 +417,10 @@ impl Session {
         self.pipeline.set_prior_bias(prior_bias(height, self.camera_height_sigma_m, source));
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
             Ok(out) => {
-                if let Tracking::Degraded(why) = &out.tracking {
-                    self.result.degraded.push(format!("{label}: {why}"));
+                match &out.tracking {
+                    Tracking::Degraded(why) => self.result.degraded.push(format!("{label}: {why}")),
+                    Tracking::Implausible(why) => self.result.implausible.push(format!("{label}: {why}")),
+                    _ => {}
                 }
                 // The camera's pose in the first camera's frame, through the mount in use now
                 // (turned where the yaw was measured; the base's pose was re-expressed with it).

@@ -10,5 +10,6 @@ pub mod frame;
 pub mod geometry;
 pub mod integrator;
 pub mod pipeline;
+pub mod platform;
 pub mod scale_prior;
 pub mod transform_tree;

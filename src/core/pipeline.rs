@@ -5,6 +5,8 @@
 //! 0.2 s) then gets that interval at any frame rate, and only keyframe steps accumulate drift.
 //! Frames between keyframes are published at the keyframe's pose composed with their step.
 
+use std::ops::AddAssign;
+
 use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 
 use super::clock::{ClockEvent, ClockPolicy, FrameClock};
@@ -12,6 +14,7 @@ use super::estimator::{MotionEstimator, MotionStep};
 use super::frame::Frame;
 use super::geometry::Pose3;
 use super::integrator::{rotate_blocks, BodyTwist, PoseIntegrator, SharedBias};
+use super::platform::Platform;
 
 /// How well the pipeline is tracking, as reported with every output.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,6 +25,9 @@ pub enum Tracking {
     Ok,
     /// No step could be measured for this frame; the pose is held and its covariance inflated.
     Degraded(String),
+    /// The step measured was faster than the platform goes: it was limited to the platform's
+    /// speed and the length measured added to its standard deviation along it.
+    Implausible(String),
 }
 
 /// One output of the pipeline: the pose at the stamp of the frame that produced it.
@@ -80,6 +86,8 @@ pub struct PipelineCounters {
     pub resets: u64,
     /// Frames whose step could not be measured.
     pub estimate_failures: u64,
+    /// Steps faster than the platform goes, limited to its speed.
+    pub implausible_steps: u64,
 }
 
 /// Frames in, poses out.
@@ -100,6 +108,8 @@ pub struct Pipeline<E: MotionEstimator> {
     requested_keyframe_interval_s: f64,
     /// [`Self::set_prior_bias`].
     prior_bias: SharedBias,
+    /// [`Self::set_platform`].
+    platform: Platform,
     counters: PipelineCounters,
 }
 
@@ -119,6 +129,7 @@ impl<E: MotionEstimator> Pipeline<E> {
             keyframe: None,
             requested_keyframe_interval_s: 0.0,
             prior_bias: SharedBias::default(),
+            platform: Platform::default(),
             counters: PipelineCounters::default(),
         };
         pipeline.set_keyframe_interval(keyframe_interval_s);
@@ -147,6 +158,13 @@ impl<E: MotionEstimator> Pipeline<E> {
     /// [`PoseIntegrator::set_shared_bias`]).
     pub fn set_prior_bias(&mut self, bias: SharedBias) {
         self.prior_bias = bias;
+    }
+
+    /// What carries the camera: a step faster than it goes is limited to its speed, its
+    /// covariance widened along it by the length measured, and the output says so
+    /// ([`Tracking::Implausible`]).
+    pub fn set_platform(&mut self, platform: Platform) {
+        self.platform = platform;
     }
 
     /// The camera mount in use (`base_from_camera`, optical frame): the one given, turned about
@@ -292,8 +310,10 @@ impl<E: MotionEstimator> Pipeline<E> {
             yaw: own.yaw.hypot(prior.yaw),
             turn: own.turn.hypot(prior.turn),
         });
+        let mut implausible = None;
         let applied = measured.and_then(|step| {
-            let (base_step, base_covariance) = self.to_base(&step);
+            let (mut base_step, mut base_covariance) = self.to_base(&step);
+            implausible = limit_speed(&mut base_step, &mut base_covariance, since_keyframe_s, self.platform);
             self.integrator
                 .preview(&base_step, &base_covariance, since_keyframe_s)
                 .map(|integrated| (integrated, step.scale_confidence))
@@ -301,6 +321,13 @@ impl<E: MotionEstimator> Pipeline<E> {
         });
         match applied {
             Ok((integrated, scale_confidence)) => {
+                let tracking = match implausible {
+                    Some(why) => {
+                        self.counters.implausible_steps += 1;
+                        Tracking::Implausible(why)
+                    }
+                    None => Tracking::Ok,
+                };
                 if becomes_keyframe {
                     self.integrator.accept(&integrated);
                     self.keyframe = Some(frame);
@@ -310,7 +337,7 @@ impl<E: MotionEstimator> Pipeline<E> {
                     odom_from_base: integrated.odom_from_base,
                     pose_covariance: integrated.covariance,
                     twist: integrated.twist,
-                    tracking: Tracking::Ok,
+                    tracking,
                     clock_event: event,
                     scale_confidence: scale_confidence.clamp(0.0, 1.0),
                     trajectory_started: false,
@@ -332,6 +359,27 @@ impl<E: MotionEstimator> Pipeline<E> {
         let rotation = self.base_from_camera.rotation.to_rotation_matrix().into_inner();
         (base_step, rotate_blocks(&step.covariance, &rotation))
     }
+}
+
+/// Limits a base step faster than `platform` goes over `dt_s` to its speed; the estimator is then
+/// out of its domain and its length is no evidence of itself, so the length it measured is added
+/// to the step's standard deviation along it (the covariance covers anything from standing
+/// still to what was claimed). Why, when it was limited.
+fn limit_speed(step: &mut Pose3, covariance: &mut Matrix6<f64>, dt_s: f64, platform: Platform) -> Option<String> {
+    let t = step.translation.vector;
+    let (length, bound) = (t.norm(), platform.max_speed_m_s() * dt_s);
+    if length.is_nan() || length <= bound || dt_s <= 0.0 {
+        return None;
+    }
+    let along = t / length;
+    step.translation.vector = along * bound;
+    covariance.fixed_view_mut::<3, 3>(0, 0).add_assign(&(along * along.transpose() * length * length));
+    Some(format!(
+        "step of {:.1} m/s is faster than a {} goes ({:.0} m/s): limited to it, {length:.2} m added to its sigma along it",
+        length / dt_s,
+        platform.name(),
+        platform.max_speed_m_s()
+    ))
 }
 
 #[cfg(test)]
@@ -392,6 +440,46 @@ mod tests {
         assert!((out.odom_from_base.translation.vector - nalgebra::Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-9);
         assert!((out.twist.linear.x - 1.0).abs() < 1e-9);
         assert_eq!(out.stamp_ns, 1_000_000_000);
+    }
+
+    /// Test double: the camera moves along its optical axis at this speed, m/s.
+    struct Forward(f64);
+
+    impl MotionEstimator for Forward {
+        fn name(&self) -> &str {
+            "test-forward-at"
+        }
+        fn estimate(&mut self, _: &Frame, _: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+            Ok(MotionStep {
+                previous_from_current: Pose3::from_parts(
+                    Translation3::new(0.0, 0.0, self.0 * dt_s),
+                    UnitQuaternion::identity(),
+                ),
+                covariance: Matrix6::identity() * 1e-4,
+                scale_confidence: 0.9,
+            })
+        }
+    }
+
+    #[test]
+    fn a_step_faster_than_the_platform_goes_is_limited_widened_and_reported() {
+        let mount = CameraMount::forward_at_height(1.5).base_from_camera();
+        let mut p = Pipeline::new(Forward(14.0), mount, ClockPolicy::default());
+        p.set_platform(Platform::Handheld);
+        p.process(frame(0, 9)).unwrap();
+        let out = p.process(frame(100, 9)).unwrap();
+        // 1.4 m in 0.1 s: a hand-held camera goes 0.5 m at most; the 1.4 m claimed become sigma.
+        assert!(matches!(&out.tracking, Tracking::Implausible(why) if why.contains("handheld")), "{:?}", out.tracking);
+        assert!((out.odom_from_base.translation.x - 0.5).abs() < 1e-9);
+        assert!(out.pose_covariance[(0, 0)] >= 1.4 * 1.4, "{}", out.pose_covariance);
+        assert!(out.pose_covariance[(1, 1)] < 1e-3);
+        assert_eq!(p.counters().implausible_steps, 1);
+        // A car may go that fast.
+        let mut car = Pipeline::new(Forward(14.0), mount, ClockPolicy::default());
+        car.process(frame(0, 9)).unwrap();
+        let out = car.process(frame(100, 9)).unwrap();
+        assert_eq!(out.tracking, Tracking::Ok);
+        assert!((out.odom_from_base.translation.x - 1.4).abs() < 1e-9);
     }
 
     /// Test double: the camera sits at z = t² metres at t seconds, and it prefers 0.2 s

@@ -547,6 +547,7 @@ impl NodeCore {
             }
             return None;
         };
+        pipeline.set_platform(params.string("platform").parse().unwrap_or_default());
         let height = pipeline.base_from_camera().translation.vector.z;
         pipeline.set_prior_bias(prior_bias(height, params.double("camera.height_sigma"), self.last_intrinsics));
         pipeline.set_clock_policy(ClockPolicy {
@@ -559,7 +560,9 @@ impl NodeCore {
         } else {
             keyframe_interval_s
         });
-        let output = match pipeline.process(frame) {
+        let processed = pipeline.process(frame);
+        let implausible_steps = pipeline.counters().implausible_steps;
+        let output = match processed {
             Ok(output) => output,
             Err(reason) => {
                 let dropped = pipeline.counters().dropped;
@@ -589,6 +592,11 @@ impl NodeCore {
         if let Tracking::Degraded(why) = &output.tracking {
             if !matches!(output.clock_event, ClockEvent::Gap { .. }) {
                 warn!("tracking degraded at {:.3} s: {why}", stamp.as_secs_f64());
+            }
+        }
+        if let Tracking::Implausible(why) = &output.tracking {
+            if should_log(implausible_steps) {
+                warn!("implausible step at {:.3} s: {why}", stamp.as_secs_f64());
             }
         }
         self.last_tracking = Some(output.tracking.clone());
@@ -648,6 +656,7 @@ impl NodeCore {
                 Some(Tracking::Initializing) => (DiagnosticStatus::LEVEL_OK, "initializing".to_string()),
                 Some(Tracking::Ok) => (DiagnosticStatus::LEVEL_OK, "tracking".to_string()),
                 Some(Tracking::Degraded(why)) => (DiagnosticStatus::LEVEL_WARN, format!("degraded: {why}")),
+                Some(Tracking::Implausible(why)) => (DiagnosticStatus::LEVEL_WARN, format!("implausible: {why}")),
             }
         };
         let fmt_ms = |v: Option<f64>| v.map(|ms| format!("{ms:.3}")).unwrap_or_else(|| "n/a".into());
@@ -667,6 +676,7 @@ impl NodeCore {
             kv("gaps", pipeline.gaps.to_string()),
             kv("resets", pipeline.resets.to_string()),
             kv("estimate_failures", pipeline.estimate_failures.to_string()),
+            kv("implausible_steps", pipeline.implausible_steps.to_string()),
             kv("camera_info_rejected", c.camera_info_rejected.to_string()),
             kv("depth_rejected", c.depth_rejected.to_string()),
             kv("transforms_refused", c.transforms_refused.to_string()),

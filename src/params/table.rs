@@ -107,6 +107,12 @@ fn estimator_choice(v: &ParamValue) -> Result<(), String> {
         _ => Err("must be 'network', 'window' or 'geometric'".into()),
     }
 }
+fn platform_choice(v: &ParamValue) -> Result<(), String> {
+    match v {
+        ParamValue::String(s) if s.parse::<crate::core::platform::Platform>().is_ok() => Ok(()),
+        _ => Err("must be 'car', 'robot' or 'handheld'".into()),
+    }
+}
 fn mount_choice(v: &ParamValue) -> Result<(), String> {
     match v {
         ParamValue::String(s) if s == "parameters" || s == "tf" => Ok(()),
@@ -151,6 +157,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("diagnostics_period_s", ParamValue::Double(1.0), false, positive, "Period of /diagnostics."),
     spec!("camera.mount_source", ParamValue::String("parameters".into()), false, mount_choice, "Where the camera mount (height, pitch, roll, yaw, offsets) comes from: 'parameters' (camera.*) or 'tf' (the transform base_frame -> the images' frame_id, or camera_frame when they carry none, from /tf_static and /tf, e.g. a robot_state_publisher; base_frame's origin must be on the ground, as base_footprint is; the camera.* values are used until it arrives)."),
     spec!("camera.height", ParamValue::Double(1.65), false, positive, "Height of the camera above the base origin (the ground for a car), metres; the metric-scale prior."),
+    spec!("platform", ParamValue::String("car".into()), true, platform_choice, "What carries the camera: 'car' (up to 70 m/s), 'robot' (3 m/s) or 'handheld' (5 m/s). A step faster than that is limited to it, the length measured added to its sigma, and diagnostics say so (implausible_steps, a WARN)."),
     spec!("camera.height_sigma", ParamValue::Double(0.05), true, non_negative, "Standard deviation of camera.height, metres: with the focal length's (calibrated, configured, estimated or the default FoV's wide one), the uncertainty of the metric scale that the published pose covariance carries."),
     spec!("camera.x", ParamValue::Double(0.0), false, finite, "Forward offset of the camera from the base origin, metres."),
     spec!("camera.y", ParamValue::Double(0.0), false, finite, "Left offset of the camera from the base origin, metres."),

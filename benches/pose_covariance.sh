@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Does the published pose covariance tell the truth? For each input and estimator, every frame's
+# position error (first-frame alignment) against the position covariance published with it:
+# the share of frames inside the 3-sigma ellipsoid (NEES <= 9; a calibrated Gaussian: 97.1 %)
+# and the median NEES (calibrated: 2.37; larger is over-confident, smaller under-confident),
+# with the ATE beside them. Inputs: the real KITTI 06 clip (no intrinsics, and calibrated), the
+# real 7-Scenes stretch (calibrated; no road, so no metric scale; as a car's camera and declared
+# hand-held, whose steps faster than 5 m/s are limited and widened), held-out synthetic drives
+# (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
+# standard deviation (5 cm) and the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the
+# default FoV 45 %).
+# Usage: benches/pose_covariance.sh [OPENVO_BINARY]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=${1:-target/release/openvo}
+. benches/common.sh
+KITTI=../shared/data/kitti/06_f0000-0050
+SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
+ESTIMATORS=(network window)
+
+cell() {
+  python3 -c "import json,sys; d=json.load(sys.stdin); print(f\"{100*d['within_3_sigma']:.0f} % / {d['median_nees']:.2f} / {d['ate_m']:.2f}\")"
+}
+row() {
+  local input=$1 label=$2 cells="" est
+  shift 2
+  for est in "${ESTIMATORS[@]}"; do
+    cells="$cells $("$BIN" run "$input" --estimator "$est" "$@" 2>/dev/null | cell) |"
+  done
+  echo "| $label |$cells"
+}
+echo "share inside 3 sigma / median NEES / ATE m"
+header="| input | rate | intrinsics |"
+rule="|---|---|---|"
+for est in "${ESTIMATORS[@]}"; do header="$header $est |"; rule="$rule---|"; done
+echo "$header"
+echo "$rule"
+if [ -d "$KITTI" ]; then
+  row "$KITTI" "KITTI 06 clip (real) | 10 Hz | none" --gt "$KITTI/poses.txt"
+  row "$KITTI" "KITTI 06 clip (real) | 10 Hz | calibration" --calib "$KITTI/calib_P0P1_rows.txt" --gt "$KITTI/poses.txt"
+  row "$KITTI" "KITTI 06 clip (real) | 3.3 Hz | calibration" --stride 3 --calib "$KITTI/calib_P0P1_rows.txt" \
+    --gt "$KITTI/poses.txt"
+fi
+if [ -d "$SCENES" ]; then
+  row "$SCENES" "7-Scenes stretch (real, indoor) | 15 Hz | calibration" --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
+  row "$SCENES" "7-Scenes stretch, --platform handheld | 15 Hz | calibration" --platform handheld \
+    --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
+fi
+for seed in 101 102; do
+  for fps in 5 10; do
+    for hfov in 60 90; do
+      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" \
+        --hfov "$hfov" 2>/dev/null
+      row "$TMP/s" "synthetic seed $seed, $hfov deg | $fps Hz | hfov given" --hfov "$hfov" --gt "$TMP/s/poses.txt"
+      rm -rf "$TMP/s"
+    done
+  done
+done

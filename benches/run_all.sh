@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SECTIONS=(accuracy keyframes conditions reversing rear_camera camera_yaw intrinsics scale_cues depth_prior flow
-  stages network step_covariance backends message_path soak synth_render)
+  stages network step_covariance pose_covariance backends message_path soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
   exit 0
@@ -88,6 +88,8 @@ section network "Network estimator latency" "cargo bench --bench network" \
 section step_covariance "Step covariance against the truth" "cargo bench --bench step_covariance" \
   "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance the network estimator reports (share within 2 sigma: 95 % when calibrated; RMS: 1)." \
   "$(bench_rows step_covariance '^\||^step')"
+section pose_covariance "Pose covariance against the truth" "benches/pose_covariance.sh" \
+  "Every frame's position error (first-frame alignment) against the position covariance published with it: the share of frames inside the 3-sigma ellipsoid (NEES <= 9; calibrated: 97.1 %) and the median NEES (calibrated: 2.37; larger: over-confident, smaller: under-confident), with the ATE. Run as a user would: camera-height sigma 5 cm, the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the default FoV 45 %); the estimators' shared biases were measured on development drives (synthetic seeds 201-203), none of the inputs here."
 section backends "CPU backend" "cargo bench --bench backends --features bench-ndarray" \
   "The OpenVO network (CPU configuration) on each burn CPU backend: forward at batch 1, a training step at batch 16, p50." \
   "cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'"

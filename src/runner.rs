@@ -2,9 +2,9 @@
 //! bag, as the node would run it live (same pipeline, same estimator, same conversions).
 
 use std::path::Path;
+use std::time::Instant;
 
 use nalgebra::{Matrix3, Matrix3x6};
-use std::time::Instant;
 
 use crate::bag::{BagError, BagReader};
 use crate::convert::camera_info::{pinhole_from_camera_info, UndistortCache};

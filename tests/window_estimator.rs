@@ -59,6 +59,9 @@ fn the_window_with_network_factors_tracks_a_held_out_drive() {
     // network knows this world: most of its steps agree with the window's geometry.
     let (within, total) = factor_counts(&diagnostics);
     assert!(total >= 6 && within * 2 > total, "{within} of {total}");
+    // A road in view: it holds the scale, and the diagnostics say so.
+    let source = &diagnostics.iter().find(|(k, _)| k == "scale_source").expect("scale_source").1;
+    assert_eq!(source, openvo::core::estimator::ScaleSource::Road.describe());
 }
 
 #[test]

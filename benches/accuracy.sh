@@ -50,13 +50,4 @@ if [ -d "$KITTI" ]; then
       --calib "$KITTI/calib_P0P1_rows.txt" --gt "$KITTI/poses.txt"
   done
 fi
-for seed in 101 102; do
-  for fps in 2.5 5 10 20; do
-    for hfov in 60 90; do
-      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" \
-        --hfov "$hfov" 2>/dev/null
-      row "$TMP/s" "synthetic seed $seed, $hfov deg | $fps Hz | hfov given" --hfov "$hfov" --gt "$TMP/s/poses.txt"
-      rm -rf "$TMP/s"
-    done
-  done
-done
+held_out_rows 2.5 5 10 20

@@ -15,3 +15,20 @@ metric() {
 summary() {
   python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda k, p: 'n/a' if d[k] is None else f'{d[k]:.{p}f}'; print(f\"{f('t_err_percent', 2)} / {f('r_err_deg_per_100m', 2)} / {f('ate_m', 2)} / {f('s_err', 3)}\")"
 }
+
+# `held_out_rows FPS...`: the held-out synthetic drives (seeds 101 and 102, 30 s, FoV 60 and 90
+# deg) at each rate, each rendered into $TMP/s and handed to the calling script's own
+# `row DIR LABEL ARGS...` with the FoV given and the drive's ground truth.
+held_out_rows() {
+  local seed fps hfov
+  for seed in 101 102; do
+    for fps in "$@"; do
+      for hfov in 60 90; do
+        "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" \
+          --hfov "$hfov" 2>/dev/null
+        row "$TMP/s" "synthetic seed $seed, $hfov deg | $fps Hz | hfov given" --hfov "$hfov" --gt "$TMP/s/poses.txt"
+        rm -rf "$TMP/s"
+      done
+    done
+  done
+}

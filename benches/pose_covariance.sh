@@ -46,13 +46,4 @@ if [ -d "$SCENES" ]; then
   row "$SCENES" "7-Scenes stretch, --platform handheld | 15 Hz | calibration" --platform handheld \
     --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
 fi
-for seed in 101 102; do
-  for fps in 5 10; do
-    for hfov in 60 90; do
-      "$BIN" synth --out "$TMP/s" --seed "$seed" --fps "$fps" --frames "$(python3 -c "print(int(30*$fps))")" \
-        --hfov "$hfov" 2>/dev/null
-      row "$TMP/s" "synthetic seed $seed, $hfov deg | $fps Hz | hfov given" --hfov "$hfov" --gt "$TMP/s/poses.txt"
-      rm -rf "$TMP/s"
-    done
-  done
-done
+held_out_rows 5 10

@@ -88,6 +88,16 @@ pub struct SharedBias {
 }
 
 impl SharedBias {
+    /// Both this and `other`, independent: each standard deviation added in quadrature.
+    pub fn and(self, other: SharedBias) -> Self {
+        SharedBias {
+            scale: self.scale.hypot(other.scale),
+            pitch: self.pitch.hypot(other.pitch),
+            yaw: self.yaw.hypot(other.yaw),
+            turn: self.turn.hypot(other.turn),
+        }
+    }
+
     /// Each standard deviation finite and non-negative (else 0).
     fn sanitized(self) -> Self {
         let clean = |v: f64| if v.is_finite() { v.max(0.0) } else { 0.0 };
@@ -127,8 +137,7 @@ impl PoseIntegrator {
     /// `turned` the yaw turned since the start.
     fn published(&self, chained: &Matrix6<f64>, jacobian: &Matrix3x4<f64>, turned: f64) -> Matrix6<f64> {
         let b = self.bias;
-        let variances =
-            Vector4::new(b.scale, b.pitch, b.yaw, b.turn).component_mul(&Vector4::new(b.scale, b.pitch, b.yaw, b.turn));
+        let variances = Vector4::new(b.scale, b.pitch, b.yaw, b.turn).map(|sigma| sigma * sigma);
         // Position and yaw's derivatives by the biases; the yaw's by the turn's error is `ψ`.
         let mut full = Matrix6x4::zeros();
         full.fixed_view_mut::<3, 4>(0, 0).copy_from(jacobian);

@@ -303,13 +303,7 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.follow_measured_mount();
         // Half a frame of slack, so that stamp jitter does not skip a keyframe.
         let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
-        let (own, prior) = (self.estimator.shared_bias(), self.prior_bias);
-        self.integrator.set_shared_bias(SharedBias {
-            scale: own.scale.hypot(prior.scale),
-            pitch: own.pitch.hypot(prior.pitch),
-            yaw: own.yaw.hypot(prior.yaw),
-            turn: own.turn.hypot(prior.turn),
-        });
+        self.integrator.set_shared_bias(self.estimator.shared_bias().and(self.prior_bias));
         let mut implausible = None;
         let applied = measured.and_then(|step| {
             let (mut base_step, mut base_covariance) = self.to_base(&step);

@@ -5,6 +5,7 @@ use nalgebra::Matrix6;
 use super::frame::Frame;
 use super::geometry::Pose3;
 use super::integrator::SharedBias;
+use super::platform::Platform;
 
 /// Motion of the camera between two frames, in the camera's optical frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,6 +89,10 @@ pub trait MotionEstimator {
     /// prior (camera height, road plane) take it from here. Estimators without one ignore it.
     fn set_mount(&mut self, _base_from_camera: &Pose3) {}
 
+    /// The camera is carried by `platform`: estimators that model how it moves (a wheeled one
+    /// rolls on its ground) take it from here; others ignore it.
+    fn set_platform(&mut self, _platform: Platform) {}
+
     /// How far the camera is measured to be turned on its mount about the base's up axis from
     /// the mount it was given ([`Self::set_mount`]), degrees (positive: to the left): the
     /// pipeline turns the steps into base motion with the mount turned so. 0 where the
@@ -134,6 +139,9 @@ impl MotionEstimator for BoxedEstimator {
     }
     fn set_mount(&mut self, base_from_camera: &Pose3) {
         self.as_mut().set_mount(base_from_camera)
+    }
+    fn set_platform(&mut self, platform: Platform) {
+        self.as_mut().set_platform(platform)
     }
     fn mount_yaw_correction_deg(&self) -> f64 {
         self.as_ref().mount_yaw_correction_deg()

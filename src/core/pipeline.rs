@@ -165,6 +165,7 @@ impl<E: MotionEstimator> Pipeline<E> {
     /// ([`Tracking::Implausible`]).
     pub fn set_platform(&mut self, platform: Platform) {
         self.platform = platform;
+        self.estimator.set_platform(platform);
     }
 
     /// The camera mount in use (`base_from_camera`, optical frame): the one given, turned about

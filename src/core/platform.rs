@@ -5,6 +5,14 @@
 
 use std::str::FromStr;
 
+/// A car's direction of travel out of its camera's ground plane within a window of keyframes,
+/// degrees, as a standard deviation: the RMS, over the ground truth of KITTI sequences 00–05 and
+/// 07–10 (06 holds the clip the benchmarks report on), of each 10 Hz step's angle above the
+/// camera's horizontal less the mean of the 8 steps before it — the body's pitching within a
+/// window's span, which the window's one ground plane does not follow. (The robust spread is
+/// 0.21°: the tail is braking and bumps, which the factor's Cauchy kernel takes.)
+pub const WHEELED_TRAVEL_SIGMA_DEG: f64 = 0.42;
+
 /// The vehicle or person carrying the camera.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Platform {
@@ -25,6 +33,17 @@ impl Platform {
             Platform::Car => 70.0,
             Platform::Robot => 3.0,
             Platform::Handheld => 5.0,
+        }
+    }
+
+    /// The direction of travel between keyframes out of the camera's ground plane, radians, as a
+    /// standard deviation: a wheeled platform rolls on its ground, so its steps lie in the plane
+    /// up to the body's pitching on its suspension ([`WHEELED_TRAVEL_SIGMA_DEG`]); a hand-held
+    /// camera's leave it freely (`None`).
+    pub fn travel_sigma_rad(&self) -> Option<f64> {
+        match self {
+            Platform::Car | Platform::Robot => Some(WHEELED_TRAVEL_SIGMA_DEG.to_radians()),
+            Platform::Handheld => None,
         }
     }
 

@@ -3,12 +3,13 @@
 //! estimator.
 //!
 //! Every frame: dense flow both ways ([`crate::priors::flow`]) carries the window's point tracks
-//! into it (forward–backward checked, [`crate::frontend::tracks`]) and starts new ones where the
-//! view has none; the network measures the pair ([`super::network_step`]); the window then
-//! solves its keyframes' poses, the ground plane and the points' depths together —
-//! reprojection factors, road points on the ground at the camera height (the metric scale), the
-//! motion's smoothness, the network's step (its covariance its weight, gated by its consistency
-//! with the rest) — each weighted by its noise under a robust kernel.
+//! into it (forward–backward checked, each refined on its own patch, [`crate::frontend::tracks`])
+//! and starts new ones where the view has none; the network measures the pair
+//! ([`super::network_step`]); the window then solves its keyframes' poses, the ground plane and
+//! the points' depths together — reprojection factors, road points on the ground at the camera
+//! height (the metric scale), the motion's smoothness, a wheeled platform's steps in the ground
+//! plane, the network's step (its covariance its weight, gated by its consistency with the rest)
+//! — each weighted by its noise under a robust kernel.
 
 use nalgebra::{Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
@@ -17,6 +18,7 @@ use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSo
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::core::integrator::SharedBias;
+use crate::core::platform::Platform;
 use crate::frontend::prediction::predicted_flow;
 use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
 use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowError, FlowParams};
@@ -252,14 +254,18 @@ fn track(
     let (forward, backward) = flow_both_ways(p0, warped.as_deref().unwrap_or(p1), &config.flow);
     let (forward, backward) = (forward.map_err(failed)?, backward.map_err(failed)?);
     let predicted = predicted.as_ref();
-    let moved: Vec<Option<Vector2<f64>>> =
-        window.tips().iter().map(|tip| tip.and_then(|p| follow(&p, &forward, &backward, predicted, tracker))).collect();
+    let images = Some((&p0[0], warped.as_ref().map_or(&p1[0], |w| &w[0])));
+    let moved: Vec<Option<Vector2<f64>>> = window
+        .tips()
+        .iter()
+        .map(|tip| tip.and_then(|p| follow(&p, &forward, &backward, predicted, images, tracker)))
+        .collect();
     let alive = window.tips().iter().filter(|t| t.is_some()).count();
     let kept = moved.iter().filter(|m| m.is_some()).count();
     let occupied: Vec<Vector2<f64>> = window.tips().iter().zip(&moved).filter_map(|(tip, to)| to.and(*tip)).collect();
     let started = new_track_pixels(&p0[0], &occupied, tracker)
         .into_iter()
-        .filter_map(|p| follow(&p, &forward, &backward, predicted, tracker).map(|q| (p, q)))
+        .filter_map(|p| follow(&p, &forward, &backward, predicted, images, tracker).map(|q| (p, q)))
         .collect();
     Ok(Tracked { moved, started, kept_share: kept as f64 / alive.max(1) as f64 })
 }
@@ -315,10 +321,9 @@ fn scaled(camera: &PinholeCamera, width: usize, original_width: u32) -> Intrinsi
 /// The errors the window's steps share ([`MotionEstimator::shared_bias`]): the RMS over six
 /// development drives (synthetic seeds 201–203, 2.5–10 Hz, 60–110° FoV, given; with the network)
 /// of the scale and direction biases that best explain each drive's position errors (least
-/// squares of the error on the biases' effect). The pitch is one-sided there (the path sinks by
-/// 0.2–0.85°: the ground plane's tilt leaks into the direction), the scale 0.2–2.5 % short or
-/// long.
-const WINDOW_SHARED_BIAS: SharedBias = SharedBias { scale: 0.016, pitch: 0.0093, yaw: 0.0133, turn: 0.0 };
+/// squares of the error on the biases' effect). The pitch is one-sided there (0.05–0.25°), the
+/// scale up to 1.1 % short.
+const WINDOW_SHARED_BIAS: SharedBias = SharedBias { scale: 0.0085, pitch: 0.0027, yaw: 0.0080, turn: 0.0 };
 
 impl MotionEstimator for WindowedEstimator {
     fn name(&self) -> &str {
@@ -385,6 +390,14 @@ impl MotionEstimator for WindowedEstimator {
         self.config.camera_height = mount.camera_height;
         self.config.ground_up_in_camera = mount.ground_up_in_camera;
         self.window = None;
+    }
+
+    fn set_platform(&mut self, platform: Platform) {
+        let sigma = platform.travel_sigma_rad();
+        self.config.window.noise.travel_sigma_rad = sigma;
+        if let Some(window) = &mut self.window {
+            window.set_travel_sigma(sigma);
+        }
     }
 
     fn reset(&mut self) {

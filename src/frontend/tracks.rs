@@ -22,23 +22,30 @@ pub struct TrackerConfig {
     /// Cells whose best pixel has a gradient below this (grey levels a pixel) get no track:
     /// flat sky and road paint interiors track badly.
     pub min_gradient: f32,
+    /// Half the side of the patch each track's flow is refined on ([`refine`]), pixels (0: the
+    /// flow as it is). On the development drives (synthetic seeds 201–203, 2.5–10 Hz, 60–110°
+    /// FoV, the window estimator) 6 (13 × 13 patches) gave a mean t_err of 0.96 %, 4 gave 1.23 %,
+    /// 8 gave 0.95 % at twice 6's cost; without refinement 1.79 %.
+    pub refine_half: usize,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { cell: 12, forward_backward_px: 1.0, margin: 2.0, min_gradient: 4.0 }
+        TrackerConfig { cell: 12, forward_backward_px: 1.0, margin: 2.0, min_gradient: 4.0, refine_half: 6 }
     }
 }
 
 /// Where `pixel` moves by `forward`, if `backward` brings it back within the check's limit and it
 /// stays inside the image. With a `predicted` flow, `forward` and `backward` are the flow to and
 /// from the next image warped back by the prediction ([`warp_by`]): the pixel moves by the
-/// residual flow, then by the prediction from there.
+/// residual flow, then by the prediction from there. `images` (the previous image, the one the
+/// forward flow goes into): the residual move is refined on the pixel's own patch ([`refine`]).
 pub fn follow(
     pixel: &Vector2<f64>,
     forward: &FlowField,
     backward: &FlowField,
     predicted: Option<&FlowField>,
+    images: Option<(&ImageF32, &ImageF32)>,
     config: &TrackerConfig,
 ) -> Option<Vector2<f64>> {
     let (w, h) = (forward.width as f64, forward.height as f64);
@@ -57,6 +64,16 @@ pub fn follow(
     if (u + bu).hypot(v + bv) > config.forward_backward_px {
         return None;
     }
+    let moved = match images {
+        Some((template, image)) if config.refine_half > 0 => {
+            let refined = refine(template, pixel, image, &moved, config.refine_half);
+            if !inside(&refined) {
+                return None;
+            }
+            refined
+        }
+        _ => moved,
+    };
     let Some(predicted) = predicted else { return Some(moved) };
     let (pu, pv) = predicted.sample(moved.x as f32, moved.y as f32);
     let landed = Vector2::new(moved.x + pu as f64, moved.y + pv as f64);
@@ -78,6 +95,75 @@ pub fn warp_by(image: &ImageF32, flow: &FlowField) -> ImageF32 {
     }
     ImageF32 { width: image.width, height: image.height, data }
 }
+
+/// The place in `image` of the patch of `template` around `pixel`, found by Lucas–Kanade
+/// (inverse compositional, translation only) from `start`, where the patch has texture both
+/// ways and the search converges within [`REFINE_MAX_PX`] of `start`; else `start`. Dense flow
+/// smooths each pixel's motion with its neighbours' and stops short of large ones (DIS finds
+/// 75–93 % of a road's motion); the patch's own alignment does not. With the next image warped
+/// back by a prediction ([`warp_by`]) the patch's motion left is a small shift, which a
+/// translation models well even where the road expands.
+pub fn refine(
+    template: &ImageF32,
+    pixel: &Vector2<f64>,
+    image: &ImageF32,
+    start: &Vector2<f64>,
+    half: usize,
+) -> Vector2<f64> {
+    let half = half as isize;
+    let (px, py) = (pixel.x as f32, pixel.y as f32);
+    let mut patch = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+    let (mut hxx, mut hxy, mut hyy) = (0.0f64, 0.0f64, 0.0f64);
+    for dy in -half..=half {
+        for dx in -half..=half {
+            let (x, y) = (px + dx as f32, py + dy as f32);
+            let gx = 0.5 * (template.sample(x + 1.0, y) - template.sample(x - 1.0, y));
+            let gy = 0.5 * (template.sample(x, y + 1.0) - template.sample(x, y - 1.0));
+            patch.push((dx as f32, dy as f32, template.sample(x, y), gx, gy));
+            hxx += (gx * gx) as f64;
+            hxy += (gx * gy) as f64;
+            hyy += (gy * gy) as f64;
+        }
+    }
+    let det = hxx * hyy - hxy * hxy;
+    let trace = hxx + hyy;
+    // The smaller eigenvalue of the structure tensor: an edge's (or a flat patch's) is near
+    // zero, and its shift along the edge is not measured.
+    let min_eigen = 0.5 * (trace - (trace * trace - 4.0 * det).max(0.0).sqrt());
+    if min_eigen < REFINE_MIN_EIGEN * patch.len() as f64 {
+        return *start;
+    }
+    let mut at = *start;
+    for _ in 0..REFINE_ITERATIONS {
+        let (mut bx, mut by) = (0.0f64, 0.0f64);
+        let (ax, ay) = (at.x as f32, at.y as f32);
+        for &(dx, dy, t, gx, gy) in &patch {
+            let e = (image.sample(ax + dx, ay + dy) - t) as f64;
+            bx += gx as f64 * e;
+            by += gy as f64 * e;
+        }
+        let step = Vector2::new(hyy * bx - hxy * by, hxx * by - hxy * bx) / det;
+        at -= step;
+        if (at - start).norm() > REFINE_MAX_PX || !at.iter().all(|c| c.is_finite()) {
+            return *start;
+        }
+        if step.norm() < 0.01 {
+            break;
+        }
+    }
+    at
+}
+
+/// Lucas–Kanade iterations of [`refine`] at most.
+const REFINE_ITERATIONS: usize = 8;
+/// [`refine`] keeps the flow's place when its search goes further than this from it, pixels (a
+/// search that wanders further has locked onto another patch). On the development drives
+/// ([`TrackerConfig::refine_half`]) 4 gave a mean t_err of 1.23 % at 9 × 9 patches, 1.5 gave 1.32 %;
+/// 8 at 13 × 13 patches 0.98 % against 4's 0.96 %.
+const REFINE_MAX_PX: f64 = 4.0;
+/// A patch whose structure tensor's smaller eigenvalue is under this (squared grey levels a
+/// pixel, a pixel's gradient of 2 grey levels) is not refined.
+const REFINE_MIN_EIGEN: f64 = 4.0;
 
 /// Pixels to start new tracks at: in each grid cell of `image` holding none of `occupied`, its
 /// pixel of the largest gradient (when above the configured minimum).
@@ -129,14 +215,46 @@ mod tests {
         let (fwd, bwd) = (uniform(64, 48, 3.0, -2.0), uniform(64, 48, -3.0, 2.0));
         let config = TrackerConfig::default();
         let p = Vector2::new(20.0, 20.0);
-        assert_eq!(follow(&p, &fwd, &bwd, None, &config), Some(Vector2::new(23.0, 18.0)));
+        assert_eq!(follow(&p, &fwd, &bwd, None, None, &config), Some(Vector2::new(23.0, 18.0)));
         // Backward flow that does not return it (an occlusion): dropped.
-        assert_eq!(follow(&p, &fwd, &uniform(64, 48, -1.0, 2.0), None, &config), None);
+        assert_eq!(follow(&p, &fwd, &uniform(64, 48, -1.0, 2.0), None, None, &config), None);
         // Carried out of the image: dropped.
-        assert_eq!(follow(&Vector2::new(61.0, 20.0), &fwd, &bwd, None, &config), None);
+        assert_eq!(follow(&Vector2::new(61.0, 20.0), &fwd, &bwd, None, None, &config), None);
         // After a prediction of (10, 4), the residual flow's move and then the prediction's.
         let predicted = uniform(64, 48, 10.0, 4.0);
-        assert_eq!(follow(&p, &fwd, &bwd, Some(&predicted), &config), Some(Vector2::new(33.0, 22.0)));
+        assert_eq!(follow(&p, &fwd, &bwd, Some(&predicted), None, &config), Some(Vector2::new(33.0, 22.0)));
+    }
+
+    /// A smooth texture (sums of sines), shifted by `(sx, sy)`: pixel `p` of the first image is
+    /// at `p + (sx, sy)` in the second.
+    fn texture(w: usize, h: usize, sx: f32, sy: f32, stripes_only: bool) -> ImageF32 {
+        let value = |x: f32, y: f32| {
+            let stripes = 60.0 * (0.45 * x).sin() + 30.0 * (0.13 * x + 1.0).sin();
+            if stripes_only {
+                128.0 + stripes
+            } else {
+                128.0 + stripes + 50.0 * (0.37 * y + 0.5).sin() + 25.0 * (0.21 * (x + y)).cos()
+            }
+        };
+        let data = (0..w * h).map(|i| value((i % w) as f32 - sx, (i / w) as f32 - sy)).collect();
+        ImageF32 { width: w, height: h, data }
+    }
+
+    #[test]
+    fn refinement_finds_the_shift_the_flow_missed_where_the_patch_has_texture_both_ways() {
+        let (w, h) = (96, 64);
+        let (first, second) = (texture(w, h, 0.0, 0.0, false), texture(w, h, 2.3, -1.7, false));
+        let pixel = Vector2::new(40.0, 30.0);
+        // The flow stopped 0.8, 0.6 px short of the truth.
+        let start = Vector2::new(41.5, 28.9);
+        let refined = refine(&first, &pixel, &second, &start, 6);
+        assert!((refined - Vector2::new(42.3, 28.3)).norm() < 0.05, "{refined:?}");
+        // Vertical stripes: the shift along them is not measured, the flow's place is kept.
+        let (first, second) = (texture(w, h, 0.0, 0.0, true), texture(w, h, 2.3, -1.7, true));
+        assert_eq!(refine(&first, &pixel, &second, &start, 6), start);
+        // A start further off than the search goes: kept.
+        let far = Vector2::new(50.0, 30.0);
+        assert_eq!(refine(&texture(w, h, 0.0, 0.0, false), &pixel, &texture(w, h, 2.3, -1.7, false), &far, 6), far);
     }
 
     #[test]

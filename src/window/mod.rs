@@ -1,5 +1,5 @@
-//! The keyframe sliding window: the back end that turns tracked points, the road and the motion's
-//! smoothness into poses, each cue weighted by its own noise and a robust kernel, solved as one
+//! The keyframe sliding window: the back end that turns tracked points, the road, the motion's
+//! smoothness and a wheeled platform's rolling on its road into poses, each cue weighted by its own noise and a robust kernel, solved as one
 //! least-squares problem ([`problem`]) — windowed bundle adjustment with the ground plane as a
 //! state (its height's prior the configured camera height, which fixes the metric scale from
 //! every tracked road point in the window, not from one pair).
@@ -14,6 +14,7 @@ pub mod problem;
 
 use nalgebra::{DMatrix, Matrix3, Matrix6, Vector2, Vector3};
 
+use crate::core::platform::Platform;
 use crate::geometry::two_view::{relative_pose, RansacParams};
 use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, RelativePose, Sighting};
 
@@ -54,6 +55,7 @@ impl WindowConfig {
                 angular_acceleration_sigma: 1.0,
                 kernel: 2.0,
                 relative_gate_chi2: RELATIVE_GATE_CHI2,
+                travel_sigma_rad: Platform::default().travel_sigma_rad(),
             },
             iterations: 5,
             road_depth_heights: 25.0,
@@ -160,6 +162,12 @@ impl SlidingWindow {
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
         window.points = pixels.iter().map(|p| window.new_point(0, p)).collect();
         window
+    }
+
+    /// The platform's direction of travel out of the ground plane as a standard deviation
+    /// (`None`: not carried on wheels; [`Noise::travel_sigma_rad`]).
+    pub fn set_travel_sigma(&mut self, sigma_rad: Option<f64>) {
+        self.config.noise.travel_sigma_rad = sigma_rad;
     }
 
     /// The intrinsics the window tracks with.

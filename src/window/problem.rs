@@ -1,8 +1,8 @@
 //! The window's least-squares problem — keyframe poses, the ground plane and the points' inverse
-//! depths, with reprojection, road-plane, prior and motion factors — and its Levenberg–Marquardt
-//! solve, the points eliminated by the Schur complement (each point's inverse depth is one
-//! unknown touching only the poses that see it, so the reduced system is the poses' and the
-//! ground's: at most a few dozen unknowns, solved dense).
+//! depths, with reprojection, road-plane, prior, motion and (a wheeled platform's) travel factors
+//! — and its Levenberg–Marquardt solve, the points eliminated by the Schur complement (each
+//! point's inverse depth is one unknown touching only the poses that see it, so the reduced system
+//! is the poses' and the ground's: at most a few dozen unknowns, solved dense).
 
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Matrix6, Rotation3, Vector2, Vector3, Vector6};
 
@@ -30,6 +30,10 @@ impl Intrinsics {
         (p.z > MIN_DEPTH).then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
     }
 }
+
+/// A step shorter than this (metres) has its angle out of the ground plane taken over this
+/// length: a standing camera's step is noise in every direction.
+pub const TRAVEL_STANDING_M: f64 = 0.05;
 
 /// Points closer than this to a camera's plane (metres) are taken as not seen by it.
 const MIN_DEPTH: f64 = 1e-3;
@@ -166,6 +170,11 @@ pub struct Noise {
     /// translation (each a 3-vector), as a squared norm: the χ²(3) gate beyond which a
     /// measurement that disagrees with the rest of the window is down-weighted.
     pub relative_gate_chi2: f64,
+    /// A wheeled platform's direction of travel between keyframes out of the ground plane,
+    /// radians, as a standard deviation: the camera's body rolls on its road, so each step lies
+    /// in the plane up to the body's pitching on its suspension. `None`: a camera not carried on
+    /// wheels (hand-held), whose steps leave the plane freely.
+    pub travel_sigma_rad: Option<f64>,
 }
 
 /// A measured relative pose between two keyframes (the network's step), each half whitened by
@@ -410,6 +419,68 @@ impl Problem {
         cost + self.prior_residuals().norm_squared()
             + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
             + self.relative.iter().map(|f| self.relative_cost(f)).sum::<f64>()
+            + (1..self.poses.len())
+                .filter_map(|i| self.travel_residual(&self.poses[i - 1], &self.poses[i], &self.ground.up))
+                .map(|r| cauchy(r * r, self.noise.kernel).0)
+                .sum::<f64>()
+    }
+
+    /// The whitened angle out of the ground plane (`up` in the camera's frame) of the step from
+    /// `a` to `b`, a wheeled platform's (`None` for one that is not). A standing step's direction
+    /// is its noise: below [`TRAVEL_STANDING_M`] the angle is taken over that length instead.
+    fn travel_residual(&self, a: &PoseState, b: &PoseState, up: &Vector3<f64>) -> Option<f64> {
+        let sigma = self.noise.travel_sigma_rad?;
+        let t = a.between(b).translation;
+        Some(up.dot(&t) / (sigma * (t.norm_squared() + TRAVEL_STANDING_M * TRAVEL_STANDING_M).sqrt()))
+    }
+
+    /// The travel factors' part: each a scalar on two consecutive poses and the ground's
+    /// direction, by central differences, re-weighted by its kernel.
+    fn linearise_travel(&self, layout: &Layout, h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
+        const STEP: f64 = 1e-6;
+        if self.noise.travel_sigma_rad.is_none() {
+            return;
+        }
+        let up = self.ground.up;
+        let basis = tangent_basis(&up);
+        for i in 1..self.poses.len() {
+            let (a, b) = (self.poses[i - 1], self.poses[i]);
+            let Some(r) = self.travel_residual(&a, &b, &up) else { continue };
+            let w = cauchy(r * r, self.noise.kernel).1;
+            let mut blocks: Vec<(usize, Vec<f64>)> = Vec::with_capacity(3);
+            for (slot, index) in [(0, i - 1), (1, i)] {
+                let Some(offset) = layout.pose(index) else { continue };
+                let column = |d: usize| {
+                    let mut delta = Vector6::zeros();
+                    delta[d] = STEP;
+                    let moved = |sign: f64| {
+                        let mut pair = [a, b];
+                        pair[slot] = pair[slot].retract(&(delta * sign));
+                        self.travel_residual(&pair[0], &pair[1], &up).unwrap_or(r)
+                    };
+                    (moved(1.0) - moved(-1.0)) / (2.0 * STEP)
+                };
+                blocks.push((offset, (0..6).map(column).collect()));
+            }
+            if let Some(offset) = layout.ground {
+                let column = |d: usize| {
+                    let moved = |sign: f64| {
+                        let mut angles = Vector2::zeros();
+                        angles[d] = STEP * sign;
+                        let turned = (Rotation3::new(basis * angles) * up).normalize();
+                        self.travel_residual(&a, &b, &turned).unwrap_or(r)
+                    };
+                    (moved(1.0) - moved(-1.0)) / (2.0 * STEP)
+                };
+                blocks.push((offset, vec![column(0), column(1), 0.0]));
+            }
+            for (oa, ja) in &blocks {
+                for (ob, jb) in &blocks {
+                    add_block(h, *oa, *ob, ja, jb, 1, w);
+                }
+                add_gradient(g, *oa, ja, &[r], w);
+            }
+        }
     }
 
     /// A relative pose's robust cost: its translation and its rotation each under the Cauchy
@@ -576,6 +647,7 @@ impl Problem {
             self.linearise_motion(layout, &mut h, &mut g);
         }
         self.linearise_relative(layout, &mut h, &mut g);
+        self.linearise_travel(layout, &mut h, &mut g);
         Linear { h, g, points }
     }
 
@@ -947,6 +1019,7 @@ mod tests {
             angular_acceleration_sigma: 1.0,
             kernel: 2.0,
             relative_gate_chi2: 11.34,
+            travel_sigma_rad: None,
         }
     }
 
@@ -1152,6 +1225,27 @@ mod tests {
     }
 
     #[test]
+    fn a_wheeled_platforms_steps_are_held_in_the_ground_plane() {
+        // Tracks weak (20 px): the travel factors (each step in the ground plane up to 0.42°)
+        // measure how far each step leaves the road, so the height of the pose one step from
+        // the held one is known better; across the road, where they say nothing, its σ is
+        // unchanged.
+        let sigmas = |travel: Option<f64>| {
+            let (mut problem, truth, _) = drive(6);
+            problem.noise.pixel_sigma = 20.0;
+            problem.noise.travel_sigma_rad = travel;
+            let report = problem.solve(Freed::All, 20);
+            let covariance = report.covariance.expect("a covariance");
+            assert_eq!(covariance.nrows(), 6 * (truth.len() - 1) + 3);
+            (covariance[(1, 1)].sqrt(), covariance[(0, 0)].sqrt())
+        };
+        let (vertical_free, lateral_free) = sigmas(None);
+        let (vertical_held, lateral_held) = sigmas(Some(0.42f64.to_radians()));
+        assert!(vertical_held < 0.5 * vertical_free, "{vertical_held} vs {vertical_free}");
+        assert!((lateral_held - lateral_free).abs() < 0.05 * lateral_free, "{lateral_held} vs {lateral_free}");
+    }
+
+    #[test]
     fn every_gradient_matches_finite_differences() {
         // Away from the truth (kernel weights below 1, the motion factors on): the gradient of
         // every unknown — poses, ground, inverse depths — against the cost's central difference
@@ -1167,6 +1261,8 @@ mod tests {
         // Two measured relative poses, one far enough off for its kernel to bite.
         problem.relative = measured_steps(&truth, 0.05, 0.002, 1.0);
         problem.relative[1].measured.translation *= 1.3;
+        // The travel factors on, the perturbed steps out of the ground plane.
+        problem.noise.travel_sigma_rad = Some(0.01);
         let layout = Layout::of(&problem, Freed::All);
         let linear = problem.linearise(&layout);
         let h = 1e-6;

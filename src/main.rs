@@ -360,6 +360,10 @@ struct RunArgs {
     /// faster than that is limited to it, its covariance widened, and reported.
     #[arg(long, default_value = "car")]
     platform: openvo::core::platform::Platform,
+    /// Folders: read each image's metric depth from DIR/depth/ (16-bit PNG, millimetres, 0 = no
+    /// reading, named as the image) and measure the scale on it (the window estimators).
+    #[arg(long)]
+    use_depth: bool,
     /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
     /// road), window (the keyframe window over flow tracks with the network's steps as factors)
     /// or geometric (the same window without the network).
@@ -773,6 +777,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
         tf_base_frame: (!mount_given).then(|| args.base_frame.clone()),
         camera_height_sigma_m: args.camera_height_sigma,
         platform: args.platform,
+        use_depth: args.use_depth,
     };
     let result = run_input(&args.input, &options)?;
     if let Some(path) = &args.mcap {
@@ -924,6 +929,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         camera_height: Some(args.common.camera_height),
         camera_height_sigma: openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M,
         platform: openvo::core::platform::Platform::Car,
+        use_depth: false,
         estimator: args.estimator,
         weights: args.weights,
         camera_pitch_deg: Some(args.common.camera_pitch_deg),

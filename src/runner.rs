@@ -14,7 +14,7 @@ use crate::core::camera::PinholeCamera;
 use crate::core::clock::ClockPolicy;
 use crate::core::distortion::Undistorter;
 use crate::core::estimator::BoxedEstimator;
-use crate::core::frame::{Frame, GrayImage};
+use crate::core::frame::{DepthImage, Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
 use crate::core::platform::Platform;
@@ -72,6 +72,9 @@ pub struct RunOptions {
     /// origin on the ground) to the images' frame_id; when found it replaces `mount`. `None`:
     /// `mount` as given.
     pub tf_base_frame: Option<String>,
+    /// Folders: read each image's metric depth from `depth/` (16-bit PNG, millimetres, 0 = none,
+    /// named as the image, registered to it) and hand it to the estimator.
+    pub use_depth: bool,
 }
 
 impl Default for RunOptions {
@@ -92,6 +95,7 @@ impl Default for RunOptions {
             tf_base_frame: Some("base_link".into()),
             camera_height_sigma_m: DEFAULT_CAMERA_HEIGHT_SIGMA_M,
             platform: Platform::default(),
+            use_depth: false,
         }
     }
 }
@@ -218,8 +222,8 @@ impl std::fmt::Display for SelfCalibration {
 struct Calibrating {
     calibration: FocalCalibration,
     size: (u32, u32),
-    /// `(label, stamp, image)` of the frames held back.
-    held: Vec<(String, i64, GrayImage)>,
+    /// `(label, stamp, image, depth)` of the frames held back.
+    held: Vec<(String, i64, GrayImage, Option<DepthImage>)>,
 }
 
 /// The pipeline and the bookkeeping of one run, fed one frame at a time.
@@ -235,6 +239,8 @@ struct Session {
     calibrating: Option<Calibrating>,
     /// [`RunOptions::camera_height_sigma_m`].
     camera_height_sigma_m: f64,
+    /// The depth image of the next frame [`Session::frame`] is given, if the input has one.
+    next_depth: Option<DepthImage>,
     result: RunResult,
     bar: indicatif::ProgressBar,
     start: Instant,
@@ -272,6 +278,7 @@ impl Session {
             calib_undistorter: None,
             calibrating: None,
             camera_height_sigma_m: options.camera_height_sigma_m,
+            next_depth: None,
             result: RunResult {
                 outputs: Vec::new(),
                 camera_poses: Vec::new(),
@@ -300,7 +307,8 @@ impl Session {
         self.result.unreadable.push(why);
     }
 
-    /// Processes one decoded image; `camera` overrides the priors (a bag's CameraInfo).
+    /// Processes one decoded image (with the depth image set for it, [`Session::next_depth`]);
+    /// `camera` overrides the priors (a bag's CameraInfo).
     fn frame(
         &mut self,
         label: &str,
@@ -309,6 +317,7 @@ impl Session {
         camera: Option<PinholeCamera>,
     ) -> Result<(), RunError> {
         self.bar.inc(1);
+        let depth = self.next_depth.take();
         let size = (image.width, image.height);
         if camera.is_some() || self.calibrating.as_ref().is_some_and(|c| c.size != size) {
             // Intrinsics arrived (a late CameraInfo) or the image size changed: the held frames
@@ -341,7 +350,7 @@ impl Session {
         if camera.is_none() {
             if let Some(c) = self.calibrating.as_mut().filter(|c| c.size == size) {
                 let done = c.calibration.push(&image);
-                c.held.push((label.to_string(), stamp_ns, image));
+                c.held.push((label.to_string(), stamp_ns, image, depth));
                 if done {
                     self.end_calibration();
                 }
@@ -356,7 +365,7 @@ impl Session {
             (Some(_), Some(c)) => estimated(c),
             (Some(_), None) => IntrinsicsSource::DefaultFov,
         };
-        self.process(label, stamp_ns, image, camera, source);
+        self.process(label, stamp_ns, image, depth, camera, source);
         Ok(())
     }
 
@@ -397,8 +406,8 @@ impl Session {
             (Some(_), Some(c)) => estimated(c),
             _ => IntrinsicsSource::DefaultFov,
         };
-        for (label, stamp_ns, image) in c.held {
-            self.process(&label, stamp_ns, image, camera, source);
+        for (label, stamp_ns, image, depth) in c.held {
+            self.process(&label, stamp_ns, image, depth, camera, source);
         }
     }
 
@@ -408,6 +417,7 @@ impl Session {
         label: &str,
         stamp_ns: i64,
         image: GrayImage,
+        depth: Option<DepthImage>,
         camera: Option<PinholeCamera>,
         source: IntrinsicsSource,
     ) {
@@ -415,7 +425,7 @@ impl Session {
         self.result.intrinsics_source = source;
         let height = self.pipeline.base_from_camera().translation.vector.z;
         self.pipeline.set_prior_bias(prior_bias(height, self.camera_height_sigma_m, source));
-        match self.pipeline.process(Frame { stamp_ns, image, camera, depth: None }) {
+        match self.pipeline.process(Frame { stamp_ns, image, camera, depth }) {
             Ok(out) => {
                 match &out.tracking {
                     Tracking::Degraded(why) => self.result.degraded.push(format!("{label}: {why}")),
@@ -484,8 +494,22 @@ fn camera_position_covariance(
 pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
     let folder = ImageFolder::open(dir, options.fps)?;
     let indices: Vec<usize> = (0..folder.files.len()).step_by(options.stride.max(1)).collect();
+    if options.use_depth && matches!(options.estimator, EstimatorChoice::Network { .. }) {
+        return Err(RunError::Option(
+            "--use-depth: the network estimator does not read depth images (--estimator window or geometric)".into(),
+        ));
+    }
+    if options.use_depth && !folder.has_depth() {
+        return Err(RunError::Option(format!("--use-depth: {} has no depth/ folder", dir.display())));
+    }
     let mut session = Session::new(options, indices.len())?;
     for &i in &indices {
+        if options.use_depth {
+            match folder.load_depth(i) {
+                Ok(depth) => session.next_depth = Some(depth),
+                Err(e) => session.bar.println(format!("frame {i} goes without depth: {e}")),
+            }
+        }
         match folder.load(i) {
             Ok(image) => session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?,
             Err(e) => session.unreadable(e.to_string()),
@@ -537,6 +561,9 @@ fn mount_from_bag_tf(
 /// Runs the pipeline over the images of a rosbag2 MCAP bag (header stamps give Δt; a CameraInfo
 /// topic next to the image topic gives the intrinsics unless the priors do).
 pub fn run_bag(path: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
+    if options.use_depth {
+        return Err(RunError::Option("--use-depth reads an image folder's depth/, not a bag's topics".into()));
+    }
     let bag = BagReader::open(path)?;
     let topics = bag.topics();
     let (image_topic, image_type) = match &options.image_topic {
@@ -693,6 +720,9 @@ impl VideoSource {
 /// presentation times unless `fps` is given; frames that do not decode are reported by index.
 /// Built with the `ffmpeg` feature, any other codec or container FFmpeg reads works too.
 pub fn run_video(path: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
+    if options.use_depth {
+        return Err(RunError::Option("--use-depth reads an image folder's depth/; a video has none".into()));
+    }
     let mut source = VideoSource::open(path)?;
     let stride = options.stride.max(1);
     let mut session = Session::new(options, source.frames_hint().div_ceil(stride))?;

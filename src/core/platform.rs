@@ -47,6 +47,12 @@ impl Platform {
         }
     }
 
+    /// Whether the camera sees a ground plane at its mount's height: a wheeled platform's road
+    /// or floor (the metric scale's cue); a hand-held camera's height over the floor is unknown.
+    pub fn has_ground(&self) -> bool {
+        !matches!(self, Platform::Handheld)
+    }
+
     /// Its name as the parameter spells it.
     pub fn name(&self) -> &'static str {
         match self {

@@ -15,7 +15,7 @@ use nalgebra::{Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector
 
 use crate::core::camera::PinholeCamera;
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSource};
-use crate::core::frame::Frame;
+use crate::core::frame::{DepthImage, Frame};
 use crate::core::geometry::Pose3;
 use crate::core::integrator::SharedBias;
 use crate::core::platform::Platform;
@@ -136,7 +136,7 @@ impl WindowedEstimator {
     }
 
     /// The step between the frames of pyramids `p0` (at `stamp0`) and `p1` (at `stamp1`),
-    /// `camera` scaled to the pyramids' base level.
+    /// `camera` scaled to the pyramids' base level, with the pair's other `cues`.
     fn measure(
         &mut self,
         p0: &[ImageF32],
@@ -144,15 +144,24 @@ impl WindowedEstimator {
         intrinsics: Intrinsics,
         (stamp0, stamp1): (i64, i64),
         dt_s: f64,
-        network: Option<&NetworkMeasurement>,
+        cues: PairCues,
     ) -> Result<MotionStep, EstimateError> {
+        let PairCues { network, depth } = cues;
+        let depths_at = |pixels: &mut dyn Iterator<Item = &Vector2<f64>>| -> Vec<Option<f64>> {
+            match depth {
+                Some((image, scale)) => pixels.map(|p| depth_at(image, p, scale)).collect(),
+                None => Vec::new(),
+            }
+        };
         // A window that does not end at the previous frame (a restart, a failed frame) or whose
         // camera changed starts again from it.
         let continues =
             self.window.as_ref().is_some_and(|w| w.newest_stamp() == stamp0 && *w.intrinsics() == intrinsics);
         if !continues {
             let pixels = new_track_pixels(&p0[0], &[], &self.config.tracker);
-            let window = SlidingWindow::start(self.config.window, intrinsics, self.ground_prior(), stamp0, &pixels);
+            let depths = depths_at(&mut pixels.iter());
+            let window =
+                SlidingWindow::start(self.config.window, intrinsics, self.ground_prior(), stamp0, &pixels, &depths);
             self.window = Some(window);
         }
         let Some(window) = self.window.as_mut() else {
@@ -175,7 +184,10 @@ impl WindowedEstimator {
             // again after the flow of the step measured (the plain flow's underestimate of the
             // road's large motion would otherwise start the window short).
             for _ in 0..FIRST_PAIR_RETRACKS {
-                let Ok(first) = window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started, &[]) else {
+                let depths = depths_at(&mut tracked.started.iter().map(|(from, _)| from));
+                let Ok(first) =
+                    window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started, &depths, &[])
+                else {
                     break;
                 };
                 tracked = track(window, p0, p1, Some(&first.previous_from_current), &self.config)?;
@@ -187,7 +199,8 @@ impl WindowedEstimator {
             .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })
             .into_iter()
             .collect();
-        let result = window.add_keyframe(stamp1, dt_s, &moved, &started, &measured);
+        let depths = depths_at(&mut started.iter().map(|(from, _)| from));
+        let result = window.add_keyframe(stamp1, dt_s, &moved, &started, &depths, &measured);
         let step = match result {
             Ok(step) => step,
             Err(e) => {
@@ -214,6 +227,46 @@ impl WindowedEstimator {
         }
     }
 }
+
+/// What a pair is measured with besides its images' flow.
+struct PairCues<'a> {
+    /// The network's step.
+    network: Option<&'a NetworkMeasurement>,
+    /// The previous frame's depth image, and the tracked image's width over its width.
+    depth: Option<(&'a DepthImage, f64)>,
+}
+
+/// The depth `image` measured at `pixel` of the tracked image (`scale` times the depth image's
+/// width), metres: its nearest pixel's, where it and its 8 neighbours all have a reading within
+/// [`DEPTH_EDGE_SPREAD`] of each other. Tracks start on the most textured pixels, which are
+/// often an object's edge, and there a reading (a few pixels off the colour image's, for a
+/// depth camera beside it) may be the background's.
+fn depth_at(image: &DepthImage, pixel: &Vector2<f64>, scale: f64) -> Option<f64> {
+    let (x, y) = ((pixel.x + 0.5) / scale - 0.5, (pixel.y + 0.5) / scale - 0.5);
+    let (x, y) = (x.round() as i64, y.round() as i64);
+    let (w, h) = (image.width as i64, image.height as i64);
+    if x < 1 || y < 1 || x >= w - 1 || y >= h - 1 {
+        return None;
+    }
+    let (mut low, mut high) = (f64::INFINITY, 0.0f64);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let d = image.metres[((y + dy) * w + x + dx) as usize] as f64;
+            if !(d.is_finite() && d > 0.0) {
+                return None;
+            }
+            low = low.min(d);
+            high = high.max(d);
+        }
+    }
+    let d = image.metres[(y * w + x) as usize] as f64;
+    (high - low <= DEPTH_EDGE_SPREAD * d).then_some(d)
+}
+
+/// A depth reading whose 3 × 3 neighbourhood spans more than this share of it is at a depth edge
+/// and not used: a surface seen at 80° from its normal spans about 2 % over three pixels of a
+/// 60° camera at 640 px.
+const DEPTH_EDGE_SPREAD: f64 = 0.05;
 
 /// Intrinsics of the frame, or the default field of view.
 pub(crate) fn intrinsics(frame: &Frame) -> Result<PinholeCamera, EstimateError> {
@@ -337,16 +390,23 @@ impl MotionEstimator for WindowedEstimator {
         WINDOW_SHARED_BIAS
     }
 
-    /// The road where the newest keyframe saw enough of it; else the network's steps where the
-    /// window has them, else the road of the window's older keyframes, which its points carry.
+    /// The road where the newest keyframe saw enough of it; else measured depths where enough
+    /// points have one; else the network's steps where the window has them, else what the
+    /// window's older keyframes measured, which its points carry (their road, or their depths
+    /// for a camera that sees no road).
     fn scale_source(&self) -> Option<ScaleSource> {
         let step = self.last_step.as_ref()?;
+        let sees_road = self.window.as_ref().is_none_or(|w| w.sees_road());
         Some(if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
             ScaleSource::Road
+        } else if step.depth_inliers >= crate::window::MIN_ROAD_POINTS {
+            ScaleSource::Depth
         } else if step.measured_steps.0 > 0 {
             ScaleSource::NetworkPrior
-        } else {
+        } else if sees_road {
             ScaleSource::RecentRoad
+        } else {
+            ScaleSource::Depth
         })
     }
 
@@ -357,10 +417,11 @@ impl MotionEstimator for WindowedEstimator {
         );
         let window = match (&self.window, &self.last_step) {
             (Some(window), Some(step)) => format!(
-                "{} keyframes, {} points tracked, {} road points hold the scale (ground {:.2} m below)",
+                "{} keyframes, {} points tracked, {} road points and {} measured depths hold the scale (ground {:.2} m below)",
                 window.len(),
                 step.tracked,
                 step.road_inliers,
+                step.depth_inliers,
                 step.ground.height
             ),
             _ => "n/a".into(),
@@ -395,8 +456,13 @@ impl MotionEstimator for WindowedEstimator {
     fn set_platform(&mut self, platform: Platform) {
         let sigma = platform.travel_sigma_rad();
         self.config.window.noise.travel_sigma_rad = sigma;
+        self.config.window.road = platform.has_ground();
         if let Some(window) = &mut self.window {
             window.set_travel_sigma(sigma);
+            if window.sees_road() != platform.has_ground() {
+                // A window with a ground plane cannot drop it, nor one without gain it.
+                self.window = None;
+            }
         }
     }
 
@@ -428,7 +494,10 @@ impl MotionEstimator for WindowedEstimator {
         let p0 = self.pyramid_of(previous);
         let p1 = flow_pyramid(resize_to_width(&current.image, self.config.max_width), &self.config.flow);
         let stamps = (previous.stamp_ns, current.stamp_ns);
-        let measured = self.measure(&p0, &p1, scaled(&camera, p0[0].width, pw), stamps, dt_s, network.as_ref());
+        let depth = previous.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
+        let intrinsics = scaled(&camera, p0[0].width, pw);
+        let cues = PairCues { network: network.as_ref(), depth };
+        let measured = self.measure(&p0, &p1, intrinsics, stamps, dt_s, cues);
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));
         measured

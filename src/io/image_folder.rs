@@ -1,9 +1,11 @@
 //! A folder of images in KITTI layout: `image_0/` (or `image_2/`, or the folder itself) with
-//! numbered PNG/JPEG files, and `times.txt` with one stamp in seconds per image.
+//! numbered PNG/JPEG files, and `times.txt` with one stamp in seconds per image; optionally
+//! `depth/` with each image's metric depth (16-bit PNG, millimetres, 0 = no reading, the image's
+//! name with `.png`).
 
 use std::path::{Path, PathBuf};
 
-use crate::core::frame::GrayImage;
+use crate::core::frame::{DepthImage, GrayImage};
 
 /// What is wrong with a folder or one of its images.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +43,8 @@ pub struct ImageFolder {
     pub files: Vec<PathBuf>,
     /// Stamp of each image, seconds.
     pub stamps: Vec<f64>,
+    /// The folder's `depth/`, if it has one.
+    pub depth_dir: Option<PathBuf>,
 }
 
 fn list_images(dir: &Path) -> Result<Vec<PathBuf>, FolderError> {
@@ -99,7 +103,35 @@ impl ImageFolder {
                 stamps[..files.len()].to_vec()
             }
         };
-        Ok(ImageFolder { files, stamps })
+        let depth_dir = Some(dir.join("depth")).filter(|d| d.is_dir());
+        Ok(ImageFolder { files, stamps, depth_dir })
+    }
+
+    /// Whether the folder has depth images.
+    pub fn has_depth(&self) -> bool {
+        self.depth_dir.is_some()
+    }
+
+    /// Decodes the depth image of image `index` (`depth/` + its name with `.png`): 16-bit
+    /// millimetres, 0 no reading (NaN).
+    pub fn load_depth(&self, index: usize) -> Result<DepthImage, FolderError> {
+        let fail = |path: &Path, why: String| FolderError::Frame { index, path: path.display().to_string(), why };
+        let (Some(dir), Some(image)) = (&self.depth_dir, self.files.get(index)) else {
+            return Err(fail(Path::new("depth"), "no depth image".into()));
+        };
+        let mut name = image.file_stem().unwrap_or_default().to_os_string();
+        name.push(".png");
+        let path = dir.join(name);
+        let decoded = image::open(&path).map_err(|e| fail(&path, e.to_string()))?;
+        let image::DynamicImage::ImageLuma16(mm) = decoded else {
+            return Err(fail(&path, "not a 16-bit grey PNG (millimetres)".into()));
+        };
+        let (width, height) = mm.dimensions();
+        if width == 0 || height == 0 {
+            return Err(fail(&path, "depth image has no pixels".into()));
+        }
+        let metres = mm.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 1000.0 }).collect();
+        Ok(DepthImage { width, height, metres })
     }
 
     /// Decodes image `index` to grey.

@@ -39,7 +39,16 @@ pub struct WindowConfig {
     pub outlier_sigmas: f64,
     /// Rays closer than this (radians) give a point no depth by triangulation.
     pub min_parallax_rad: f64,
+    /// The camera looks at a ground plane at the configured camera height (a wheeled
+    /// platform's road or floor): its points get road factors and the plane is solved. Off (a
+    /// hand-held camera), the scale comes from depth images or measured steps alone.
+    pub road: bool,
 }
+
+/// A Kinect-class depth image's standard deviation over the depth squared, 1/metres: the random
+/// error of depth from disparity, 1.5 mm at 0.5 m to 4 cm at 5 m (Khoshelham and Elberink 2012,
+/// "Accuracy and resolution of Kinect depth data"), about 1.6·10⁻³·d².
+pub const DEPTH_SIGMA_PER_M2: f64 = 0.0016;
 
 impl WindowConfig {
     /// The defaults for a tracked image whose flow is good to about a pixel.
@@ -56,11 +65,13 @@ impl WindowConfig {
                 kernel: 2.0,
                 relative_gate_chi2: RELATIVE_GATE_CHI2,
                 travel_sigma_rad: Platform::default().travel_sigma_rad(),
+                depth_sigma_per_m2: DEPTH_SIGMA_PER_M2,
             },
             iterations: 5,
             road_depth_heights: 25.0,
             outlier_sigmas: 6.0,
             min_parallax_rad: 0.3f64.to_radians(),
+            road: Platform::default().has_ground(),
         }
     }
 }
@@ -80,9 +91,10 @@ pub enum WindowError {
     /// The first two keyframes' matches gave no essential matrix.
     #[error("no relative pose from the first pair's {0} matches")]
     NoInitialPose(usize),
-    /// Nothing in the first pair's view is on the ground: the metric scale is not observed.
-    #[error("no road points in the first pair: the metric scale is not observed")]
-    NoRoad,
+    /// Nothing in the first pair's view is on the ground or has a measured depth, and no step
+    /// was measured otherwise: the metric scale is not observed.
+    #[error("no road points, measured depths or network step in the first pair: the metric scale is not observed")]
+    NoScale,
     /// The solve produced a non-finite pose.
     #[error("the window's solve diverged")]
     Diverged,
@@ -100,6 +112,8 @@ pub struct WindowStep {
     /// Road points the solve kept on the ground (within the kernel's scale): how many hold the
     /// metric scale.
     pub road_inliers: usize,
+    /// Points whose measured depth the solve kept (within the kernel's scale).
+    pub depth_inliers: usize,
     /// The ground plane as solved.
     pub ground: Ground,
     /// Measured relative poses in the window, and how many of them lie within the χ² gate of
@@ -139,13 +153,15 @@ pub struct SlidingWindow {
 
 impl SlidingWindow {
     /// A window whose first keyframe, at `stamp_ns`, is the origin; its points start at
-    /// `pixels`. The camera sees the ground `ground_prior` as mounted.
+    /// `pixels`, with the depths a depth image measured there (`depths`, one for each pixel, or
+    /// empty). The camera sees the ground `ground_prior` as mounted.
     pub fn start(
         config: WindowConfig,
         intrinsics: Intrinsics,
         ground_prior: Ground,
         stamp_ns: i64,
         pixels: &[Vector2<f64>],
+        depths: &[Option<f64>],
     ) -> Self {
         let mut window = SlidingWindow {
             config,
@@ -160,7 +176,8 @@ impl SlidingWindow {
             relative: Vec::new(),
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
-        window.points = pixels.iter().map(|p| window.new_point(0, p)).collect();
+        window.points =
+            pixels.iter().enumerate().map(|(i, p)| window.new_point(0, p, depths.get(i).copied().flatten())).collect();
         window
     }
 
@@ -168,6 +185,11 @@ impl SlidingWindow {
     /// (`None`: not carried on wheels; [`Noise::travel_sigma_rad`]).
     pub fn set_travel_sigma(&mut self, sigma_rad: Option<f64>) {
         self.config.noise.travel_sigma_rad = sigma_rad;
+    }
+
+    /// Whether the camera sees a ground plane at the camera height ([`WindowConfig::road`]).
+    pub fn sees_road(&self) -> bool {
+        self.config.road
     }
 
     /// The intrinsics the window tracks with.
@@ -209,17 +231,19 @@ impl SlidingWindow {
         &self.tips
     }
 
-    fn new_point(&self, host: usize, pixel: &Vector2<f64>) -> Point {
+    fn new_point(&self, host: usize, pixel: &Vector2<f64>, measured_depth: Option<f64>) -> Point {
         let bearing = self.intrinsics.bearing(pixel);
         let along_up = self.ground.up.dot(&bearing);
-        let plane_depth = (along_up < 0.0).then(|| self.ground.height / -along_up);
+        let plane_depth = (self.config.road && along_up < 0.0).then(|| self.ground.height / -along_up);
         let may_be_road = plane_depth.is_some_and(|d| d < self.config.road_depth_heights * self.ground.height);
+        let measured_depth = measured_depth.filter(|d| d.is_finite() && *d > 0.0);
         Point {
             host,
             bearing,
             host_pixel: *pixel,
-            inverse_depth: plane_depth.map(|d| 1.0 / d).unwrap_or(0.05),
+            inverse_depth: measured_depth.or(plane_depth).map(|d| 1.0 / d).unwrap_or(0.05),
             sightings: Vec::new(),
+            measured_depth,
             may_be_road,
         }
     }
@@ -235,14 +259,15 @@ impl SlidingWindow {
             intrinsics: self.intrinsics,
             noise: self.config.noise,
             motion_prior: true,
-            solve_ground: true,
+            solve_ground: self.config.road,
             relative: self.relative.clone(),
         }
     }
 
     /// Adds the keyframe at `stamp_ns`, `dt_s` after the newest: `moved[i]` is where tip `i`
     /// went (`None`: lost), `started` the pairs (pixel in the newest keyframe, pixel in the new
-    /// one) of tracks starting now; `measured` the steps into it measured otherwise (factors
+    /// one) of tracks starting now, `started_depths` the depths a depth image of the newest
+    /// keyframe measured at their first pixels (one each, or empty); `measured` the steps into it measured otherwise (factors
     /// weighted by their covariance, gated by their consistency with the rest). Solves the
     /// window and returns the new step.
     pub fn add_keyframe(
@@ -251,6 +276,7 @@ impl SlidingWindow {
         dt_s: f64,
         moved: &[Tip],
         started: &[(Vector2<f64>, Vector2<f64>)],
+        started_depths: &[Option<f64>],
         measured: &[MeasuredStep],
     ) -> Result<WindowStep, WindowError> {
         let previous = self.poses.len() - 1;
@@ -275,8 +301,8 @@ impl SlidingWindow {
             return Err(WindowError::TooFewTracks(tracked));
         }
         let established = self.points.len();
-        for (from, to) in started {
-            let mut point = self.new_point(previous, from);
+        for (i, (from, to)) in started.iter().enumerate() {
+            let mut point = self.new_point(previous, from, started_depths.get(i).copied().flatten());
             point.sightings.push(Sighting { keyframe: new, pixel: *to });
             self.points.push(point);
             self.tips.push(Some(*to));
@@ -287,7 +313,7 @@ impl SlidingWindow {
         let last_measured = measured.iter().find(|m| m.keyframes_back == 1).map(|m| m.step);
         let guess = match (new, essential) {
             (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
-            (1, Some(unit)) => self.first_step(unit, established)?,
+            (1, Some(unit)) => self.first_step(unit, established, last_measured.map(|m| m.translation.norm()))?,
             (_, essential) => self.tracked_step(essential, last_measured, dt_s, established),
         };
         for m in measured.iter().filter(|m| (1..=previous + 1).contains(&m.keyframes_back)) {
@@ -315,6 +341,7 @@ impl SlidingWindow {
                             / problem.ground_prior.height
             })
             .count();
+        let depth_inliers = problem.depth_inliers();
         let measured_steps = (problem.relative.len(), problem.relative_within_gate());
         let keep = self.inliers(&problem);
         self.poses = problem.poses;
@@ -331,6 +358,7 @@ impl SlidingWindow {
             covariance,
             tracked,
             road_inliers,
+            depth_inliers,
             ground: self.ground,
             measured_steps,
         })
@@ -356,35 +384,93 @@ impl SlidingWindow {
     }
 
     /// The first step: the essential matrix's, its length from the road points it triangulates
-    /// (the camera height over their depth below it).
-    fn first_step(&mut self, unit: PoseState, established: usize) -> Result<PoseState, WindowError> {
+    /// (the camera height over their depth below it), or where too few are seen, from the points
+    /// with a measured depth (the measured over the triangulated depth), or else the measured
+    /// step's length (`measured_length`, the network's).
+    fn first_step(
+        &mut self,
+        unit: PoseState,
+        established: usize,
+        measured_length: Option<f64>,
+    ) -> Result<PoseState, WindowError> {
         let mut ratios: Vec<f64> = Vec::new();
+        let mut depth_ratios: Vec<f64> = Vec::new();
         let up = self.ground.up;
         for i in 0..established {
             let point = &self.points[i];
             let Some(sighting) = point.sightings.last() else { continue };
-            if !point.may_be_road {
-                continue;
-            }
-            if let Some(depth) = self.triangulated_depth(&point.bearing, &sighting.pixel, &unit) {
+            let Some(depth) = self.triangulated_depth(&point.bearing, &sighting.pixel, &unit) else { continue };
+            if point.may_be_road {
                 let below = -up.dot(&(point.bearing * depth));
                 if below > 0.0 {
                     ratios.push(self.ground.height / below);
                 }
             }
+            if let Some(measured) = point.measured_depth {
+                depth_ratios.push(measured / depth);
+            }
         }
         if ratios.len() < MIN_ROAD_POINTS {
-            return Err(WindowError::NoRoad);
+            ratios = depth_ratios;
         }
-        ratios.sort_by(f64::total_cmp);
-        let scale = ratios[ratios.len() / 2];
-        let step = PoseState { rotation: unit.rotation, translation: unit.translation * scale };
+        let step = if ratios.len() >= MIN_ROAD_POINTS {
+            ratios.sort_by(f64::total_cmp);
+            let scale = ratios[ratios.len() / 2];
+            PoseState { rotation: unit.rotation, translation: unit.translation * scale }
+        } else if let Some(step) = self.step_on_measured_depths(&unit, established) {
+            step
+        } else {
+            let scale = measured_length.filter(|l| l.is_finite() && *l > 0.0).ok_or(WindowError::NoScale)?;
+            PoseState { rotation: unit.rotation, translation: unit.translation * scale }
+        };
         // The first keyframe's points are triangulated with the scaled step.
         let poses = [self.poses[0], self.poses[0].compose(&step)];
         for i in 0..established {
             self.triangulate_with(i, &poses);
         }
         Ok(step)
+    }
+
+    /// The first step tracked against the first keyframe's points at their measured depths
+    /// (motion only), from the essential matrix's direction at lengths from 2 mm to 8 m, the best
+    /// kept: a slow camera's first pair has too little parallax to triangulate its points, but
+    /// a point whose depth is measured needs none. `None` with fewer than [`MIN_ROAD_POINTS`]
+    /// such points.
+    fn step_on_measured_depths(&self, unit: &PoseState, established: usize) -> Option<PoseState> {
+        let points: Vec<Point> = self.points[..established]
+            .iter()
+            .filter(|p| p.measured_depth.is_some() && !p.sightings.is_empty())
+            .cloned()
+            .collect();
+        if points.len() < MIN_ROAD_POINTS {
+            return None;
+        }
+        // (cost, sightings still in view, step): a step that takes the camera past its points
+        // sees none of them, at no cost; the most seen are kept.
+        let mut tried: Vec<(f64, usize, PoseState)> = Vec::new();
+        for k in 0..24 {
+            let length = 0.002 * 1.45f64.powi(k);
+            let mut problem = self.problem();
+            problem.points = points.clone();
+            problem.relative.clear();
+            problem.poses.push(
+                self.poses[0].compose(&PoseState { rotation: unit.rotation, translation: unit.translation * length }),
+            );
+            let report = problem.solve(Freed::NewestPose, self.config.iterations);
+            let seen = problem
+                .points
+                .iter()
+                .flat_map(|p| p.sightings.iter().map(move |s| (p, s)))
+                .filter(|(p, s)| problem.reprojection(p, s).is_some())
+                .count();
+            tried.push((report.final_cost, seen, self.poses[0].between(&problem.poses[1])));
+        }
+        let most_seen = tried.iter().map(|t| t.1).max()?;
+        tried
+            .into_iter()
+            .filter(|t| t.1 * 10 >= most_seen * 9)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, _, step)| step)
     }
 
     /// A later step: tracked against the window's points from a constant-velocity prediction,
@@ -439,8 +525,12 @@ impl SlidingWindow {
         self.triangulate_with(i, &poses);
     }
 
+    /// (A point with a measured depth starts from it instead.)
     fn triangulate_with(&mut self, i: usize, poses: &[PoseState]) {
         let point = &self.points[i];
+        if point.measured_depth.is_some() {
+            return;
+        }
         let Some(sighting) = point.sightings.first() else { return };
         let Some(target) = poses.get(sighting.keyframe) else { return };
         let step = poses[point.host].between(target);
@@ -485,6 +575,8 @@ impl SlidingWindow {
                     continue;
                 }
                 point.host = first.keyframe;
+                // The depth measured was the old host's.
+                point.measured_depth = None;
                 point.bearing = self.intrinsics.bearing(&first.pixel);
                 point.host_pixel = first.pixel;
                 point.inverse_depth = 1.0 / depth;
@@ -613,7 +705,7 @@ mod tests {
         let first = World::pose(0);
         let pixels: Vec<Vector2<f64>> =
             (0..world.points.len()).step_by(25).filter_map(|i| world.pixel(i, &first)).collect();
-        let mut window = SlidingWindow::start(WindowConfig::new(), K, ground, 0, &pixels);
+        let mut window = SlidingWindow::start(WindowConfig::new(), K, ground, 0, &pixels, &[]);
         let mut odometry = PoseState::identity();
         for k in 1..30 {
             let (previous, pose) = (World::pose(k - 1), World::pose(k));
@@ -628,7 +720,7 @@ mod tests {
                 .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
                 .take(40)
                 .collect();
-            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[]).expect("tracked");
+            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[], &[]).expect("tracked");
             odometry = odometry.compose(&step.previous_from_current);
             assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");
             let truth = previous.between(&pose);

@@ -35,6 +35,10 @@ impl Intrinsics {
 /// length: a standing camera's step is noise in every direction.
 pub const TRAVEL_STANDING_M: f64 = 0.05;
 
+/// A measured depth's standard deviation is at least this, metres (a depth image's quantisation
+/// and its registration to the colour image).
+pub const MIN_DEPTH_SIGMA_M: f64 = 0.005;
+
 /// Points closer than this to a camera's plane (metres) are taken as not seen by it.
 const MIN_DEPTH: f64 = 1e-3;
 
@@ -137,6 +141,8 @@ pub struct Point {
     pub inverse_depth: f64,
     /// Its sightings in the other keyframes.
     pub sightings: Vec<Sighting>,
+    /// Its depth in the host as a depth image measured it, metres (a depth factor), if one did.
+    pub measured_depth: Option<f64>,
     /// Its ray meets the ground in front of the camera: it gets a road-plane factor (robust:
     /// cars and kerbs there are down-weighted by the kernel).
     pub may_be_road: bool,
@@ -170,6 +176,9 @@ pub struct Noise {
     /// translation (each a 3-vector), as a squared norm: the χ²(3) gate beyond which a
     /// measurement that disagrees with the rest of the window is down-weighted.
     pub relative_gate_chi2: f64,
+    /// A measured depth's standard deviation over the square of the depth, 1/metres: the error
+    /// of depth from disparity (stereo, structured light) grows as the depth squared.
+    pub depth_sigma_per_m2: f64,
     /// A wheeled platform's direction of travel between keyframes out of the ground plane,
     /// radians, as a standard deviation: the camera's body rolls on its road, so each step lies
     /// in the plane up to the body's pitching on its suspension. `None`: a camera not carried on
@@ -415,6 +424,9 @@ impl Problem {
             if let Some(r) = self.road_residual(point) {
                 cost += geman_mcclure(r * r, self.noise.kernel).0;
             }
+            if let Some(r) = self.depth_residual(point) {
+                cost += cauchy(r * r, self.noise.kernel).0;
+            }
         }
         cost + self.prior_residuals().norm_squared()
             + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
@@ -491,6 +503,16 @@ impl Problem {
         cauchy(dt.norm_squared(), c).0 + cauchy(dr.norm_squared(), c).0
     }
 
+    /// The points with a measured depth whose depth lies within the kernel's scale of it.
+    pub fn depth_inliers(&self) -> usize {
+        self.points
+            .iter()
+            .filter(|p| !p.sightings.is_empty())
+            .filter_map(|p| self.depth_residual(p))
+            .filter(|r| r.abs() < self.noise.kernel)
+            .count()
+    }
+
     /// The relative poses whose translation and rotation both lie within the χ² gate at the
     /// current state.
     pub fn relative_within_gate(&self) -> usize {
@@ -517,6 +539,17 @@ impl Problem {
         point
             .may_be_road
             .then(|| (self.ground.up.dot(&point.in_host()) / self.ground.height + 1.0) / self.road_sigma_rel())
+    }
+
+    /// A point's whitened depth against the depth measured at its host pixel, if one was.
+    fn depth_residual(&self, point: &Point) -> Option<f64> {
+        let measured = point.measured_depth?;
+        Some((1.0 / point.inverse_depth - measured) / self.depth_sigma(measured))
+    }
+
+    /// The standard deviation of a measured depth `d`, metres (at least [`MIN_DEPTH_SIGMA_M`]).
+    fn depth_sigma(&self, d: f64) -> f64 {
+        (self.noise.depth_sigma_per_m2 * d * d).max(MIN_DEPTH_SIGMA_M)
     }
 
     /// The road's unevenness relative to the configured camera height.
@@ -622,6 +655,11 @@ impl Problem {
                 let j_rho = up.dot(&d_xhost_d_rho) / sigma;
                 accumulate(&mut h, &mut g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
             }
+            if let (Some(r), Some(measured)) = (self.depth_residual(point), point.measured_depth) {
+                let (_, w) = cauchy(r * r, c);
+                let j_rho = -1.0 / (point.inverse_depth * point.inverse_depth * self.depth_sigma(measured));
+                accumulate(&mut h, &mut g, &mut block, layout, &[], &[r], &[j_rho], w);
+            }
             points.push(Some(block));
         }
         if let Some(offset) = layout.ground {
@@ -711,8 +749,8 @@ impl Problem {
     }
 
     /// Moves the scene along the scale's direction to where the cost is least, trying the scales
-    /// that put the median road point on the ground and that give the measured relative poses
-    /// their median length, and a ladder around each. Levenberg–Marquardt cannot take this
+    /// that put the median road point on the ground, that give the measured relative poses
+    /// their median length and the points their median measured depth, and a ladder around each. Levenberg–Marquardt cannot take this
     /// step: with inverse depths the scale's direction is curved, so its linear steps along it
     /// are short (a window started at half the scale crept back by a few per cent an iteration).
     fn align_scale(&mut self) {
@@ -732,7 +770,14 @@ impl Problem {
             })
             .filter(|r| r.is_finite() && *r > 0.0)
             .collect();
-        let anchors = [(road, 3), (measured, 1)].into_iter().filter_map(|(mut ratios, least)| {
+        let depths: Vec<f64> = self
+            .points
+            .iter()
+            .filter(|p| !p.sightings.is_empty())
+            .filter_map(|p| Some(p.measured_depth? * p.inverse_depth))
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .collect();
+        let anchors = [(road, 3), (measured, 1), (depths, 3)].into_iter().filter_map(|(mut ratios, least)| {
             (ratios.len() >= least).then(|| {
                 let mid = ratios.len() / 2;
                 *ratios.select_nth_unstable_by(mid, f64::total_cmp).1
@@ -745,7 +790,9 @@ impl Problem {
         }
         let cost = self.cost();
         let cost = self.rescale_to_best(cost, &candidates, false);
-        self.align_height(cost);
+        if self.solve_ground {
+            self.align_height(cost);
+        }
     }
 
     /// Scales the scene (and the ground's height with it where `with_height`) by the one of
@@ -808,7 +855,7 @@ impl Problem {
     pub fn solve(&mut self, freed: Freed, max_iterations: usize) -> SolveReport {
         let layout = Layout::of(self, freed);
         let initial_cost = self.cost();
-        if freed == Freed::All && self.solve_ground {
+        if freed == Freed::All {
             self.align_scale();
         }
         let mut cost = initial_cost;
@@ -1020,6 +1067,7 @@ mod tests {
             kernel: 2.0,
             relative_gate_chi2: 11.34,
             travel_sigma_rad: None,
+            depth_sigma_per_m2: 0.0016,
         }
     }
 
@@ -1061,6 +1109,7 @@ mod tests {
                 host_pixel,
                 inverse_depth: 1.0 / x_host.z,
                 sightings,
+                measured_depth: None,
                 may_be_road: road,
             });
         }
@@ -1197,6 +1246,32 @@ mod tests {
     }
 
     #[test]
+    fn measured_depths_set_the_scale_where_no_ground_is_seen() {
+        // A hand-held camera: no ground plane, no road factors, no motion prior; the window
+        // started at half its scale. Every second point has its depth measured, one in ten of
+        // those a wrong reading (an edge's), which the kernel takes.
+        let (mut problem, truth, depths) = drive(5);
+        problem.motion_prior = false;
+        problem.solve_ground = false;
+        for (i, (point, depth)) in problem.points.iter_mut().zip(&depths).enumerate() {
+            point.may_be_road = false;
+            point.inverse_depth *= 2.0;
+            if i % 2 == 0 {
+                let wrong = if i % 20 == 0 { 3.0 } else { 1.0 };
+                point.measured_depth = Some(wrong / depth);
+            }
+        }
+        for pose in problem.poses.iter_mut() {
+            pose.translation *= 0.5;
+        }
+        problem.solve(Freed::All, 40);
+        let last = truth.len() - 1;
+        let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
+        assert!((ratio - 1.0).abs() < 5e-3, "{ratio}");
+        assert!(problem.depth_inliers() >= 50, "{}", problem.depth_inliers());
+    }
+
+    #[test]
     fn an_overconfident_wrong_step_does_not_drag_the_window() {
         // Every measured step 30 % long and claiming 2 cm: 15 sigma off the road's scale, so the
         // χ² gate's kernel leaves the road in charge (within 2 %); all are reported outside it.
@@ -1261,8 +1336,12 @@ mod tests {
         // Two measured relative poses, one far enough off for its kernel to bite.
         problem.relative = measured_steps(&truth, 0.05, 0.002, 1.0);
         problem.relative[1].measured.translation *= 1.3;
-        // The travel factors on, the perturbed steps out of the ground plane.
+        // The travel factors on, the perturbed steps out of the ground plane; every third point
+        // with a measured depth 3 % off its own.
         problem.noise.travel_sigma_rad = Some(0.01);
+        for point in problem.points.iter_mut().step_by(3) {
+            point.measured_depth = Some(1.03 / point.inverse_depth);
+        }
         let layout = Layout::of(&problem, Freed::All);
         let linear = problem.linearise(&layout);
         let h = 1e-6;

@@ -1,0 +1,78 @@
+//! Off the road: a hand-held camera walked around a real kitchen (`../shared/data/7scenes/`,
+//! read from there only), which has no ground at a known height. With the folder's depth images
+//! (`--use-depth`) the window measures its scale on them and gives metric odometry; without them
+//! it says the scale is not observed instead of publishing a made-up one.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use openvo::core::platform::Platform;
+use openvo::estimators::EstimatorChoice;
+use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
+use openvo::runner::{run_folder, CameraPriors, RunOptions, RunResult};
+
+fn kitchen() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/7scenes/redkitchen_f0000-0598_15hz");
+    dir.is_dir().then_some(dir)
+}
+
+fn run(dir: &Path, use_depth: bool) -> RunResult {
+    let options = RunOptions {
+        estimator: EstimatorChoice::from_names("geometric", "").unwrap(),
+        camera: CameraPriors { calib: Some(dir.join("calib.txt").display().to_string()), ..CameraPriors::default() },
+        platform: Platform::Handheld,
+        use_depth,
+        ..RunOptions::default()
+    };
+    run_folder(dir, &options).unwrap()
+}
+
+#[test]
+fn depth_images_give_a_hand_held_camera_its_metric_scale() {
+    let Some(dir) = kitchen() else {
+        return common::skip("../shared/data/7scenes is absent (real indoor sequence, shared data only)");
+    };
+    let result = run(&dir, true);
+    assert!(result.degraded.is_empty(), "{:?}", &result.degraded[..result.degraded.len().min(5)]);
+    let gt = read_trajectory(dir.join("poses.txt").to_str().unwrap(), None).unwrap();
+    let poses = Trajectory { poses: result.camera_poses.clone(), stamps: None };
+    let report = evaluate(&gt, &poses, EvalOptions::default()).unwrap();
+    eprintln!("7-Scenes kitchen with depth: ATE {:.3} m over {:.2} m", report.ate_m, report.path_length_m);
+    // BENCHMARKS.md: 0.08 m over 4.7 m (first-frame alignment, metric).
+    assert!(report.path_length_m > 4.0);
+    assert!(report.ate_m < 0.15, "ATE {:.3} m", report.ate_m);
+}
+
+#[test]
+fn without_depth_a_hand_held_cameras_scale_is_reported_unobserved() {
+    let Some(dir) = kitchen() else {
+        return common::skip("../shared/data/7scenes is absent (real indoor sequence, shared data only)");
+    };
+    // No step is measured (the pose is held, the frame reported); most frames say why: the
+    // scale (the others: no relative pose from a pair that barely moves).
+    let result = run(&dir, false);
+    let frames = result.camera_poses.len();
+    assert!(result.degraded.len() + 1 >= frames, "{} of {frames} frames held", result.degraded.len());
+    let unobserved = result.degraded.iter().filter(|why| why.contains("scale is not observed")).count();
+    assert!(unobserved * 10 >= frames * 8, "{unobserved} of {frames} frames said so: {:?}", &result.degraded[..3]);
+}
+
+#[test]
+fn use_depth_on_a_folder_without_depth_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("image_0")).unwrap();
+    for k in 0..2 {
+        image::GrayImage::from_fn(64, 48, |x, y| image::Luma([((x * 7 + y * 3 + k) % 255) as u8]))
+            .save(dir.path().join(format!("image_0/{k:06}.png")))
+            .unwrap();
+    }
+    std::fs::write(dir.path().join("times.txt"), "0.0\n0.1\n").unwrap();
+    let options = RunOptions {
+        estimator: EstimatorChoice::from_names("geometric", "").unwrap(),
+        use_depth: true,
+        ..RunOptions::default()
+    };
+    let error = run_folder(dir.path(), &options).unwrap_err().to_string();
+    assert!(error.contains("no depth/ folder"), "{error}");
+}

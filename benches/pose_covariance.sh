@@ -5,7 +5,8 @@
 # and the median NEES (calibrated: 2.37; larger is over-confident, smaller under-confident),
 # with the ATE beside them. Inputs: the real KITTI 06 clip (no intrinsics, and calibrated), the
 # real 7-Scenes stretch (calibrated; no road, so no metric scale; as a car's camera and declared
-# hand-held, whose steps faster than 5 m/s are limited and widened), held-out synthetic drives
+# hand-held, whose steps faster than 5 m/s are limited and widened, and hand-held with its depth
+# images), held-out synthetic drives
 # (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
 # standard deviation (5 cm) and the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the
 # default FoV 45 %).
@@ -19,13 +20,18 @@ SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 ESTIMATORS=(network window)
 
 cell() {
-  python3 -c "import json,sys; d=json.load(sys.stdin); print(f\"{100*d['within_3_sigma']:.0f} % / {d['median_nees']:.2f} / {d['ate_m']:.2f}\")"
+  python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda v, s, p: 'n/a' if v is None else f'{s*v:.{p}f}'; print(f\"{f(d['within_3_sigma'], 100, 0)} % / {f(d['median_nees'], 1, 2)} / {f(d['ate_m'], 1, 2)}\")"
 }
 row() {
-  local input=$1 label=$2 cells="" est
+  local input=$1 label=$2 cells="" est out
   shift 2
   for est in "${ESTIMATORS[@]}"; do
-    cells="$cells $("$BIN" run "$input" --estimator "$est" "$@" 2>/dev/null | cell) |"
+    # n/a: the estimator does not take these inputs (the network reads no depth images).
+    if out=$("$BIN" run "$input" --estimator "$est" "$@" 2>/dev/null); then
+      cells="$cells $(echo "$out" | cell) |"
+    else
+      cells="$cells n/a |"
+    fi
   done
   echo "| $label |$cells"
 }
@@ -45,5 +51,7 @@ if [ -d "$SCENES" ]; then
   row "$SCENES" "7-Scenes stretch (real, indoor) | 15 Hz | calibration" --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
   row "$SCENES" "7-Scenes stretch, --platform handheld | 15 Hz | calibration" --platform handheld \
     --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
+  row "$SCENES" "7-Scenes stretch, --platform handheld --use-depth | 15 Hz | calibration" --platform handheld \
+    --use-depth --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
 fi
 held_out_rows 5 10

@@ -317,7 +317,16 @@ impl Session {
         camera: Option<PinholeCamera>,
     ) -> Result<(), RunError> {
         self.bar.inc(1);
-        let depth = self.next_depth.take();
+        let depth = self.next_depth.take().filter(|d| {
+            let registered = (d.width, d.height) == (image.width, image.height);
+            if !registered {
+                self.bar.println(format!(
+                    "{label} goes without depth: its depth image is {}x{}, the image {}x{}",
+                    d.width, d.height, image.width, image.height
+                ));
+            }
+            registered
+        });
         let size = (image.width, image.height);
         if camera.is_some() || self.calibrating.as_ref().is_some_and(|c| c.size != size) {
             // Intrinsics arrived (a late CameraInfo) or the image size changed: the held frames

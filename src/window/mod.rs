@@ -1,8 +1,10 @@
-//! The keyframe sliding window: the back end that turns tracked points, the road, the motion's
-//! smoothness and a wheeled platform's rolling on its road into poses, each cue weighted by its own noise and a robust kernel, solved as one
-//! least-squares problem ([`problem`]) — windowed bundle adjustment with the ground plane as a
-//! state (its height's prior the configured camera height, which fixes the metric scale from
-//! every tracked road point in the window, not from one pair).
+//! The keyframe sliding window: the back end that turns tracked points, the road, depth images,
+//! the motion's smoothness and a wheeled platform's rolling on its road into poses, each cue
+//! weighted by its own noise and a robust kernel, solved as one least-squares problem
+//! ([`problem`]) — windowed bundle adjustment with the ground plane as a state (its height's
+//! prior the configured camera height, which fixes the metric scale from every tracked road
+//! point in the window, not from one pair; a hand-held camera has no ground, and its scale is
+//! its depth images').
 //!
 //! A new keyframe is first tracked against the window's points (motion only, from a
 //! constant-velocity prediction and from the essential matrix of its matches), its new points
@@ -91,9 +93,9 @@ pub enum WindowError {
     /// The first two keyframes' matches gave no essential matrix.
     #[error("no relative pose from the first pair's {0} matches")]
     NoInitialPose(usize),
-    /// Nothing in the first pair's view is on the ground or has a measured depth, and no step
-    /// was measured otherwise: the metric scale is not observed.
-    #[error("no road points, measured depths or network step in the first pair: the metric scale is not observed")]
+    /// Nothing in the first pair's view is on the ground or has a measured depth: the metric
+    /// scale is not observed.
+    #[error("no road points or measured depths in the first pair: the metric scale is not observed")]
     NoScale,
     /// The solve produced a non-finite pose.
     #[error("the window's solve diverged")]
@@ -267,9 +269,9 @@ impl SlidingWindow {
     /// Adds the keyframe at `stamp_ns`, `dt_s` after the newest: `moved[i]` is where tip `i`
     /// went (`None`: lost), `started` the pairs (pixel in the newest keyframe, pixel in the new
     /// one) of tracks starting now, `started_depths` the depths a depth image of the newest
-    /// keyframe measured at their first pixels (one each, or empty); `measured` the steps into it measured otherwise (factors
-    /// weighted by their covariance, gated by their consistency with the rest). Solves the
-    /// window and returns the new step.
+    /// keyframe measured at their first pixels (one each, or empty); `measured` the steps into it
+    /// measured otherwise (factors weighted by their covariance, gated by their consistency with
+    /// the rest). Solves the window and returns the new step.
     pub fn add_keyframe(
         &mut self,
         stamp_ns: i64,
@@ -313,7 +315,7 @@ impl SlidingWindow {
         let last_measured = measured.iter().find(|m| m.keyframes_back == 1).map(|m| m.step);
         let guess = match (new, essential) {
             (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
-            (1, Some(unit)) => self.first_step(unit, established, last_measured.map(|m| m.translation.norm()))?,
+            (1, Some(unit)) => self.first_step(unit, established)?,
             (_, essential) => self.tracked_step(essential, last_measured, dt_s, established),
         };
         for m in measured.iter().filter(|m| (1..=previous + 1).contains(&m.keyframes_back)) {
@@ -385,14 +387,11 @@ impl SlidingWindow {
 
     /// The first step: the essential matrix's, its length from the road points it triangulates
     /// (the camera height over their depth below it), or where too few are seen, from the points
-    /// with a measured depth (the measured over the triangulated depth), or else the measured
-    /// step's length (`measured_length`, the network's).
-    fn first_step(
-        &mut self,
-        unit: PoseState,
-        established: usize,
-        measured_length: Option<f64>,
-    ) -> Result<PoseState, WindowError> {
+    /// with a measured depth (the measured over the triangulated depth, or where the pair is too
+    /// slow to triangulate, tracked against them). A window does not start on the network's
+    /// metric alone: its covariance does not cover its error where it does not know the scene
+    /// (a kitchen taken for a road: 0 % of frames inside 3σ).
+    fn first_step(&mut self, unit: PoseState, established: usize) -> Result<PoseState, WindowError> {
         let mut ratios: Vec<f64> = Vec::new();
         let mut depth_ratios: Vec<f64> = Vec::new();
         let up = self.ground.up;
@@ -417,11 +416,8 @@ impl SlidingWindow {
             ratios.sort_by(f64::total_cmp);
             let scale = ratios[ratios.len() / 2];
             PoseState { rotation: unit.rotation, translation: unit.translation * scale }
-        } else if let Some(step) = self.step_on_measured_depths(&unit, established) {
-            step
         } else {
-            let scale = measured_length.filter(|l| l.is_finite() && *l > 0.0).ok_or(WindowError::NoScale)?;
-            PoseState { rotation: unit.rotation, translation: unit.translation * scale }
+            self.step_on_measured_depths(&unit, established).ok_or(WindowError::NoScale)?
         };
         // The first keyframe's points are triangulated with the scaled step.
         let poses = [self.poses[0], self.poses[0].compose(&step)];
@@ -432,7 +428,7 @@ impl SlidingWindow {
     }
 
     /// The first step tracked against the first keyframe's points at their measured depths
-    /// (motion only), from the essential matrix's direction at lengths from 2 mm to 8 m, the best
+    /// (motion only), from the essential matrix's direction at lengths from 2 mm to 10 m, the best
     /// kept: a slow camera's first pair has too little parallax to triangulate its points, but
     /// a point whose depth is measured needs none. `None` with fewer than [`MIN_ROAD_POINTS`]
     /// such points.

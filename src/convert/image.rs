@@ -204,11 +204,7 @@ pub fn decode_depth(msg: &Image) -> Result<DepthImage, ImageError> {
                 metres.extend(row.chunks_exact(2).map(|p| {
                     let mm =
                         if big_endian { u16::from_be_bytes([p[0], p[1]]) } else { u16::from_le_bytes([p[0], p[1]]) };
-                    if mm == 0 {
-                        f32::NAN
-                    } else {
-                        mm as f32 * 1e-3
-                    }
+                    DepthImage::metres_from_millimetres(mm)
                 }));
             }
         }

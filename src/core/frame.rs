@@ -42,6 +42,16 @@ pub struct DepthImage {
 }
 
 impl DepthImage {
+    /// The depth of a 16-bit reading in millimetres (`16UC1`, a depth PNG), metres: 0 is no
+    /// reading (NaN).
+    pub fn metres_from_millimetres(mm: u16) -> f32 {
+        if mm == 0 {
+            f32::NAN
+        } else {
+            mm as f32 * 1e-3
+        }
+    }
+
     /// Fraction of pixels with a finite, positive depth.
     pub fn valid_fraction(&self) -> f64 {
         if self.metres.is_empty() {

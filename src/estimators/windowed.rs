@@ -147,19 +147,13 @@ impl WindowedEstimator {
         cues: PairCues,
     ) -> Result<MotionStep, EstimateError> {
         let PairCues { network, depth } = cues;
-        let depths_at = |pixels: &mut dyn Iterator<Item = &Vector2<f64>>| -> Vec<Option<f64>> {
-            match depth {
-                Some((image, scale)) => pixels.map(|p| depth_at(image, p, scale)).collect(),
-                None => Vec::new(),
-            }
-        };
         // A window that does not end at the previous frame (a restart, a failed frame) or whose
         // camera changed starts again from it.
         let continues =
             self.window.as_ref().is_some_and(|w| w.newest_stamp() == stamp0 && *w.intrinsics() == intrinsics);
         if !continues {
             let pixels = new_track_pixels(&p0[0], &[], &self.config.tracker);
-            let depths = depths_at(&mut pixels.iter());
+            let depths = depths_at(depth, &pixels);
             let window =
                 SlidingWindow::start(self.config.window, intrinsics, self.ground_prior(), stamp0, &pixels, &depths);
             self.window = Some(window);
@@ -184,7 +178,7 @@ impl WindowedEstimator {
             // again after the flow of the step measured (the plain flow's underestimate of the
             // road's large motion would otherwise start the window short).
             for _ in 0..FIRST_PAIR_RETRACKS {
-                let depths = depths_at(&mut tracked.started.iter().map(|(from, _)| from));
+                let depths = depths_at(depth, tracked.started.iter().map(|(from, _)| from));
                 let Ok(first) =
                     window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started, &depths, &[])
                 else {
@@ -199,7 +193,7 @@ impl WindowedEstimator {
             .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })
             .into_iter()
             .collect();
-        let depths = depths_at(&mut started.iter().map(|(from, _)| from));
+        let depths = depths_at(depth, started.iter().map(|(from, _)| from));
         let result = window.add_keyframe(stamp1, dt_s, &moved, &started, &depths, &measured);
         let step = match result {
             Ok(step) => step,
@@ -234,6 +228,18 @@ struct PairCues<'a> {
     network: Option<&'a NetworkMeasurement>,
     /// The previous frame's depth image, and the tracked image's width over its width.
     depth: Option<(&'a DepthImage, f64)>,
+}
+
+/// The depths `depth` (an image, and the tracked image's width over its width) measured at
+/// `pixels` of the tracked image ([`depth_at`]); empty without one.
+fn depths_at<'p>(
+    depth: Option<(&DepthImage, f64)>,
+    pixels: impl IntoIterator<Item = &'p Vector2<f64>>,
+) -> Vec<Option<f64>> {
+    match depth {
+        Some((image, scale)) => pixels.into_iter().map(|p| depth_at(image, p, scale)).collect(),
+        None => Vec::new(),
+    }
 }
 
 /// The depth `image` measured at `pixel` of the tracked image (`scale` times the depth image's

@@ -130,7 +130,7 @@ impl ImageFolder {
         if width == 0 || height == 0 {
             return Err(fail(&path, "depth image has no pixels".into()));
         }
-        let metres = mm.into_raw().into_iter().map(|v| if v == 0 { f32::NAN } else { v as f32 / 1000.0 }).collect();
+        let metres = mm.into_raw().into_iter().map(DepthImage::metres_from_millimetres).collect();
         Ok(DepthImage { width, height, metres })
     }
 

@@ -3,10 +3,10 @@
 # position error (first-frame alignment) against the position covariance published with it:
 # the share of frames inside the 3-sigma ellipsoid (NEES <= 9; a calibrated Gaussian: 97.1 %)
 # and the median NEES (calibrated: 2.37; larger is over-confident, smaller under-confident),
-# with the ATE beside them. Inputs: the real KITTI 06 clip (no intrinsics, and calibrated), the
-# real 7-Scenes stretch (calibrated; no road, so no metric scale; as a car's camera and declared
-# hand-held, whose steps faster than 5 m/s are limited and widened, and hand-held with its depth
-# images), held-out synthetic drives
+# with the ATE (first-frame alignment, and after a Sim(3) fit) beside them. Inputs: the real
+# KITTI 06 clip (no intrinsics, and calibrated), the real 7-Scenes stretch (calibrated; no road,
+# so no metric scale; as a car's camera and declared hand-held, whose steps faster than 5 m/s
+# are limited and widened, and hand-held with its depth images), held-out synthetic drives
 # (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
 # standard deviation (5 cm) and the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the
 # default FoV 45 %).
@@ -20,7 +20,7 @@ SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 ESTIMATORS=(network window)
 
 cell() {
-  python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda v, s, p: 'n/a' if v is None else f'{s*v:.{p}f}'; print(f\"{f(d['within_3_sigma'], 100, 0)} % / {f(d['median_nees'], 1, 2)} / {f(d['ate_m'], 1, 2)}\")"
+  python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda v, s, p: 'n/a' if v is None else f'{s*v:.{p}f}'; print(f\"{f(d['within_3_sigma'], 100, 0)} % / {f(d['median_nees'], 1, 2)} / {f(d['ate_m'], 1, 2)} / {f(d['sim3_ate_m'], 1, 2)}\")"
 }
 row() {
   local input=$1 label=$2 cells="" est out
@@ -35,7 +35,7 @@ row() {
   done
   echo "| $label |$cells"
 }
-echo "share inside 3 sigma / median NEES / ATE m"
+echo "share inside 3 sigma / median NEES / ATE m / Sim(3) ATE m"
 header="| input | rate | intrinsics |"
 rule="|---|---|---|"
 for est in "${ESTIMATORS[@]}"; do header="$header $est |"; rule="$rule---|"; done

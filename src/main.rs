@@ -837,7 +837,7 @@ fn run_offline(args: RunArgs) -> Result<()> {
                 "frames": report.frames, "path_length_m": report.path_length_m, "t_err_percent": report.t_err_percent,
                 "r_err_deg_per_100m": report.r_err_deg_per_100m, "ate_m": report.ate_m, "s_err": report.s_err,
                 "rpe_trans_rmse_m": report.rpe_trans_rmse_m, "rpe_rot_mean_deg": report.rpe_rot_mean_deg,
-                "fx_px": result.intrinsics.map(|c| c.fx),
+                "sim3_ate_m": report.aligned.map(|a| a.sim3_m), "fx_px": result.intrinsics.map(|c| c.fx),
                 "within_3_sigma": consistency.within_3_sigma, "median_nees": consistency.median_nees,
             }))?
         );

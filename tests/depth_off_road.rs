@@ -1,7 +1,8 @@
 //! Off the road: a hand-held camera walked around a real kitchen (`../shared/data/7scenes/`,
 //! read from there only), which has no ground at a known height. With the folder's depth images
 //! (`--use-depth`) the window measures its scale on them and gives metric odometry; without them
-//! it says the scale is not observed instead of publishing a made-up one.
+//! it runs on an assumed walking speed, says the scale is not observed, and its covariance covers
+//! the guess.
 
 mod common;
 
@@ -9,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use openvo::core::platform::Platform;
 use openvo::estimators::EstimatorChoice;
+use openvo::eval::consistency::position_consistency;
 use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
 use openvo::runner::{run_folder, CameraPriors, RunOptions, RunResult};
 
@@ -49,13 +51,31 @@ fn without_depth_a_hand_held_cameras_scale_is_reported_unobserved() {
     let Some(dir) = kitchen() else {
         return common::skip("../shared/data/7scenes is absent (real indoor sequence, shared data only)");
     };
-    // No step is measured (the pose is held, the frame reported); most frames say why: the
-    // scale (the others: no relative pose from a pair that barely moves).
+    // Nothing in a kitchen measures the scale: the window runs on an assumed walking speed, says
+    // the scale is not observed, and its covariance carries a scale error as large as the scale.
     let result = run(&dir, false);
     let frames = result.camera_poses.len();
-    assert!(result.degraded.len() + 1 >= frames, "{} of {frames} frames held", result.degraded.len());
-    let unobserved = result.degraded.iter().filter(|why| why.contains("scale is not observed")).count();
-    assert!(unobserved * 10 >= frames * 8, "{unobserved} of {frames} frames said so: {:?}", &result.degraded[..3]);
+    assert!(
+        result.degraded.len() * 20 <= frames,
+        "{} of {frames} frames held: {:?}",
+        result.degraded.len(),
+        &result.degraded[..result.degraded.len().min(3)]
+    );
+    let source = result.priors.iter().find(|(name, _)| name == "scale_source").map(|(_, v)| v.as_str());
+    assert!(source.is_some_and(|s| s.contains("not observed")), "scale source {source:?}");
+    assert!(result.outputs.iter().skip(1).all(|o| o.scale_confidence == 0.0), "a scale confidence above zero");
+    let gt = read_trajectory(dir.join("poses.txt").to_str().unwrap(), None).unwrap();
+    let poses = Trajectory { poses: result.camera_poses.clone(), stamps: None };
+    let report = evaluate(&gt, &poses, EvalOptions::default()).unwrap();
+    let aligned = report.aligned.unwrap();
+    eprintln!("7-Scenes kitchen without depth: Sim(3) ATE {:.3} m (scale {:.3})", aligned.sim3_m, aligned.sim3_scale);
+    // BENCHMARKS.md: Sim(3) 0.12 m over 4.7 m; its shape is right, its length a guess.
+    assert!(aligned.sim3_m < 0.2, "Sim(3) ATE {:.3} m", aligned.sim3_m);
+    let consistency =
+        position_consistency(&gt.poses, &result.camera_poses, &result.camera_position_covariances).unwrap();
+    eprintln!("{:.1} % inside 3 sigma, median NEES {:.2}", 100.0 * consistency.within_3_sigma, consistency.median_nees);
+    // BENCHMARKS.md: 97 % inside 3σ.
+    assert!(consistency.within_3_sigma >= 0.9, "{:.1} % inside 3 sigma", 100.0 * consistency.within_3_sigma);
 }
 
 #[test]

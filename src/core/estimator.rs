@@ -32,6 +32,8 @@ pub enum ScaleSource {
     NetworkPrior,
     /// The camera stands still: there is no length to scale.
     Standing,
+    /// Nothing observes the metric scale: the lengths are relative (an assumed speed's).
+    Unobserved,
 }
 
 impl ScaleSource {
@@ -43,6 +45,9 @@ impl ScaleSource {
             ScaleSource::Depth => "metric depth",
             ScaleSource::NetworkPrior => "the network's metric prior alone (no road or depth)",
             ScaleSource::Standing => "none needed (standing still)",
+            ScaleSource::Unobserved => {
+                "none: the metric scale is not observed (lengths assume the platform's usual speed)"
+            }
         }
     }
 }

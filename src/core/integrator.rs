@@ -68,6 +68,12 @@ pub struct PoseIntegrator {
     turned: f64,
 }
 
+/// The shared scale error's standard deviation where nothing observes the metric scale (the
+/// lengths an assumed speed's, [`super::platform::Platform::assumed_speed_m_s`]): as large as the
+/// scale itself, so that the position's covariance along the path grows with the distance and
+/// covers anything from standing still to four times the speed assumed inside 3σ.
+pub const UNOBSERVED_SCALE_SIGMA: f64 = 1.0;
+
 /// Standard deviations of the errors every step of a trajectory shares, which no step's own
 /// covariance holds because they do not average out over steps: the position they move grows
 /// with the distance driven, not with its square root.

@@ -53,6 +53,20 @@ impl Platform {
         !matches!(self, Platform::Handheld)
     }
 
+    /// The speed a camera is assumed to move at where nothing it sees measures the metric scale
+    /// (no ground, no depth), m/s: its odometry's lengths are then this guess's, the scale is
+    /// reported unobserved and the pose covariance carries a scale error as large as the scale
+    /// itself ([`super::integrator::UNOBSERVED_SCALE_SIGMA`]). A person's preferred walking speed,
+    /// 1.4 m/s (Bohannon 1997, "Comfortable and maximum walking speed of adults aged 20–79
+    /// years"). `None` for a wheeled platform: its scale is its ground's, and without the ground
+    /// in view it has none.
+    pub fn assumed_speed_m_s(&self) -> Option<f64> {
+        match self {
+            Platform::Car | Platform::Robot => None,
+            Platform::Handheld => Some(1.4),
+        }
+    }
+
     /// Its name as the parameter spells it.
     pub fn name(&self) -> &'static str {
         match self {

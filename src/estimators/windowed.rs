@@ -17,7 +17,7 @@ use crate::core::camera::PinholeCamera;
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSource};
 use crate::core::frame::{DepthImage, Frame};
 use crate::core::geometry::Pose3;
-use crate::core::integrator::SharedBias;
+use crate::core::integrator::{SharedBias, UNOBSERVED_SCALE_SIGMA};
 use crate::core::platform::Platform;
 use crate::frontend::prediction::predicted_flow;
 use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
@@ -108,6 +108,9 @@ pub struct WindowedEstimator {
     network: Option<NetworkStepper>,
     /// Why the network's last pair gave no factor, if it did not.
     network_error: Option<String>,
+    /// Some step since the last reset had lengths that nothing observed (the window started on
+    /// an assumed speed): the trajectory's scale is then a guess.
+    scale_assumed: bool,
 }
 
 impl WindowedEstimator {
@@ -121,6 +124,7 @@ impl WindowedEstimator {
             last_step: None,
             network: None,
             network_error: None,
+            scale_assumed: false,
         }
     }
 
@@ -210,6 +214,9 @@ impl WindowedEstimator {
         let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).max(0.0).sqrt();
         let scale_confidence = (1.0 / (1.0 + sigma_t / t.max(0.1))).clamp(0.0, 1.0);
         self.last_step = Some(step);
+        let scale_observed = window.scale_observed();
+        self.scale_assumed |= !scale_observed;
+        let scale_confidence = if scale_observed { scale_confidence } else { 0.0 };
         Ok(MotionStep { previous_from_current, covariance, scale_confidence })
     }
 
@@ -392,17 +399,25 @@ impl MotionEstimator for WindowedEstimator {
         }
     }
 
+    /// [`WINDOW_SHARED_BIAS`]; once a step's lengths were assumed, the scale's error as large
+    /// as the scale ([`UNOBSERVED_SCALE_SIGMA`]) until the trajectory restarts.
     fn shared_bias(&self) -> SharedBias {
-        WINDOW_SHARED_BIAS
+        match self.scale_assumed {
+            true => SharedBias { scale: UNOBSERVED_SCALE_SIGMA, ..WINDOW_SHARED_BIAS },
+            false => WINDOW_SHARED_BIAS,
+        }
     }
 
     /// The road where the newest keyframe saw enough of it; else measured depths where enough
     /// points have one; else the network's steps where the window has them, else what the
     /// window's older keyframes measured, which its points carry (their road, or their depths
-    /// for a camera that sees no road).
+    /// for a camera that sees no road); nothing where the window's lengths are assumed.
     fn scale_source(&self) -> Option<ScaleSource> {
         let step = self.last_step.as_ref()?;
         let sees_road = self.window.as_ref().is_none_or(|w| w.sees_road());
+        if self.window.as_ref().is_some_and(|w| !w.scale_observed()) {
+            return Some(ScaleSource::Unobserved);
+        }
         Some(if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
             ScaleSource::Road
         } else if step.depth_inliers >= crate::window::MIN_ROAD_POINTS {
@@ -463,6 +478,7 @@ impl MotionEstimator for WindowedEstimator {
         let sigma = platform.travel_sigma_rad();
         self.config.window.noise.travel_sigma_rad = sigma;
         self.config.window.road = platform.has_ground();
+        self.config.window.assumed_speed_m_s = platform.assumed_speed_m_s();
         if let Some(window) = &mut self.window {
             window.set_travel_sigma(sigma);
             if window.sees_road() != platform.has_ground() {
@@ -476,6 +492,7 @@ impl MotionEstimator for WindowedEstimator {
         self.window = None;
         self.cache = None;
         self.last_step = None;
+        self.scale_assumed = false;
         if let Some(network) = &mut self.network {
             network.reset();
         }

@@ -45,6 +45,13 @@ pub struct WindowConfig {
     /// platform's road or floor): its points get road factors and the plane is solved. Off (a
     /// hand-held camera), the scale comes from depth images or measured steps alone.
     pub road: bool,
+    /// Where nothing in the first pair's view observes the metric scale (no road, no measured
+    /// depth), the window starts on a first step at this speed, m/s, instead of failing
+    /// ([`Platform::assumed_speed_m_s`]): its lengths are then relative, the window keeps the
+    /// scale it started on ([`Problem::length_anchor`]) and says so
+    /// ([`SlidingWindow::scale_observed`]). `None`: such a pair fails with
+    /// [`WindowError::NoScale`].
+    pub assumed_speed_m_s: Option<f64>,
 }
 
 /// A Kinect-class depth image's standard deviation over the depth squared, 1/metres: the random
@@ -74,6 +81,7 @@ impl WindowConfig {
             outlier_sigmas: 6.0,
             min_parallax_rad: 0.3f64.to_radians(),
             road: Platform::default().has_ground(),
+            assumed_speed_m_s: Platform::default().assumed_speed_m_s(),
         }
     }
 }
@@ -151,6 +159,8 @@ pub struct SlidingWindow {
     ground: Ground,
     ground_prior: Ground,
     relative: Vec<RelativePose>,
+    /// Whether the window's lengths are metric (else they are the first step's assumed speed's).
+    scale_observed: bool,
 }
 
 impl SlidingWindow {
@@ -176,6 +186,7 @@ impl SlidingWindow {
             ground: ground_prior,
             ground_prior,
             relative: Vec::new(),
+            scale_observed: true,
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
         window.points =
@@ -187,6 +198,12 @@ impl SlidingWindow {
     /// (`None`: not carried on wheels; [`Noise::travel_sigma_rad`]).
     pub fn set_travel_sigma(&mut self, sigma_rad: Option<f64>) {
         self.config.noise.travel_sigma_rad = sigma_rad;
+    }
+
+    /// Whether the window's lengths are metric: false where it started on an assumed speed
+    /// ([`WindowConfig::assumed_speed_m_s`]), nothing it sees measuring the scale.
+    pub fn scale_observed(&self) -> bool {
+        self.scale_observed
     }
 
     /// Whether the camera sees a ground plane at the camera height ([`WindowConfig::road`]).
@@ -263,7 +280,19 @@ impl SlidingWindow {
             motion_prior: true,
             solve_ground: self.config.road,
             relative: self.relative.clone(),
+            length_anchor: (!self.scale_observed).then(|| self.length_anchor()).flatten(),
         }
+    }
+
+    /// The gauge of a window whose scale is not observed: the distance from its oldest pose to
+    /// the farthest of the others but the newest (the first pair's: its newest), as it stands.
+    fn length_anchor(&self) -> Option<(usize, f64)> {
+        let n = self.poses.len();
+        let origin = self.poses.first()?.translation;
+        (1..n.saturating_sub(1).max(2).min(n))
+            .map(|k| (k, (self.poses[k].translation - origin).norm()))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .filter(|(_, length)| *length > 1e-9)
     }
 
     /// Adds the keyframe at `stamp_ns`, `dt_s` after the newest: `moved[i]` is where tip `i`
@@ -312,12 +341,15 @@ impl SlidingWindow {
         self.stamps.push(stamp_ns);
         self.dt_s.push(dt_s);
         let essential = self.essential_step(&matches);
-        let last_measured = measured.iter().find(|m| m.keyframes_back == 1).map(|m| m.step);
+        let last_measured = measured.iter().find(|m| m.keyframes_back == 1 && self.scale_observed).map(|m| m.step);
         let guess = match (new, essential) {
             (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
             (1, Some(unit)) => self.first_step(unit, established)?,
             (_, essential) => self.tracked_step(essential, last_measured, dt_s, established),
         };
+        // Where the window's lengths are assumed, a measured step's metric length has nothing to
+        // agree with: it is not taken.
+        let measured = if self.scale_observed { measured } else { &[] };
         for m in measured.iter().filter(|m| (1..=previous + 1).contains(&m.keyframes_back)) {
             if let Some(factor) = RelativePose::new(new - m.keyframes_back, new, m.step, &m.covariance) {
                 self.relative.push(factor);
@@ -388,9 +420,10 @@ impl SlidingWindow {
     /// The first step: the essential matrix's, its length from the road points it triangulates
     /// (the camera height over their depth below it), or where too few are seen, from the points
     /// with a measured depth (the measured over the triangulated depth, or where the pair is too
-    /// slow to triangulate, tracked against them). A window does not start on the network's
-    /// metric alone: its covariance does not cover its error where it does not know the scene
-    /// (a kitchen taken for a road: 0 % of frames inside 3σ).
+    /// slow to triangulate, tracked against them); where nothing measures it, at the assumed
+    /// speed ([`WindowConfig::assumed_speed_m_s`]), the scale then unobserved. A window does not
+    /// start on the network's metric alone: its covariance does not cover its error where it
+    /// does not know the scene (a kitchen taken for a road: 0 % of frames inside 3σ).
     fn first_step(&mut self, unit: PoseState, established: usize) -> Result<PoseState, WindowError> {
         let mut ratios: Vec<f64> = Vec::new();
         let mut depth_ratios: Vec<f64> = Vec::new();
@@ -416,8 +449,12 @@ impl SlidingWindow {
             ratios.sort_by(f64::total_cmp);
             let scale = ratios[ratios.len() / 2];
             PoseState { rotation: unit.rotation, translation: unit.translation * scale }
+        } else if let Some(step) = self.step_on_measured_depths(&unit, established) {
+            step
         } else {
-            self.step_on_measured_depths(&unit, established).ok_or(WindowError::NoScale)?
+            let speed = self.config.assumed_speed_m_s.ok_or(WindowError::NoScale)?;
+            self.scale_observed = false;
+            PoseState { rotation: unit.rotation, translation: unit.translation * speed * self.dt_s[1] }
         };
         // The first keyframe's points are triangulated with the scaled step.
         let poses = [self.poses[0], self.poses[0].compose(&step)];
@@ -689,8 +726,14 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_drive_through_the_window_keeps_its_length_and_heading() {
+    /// Drives `keyframes` keyframes of [`World::pose`] through a window of `config`, `check`
+    /// called on each keyframe's step with the true one; returns the window and its odometry, or
+    /// the first keyframe's error.
+    fn drive(
+        config: WindowConfig,
+        keyframes: usize,
+        mut check: impl FnMut(usize, &WindowStep, &PoseState),
+    ) -> Result<(SlidingWindow, PoseState), WindowError> {
         let world = World::new();
         let ground = Ground { up: Vector3::new(0.0, -1.0, 0.0), height: 1.5 };
         // The world point seen at a pixel from a pose (tracks are exact, so it is exact).
@@ -701,9 +744,9 @@ mod tests {
         let first = World::pose(0);
         let pixels: Vec<Vector2<f64>> =
             (0..world.points.len()).step_by(25).filter_map(|i| world.pixel(i, &first)).collect();
-        let mut window = SlidingWindow::start(WindowConfig::new(), K, ground, 0, &pixels, &[]);
+        let mut window = SlidingWindow::start(config, K, ground, 0, &pixels, &[]);
         let mut odometry = PoseState::identity();
-        for k in 1..30 {
+        for k in 1..keyframes {
             let (previous, pose) = (World::pose(k - 1), World::pose(k));
             let seen = seen_from(&previous);
             let tracked: Vec<Option<usize>> =
@@ -716,10 +759,17 @@ mod tests {
                 .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
                 .take(40)
                 .collect();
-            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[], &[]).expect("tracked");
+            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[], &[])?;
             odometry = odometry.compose(&step.previous_from_current);
+            check(k, &step, &previous.between(&pose));
+        }
+        Ok((window, odometry))
+    }
+
+    #[test]
+    fn a_drive_through_the_window_keeps_its_length_and_heading() {
+        let (window, odometry) = drive(WindowConfig::new(), 30, |k, step, truth| {
             assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");
-            let truth = previous.between(&pose);
             let error = (step.previous_from_current.translation - truth.translation).norm();
             // The first pair's scale comes from its road points alone (a few walls' feet among
             // them); once the window holds a few keyframes every step is within millimetres.
@@ -734,10 +784,30 @@ mod tests {
             // The reported covariance is positive and covers the (tiny) error.
             let sigma = (step.covariance[(0, 0)] + step.covariance[(1, 1)] + step.covariance[(2, 2)]).sqrt();
             assert!(sigma > 0.0 && sigma < 0.5, "{sigma}");
-        }
+        })
+        .unwrap();
+        assert!(window.scale_observed());
         assert!(window.len() <= WindowConfig::new().keyframes);
         let truth = World::pose(29);
         let error = (odometry.translation - truth.translation).norm();
         assert!(error < 0.1, "{:?} against {:?}", odometry.translation, truth.translation);
+    }
+
+    #[test]
+    fn a_window_that_sees_no_scale_keeps_the_one_it_assumed() {
+        // No road factors and no depths: the first step is taken at 5 m/s over 0.1 s, half the
+        // true 1 m, and every later step keeps that half however far the window slides.
+        let config = WindowConfig { road: false, assumed_speed_m_s: Some(5.0), ..WindowConfig::new() };
+        let (window, odometry) = drive(config, 30, |k, step, truth| {
+            let error = (step.previous_from_current.translation - truth.translation * 0.5).norm();
+            assert!(error < 0.01, "keyframe {k}: {error} m off half the true step");
+        })
+        .unwrap();
+        assert!(!window.scale_observed());
+        let truth = World::pose(29).translation * 0.5;
+        assert!((odometry.translation - truth).norm() < 0.1, "{:?} against {truth:?}", odometry.translation);
+        let refused = WindowConfig { road: false, assumed_speed_m_s: None, ..WindowConfig::new() };
+        let first = drive(refused, 2, |_, _, _| ()).map(|_| ());
+        assert!(matches!(first, Err(WindowError::NoScale)), "{first:?}");
     }
 }

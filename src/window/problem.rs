@@ -251,7 +251,15 @@ pub struct Problem {
     pub solve_ground: bool,
     /// Measured relative poses between keyframes.
     pub relative: Vec<RelativePose>,
+    /// Where nothing observes the metric scale (no road, no measured depth): the scale's gauge,
+    /// the distance from the held pose to pose `.0` held at `.1` metres (to
+    /// [`LENGTH_ANCHOR_SIGMA`] of it), so that the window keeps the scale it started on.
+    pub length_anchor: Option<(usize, f64)>,
 }
+
+/// The standard deviation of a [`Problem::length_anchor`], relative to its length: a gauge, not
+/// a measurement, tight enough that no other factor moves it.
+pub const LENGTH_ANCHOR_SIGMA: f64 = 1e-3;
 
 /// Which unknowns one solve frees.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -429,12 +437,23 @@ impl Problem {
             }
         }
         cost + self.prior_residuals().norm_squared()
+            + self
+                .length_anchor
+                .and_then(|(to, _)| self.anchor_residual(&self.poses[0], self.poses.get(to)?))
+                .map_or(0.0, |r| r * r)
             + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
             + self.relative.iter().map(|f| self.relative_cost(f)).sum::<f64>()
             + (1..self.poses.len())
                 .filter_map(|i| self.travel_residual(&self.poses[i - 1], &self.poses[i], &self.ground.up))
                 .map(|r| cauchy(r * r, self.noise.kernel).0)
                 .sum::<f64>()
+    }
+
+    /// The length anchor's whitened residual ([`Problem::length_anchor`]) between the held pose
+    /// at `held` and its other pose at `to`.
+    fn anchor_residual(&self, held: &PoseState, to: &PoseState) -> Option<f64> {
+        let (_, length) = self.length_anchor?;
+        Some(((to.translation - held.translation).norm() - length) / (LENGTH_ANCHOR_SIGMA * length))
     }
 
     /// The whitened angle out of the ground plane (`up` in the camera's frame) of the step from
@@ -686,6 +705,14 @@ impl Problem {
         }
         self.linearise_relative(layout, &mut h, &mut g);
         self.linearise_travel(layout, &mut h, &mut g);
+        if let Some((to, _)) = self.length_anchor.filter(|(to, _)| *to < self.poses.len()) {
+            let residual = |poses: &[PoseState]| {
+                let mut r = Vector6::zeros();
+                r[0] = self.anchor_residual(&poses[0], &poses[1]).unwrap_or(0.0);
+                r
+            };
+            add_pose_factor(layout, &mut h, &mut g, &[0, to], &self.poses, residual);
+        }
         Linear { h, g, points }
     }
 
@@ -1126,6 +1153,7 @@ mod tests {
             motion_prior: true,
             solve_ground: true,
             relative: Vec::new(),
+            length_anchor: None,
         };
         (problem, poses, depths)
     }

@@ -512,20 +512,40 @@ pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunErro
         return Err(RunError::Option(format!("--use-depth: {} has no depth/ folder", dir.display())));
     }
     let mut session = Session::new(options, indices.len())?;
-    for &i in &indices {
-        if options.use_depth {
-            match folder.load_depth(i) {
-                Ok(depth) => session.next_depth = Some(depth),
-                Err(e) => session.bar.println(format!("frame {i} goes without depth: {e}")),
+    // The next frames are decoded on a thread of their own while the estimator works on this
+    // one (at most DECODED_AHEAD of them waiting), so decoding costs no time of its own.
+    std::thread::scope(|scope| {
+        let (decoded, frames) = std::sync::mpsc::sync_channel(DECODED_AHEAD);
+        let (folder, indices) = (&folder, &indices);
+        scope.spawn(move || {
+            for &i in indices {
+                let depth = options.use_depth.then(|| folder.load_depth(i));
+                // The receiver is gone only where the run stopped on an error: nothing to do.
+                if decoded.send((i, depth, folder.load(i))).is_err() {
+                    break;
+                }
+            }
+        });
+        for (i, depth, image) in frames {
+            match depth {
+                Some(Ok(depth)) => session.next_depth = Some(depth),
+                Some(Err(e)) => session.bar.println(format!("frame {i} goes without depth: {e}")),
+                None => {}
+            }
+            match image {
+                Ok(image) => {
+                    session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?
+                }
+                Err(e) => session.unreadable(e.to_string()),
             }
         }
-        match folder.load(i) {
-            Ok(image) => session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?,
-            Err(e) => session.unreadable(e.to_string()),
-        }
-    }
+        Ok::<(), RunError>(())
+    })?;
     session.finish(dir)
 }
+
+/// Frames a folder's reader decodes ahead of the estimator.
+const DECODED_AHEAD: usize = 2;
 
 const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED_TYPE: &str = "sensor_msgs/msg/CompressedImage";
@@ -735,29 +755,32 @@ pub fn run_video(path: &Path, options: &RunOptions) -> Result<RunResult, RunErro
     let mut source = VideoSource::open(path)?;
     let stride = options.stride.max(1);
     let mut session = Session::new(options, source.frames_hint().div_ceil(stride))?;
-    let (mut index, mut error) = (0usize, None);
-    let mut sink = |frame| {
-        if error.is_some() {
-            return;
-        }
-        match frame {
-            VideoFrame::Picture { stamp_s, image } => {
-                let k = index;
-                index += 1;
-                if k % stride != 0 {
-                    return;
+    // The video is decoded on a thread of its own while the estimator works (at most
+    // DECODED_AHEAD frames waiting), so decoding costs no time of its own.
+    std::thread::scope(|scope| {
+        let (decoded, frames) = std::sync::mpsc::sync_channel(DECODED_AHEAD);
+        let decoder = scope.spawn(move || {
+            // Once the estimator has stopped on an error, the rest is decoded and dropped.
+            let mut sink = |frame| drop(decoded.send(frame));
+            source.decode(path, &mut sink)
+        });
+        let mut index = 0usize;
+        for frame in frames {
+            match frame {
+                VideoFrame::Picture { stamp_s, image } => {
+                    let k = index;
+                    index += 1;
+                    if !k.is_multiple_of(stride) {
+                        continue;
+                    }
+                    let stamp_s = options.fps.map(|f| k as f64 / f).unwrap_or(stamp_s);
+                    session.frame(&format!("frame {k}"), (stamp_s * 1e9).round() as i64, image, None)?;
                 }
-                let stamp_s = options.fps.map(|f| k as f64 / f).unwrap_or(stamp_s);
-                if let Err(e) = session.frame(&format!("frame {k}"), (stamp_s * 1e9).round() as i64, image, None) {
-                    error = Some(e);
-                }
+                VideoFrame::Unreadable(why) => session.unreadable(why),
             }
-            VideoFrame::Unreadable(why) => session.unreadable(why),
         }
-    };
-    source.decode(path, &mut sink)?;
-    if let Some(e) = error {
-        return Err(e);
-    }
+        decoder.join().map_err(|_| RunError::Option("the video decoder panicked".into()))??;
+        Ok::<(), RunError>(())
+    })?;
     session.finish(path)
 }

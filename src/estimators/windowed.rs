@@ -25,6 +25,7 @@ use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowErr
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, Intrinsics, PoseState};
 use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowStep};
+use rayon::prelude::*;
 
 use super::network_step::{NetworkMeasurement, NetworkStepper};
 
@@ -323,14 +324,14 @@ fn track(
     let images = Some((&p0[0], warped.as_ref().map_or(&p1[0], |w| &w[0])));
     let moved: Vec<Option<Vector2<f64>>> = window
         .tips()
-        .iter()
+        .par_iter()
         .map(|tip| tip.and_then(|p| follow(&p, &forward, &backward, predicted, images, tracker)))
         .collect();
     let alive = window.tips().iter().filter(|t| t.is_some()).count();
     let kept = moved.iter().filter(|m| m.is_some()).count();
     let occupied: Vec<Vector2<f64>> = window.tips().iter().zip(&moved).filter_map(|(tip, to)| to.and(*tip)).collect();
     let started = new_track_pixels(&p0[0], &occupied, tracker)
-        .into_iter()
+        .into_par_iter()
         .filter_map(|p| follow(&p, &forward, &backward, predicted, images, tracker).map(|q| (p, q)))
         .collect();
     Ok(Tracked { moved, started, kept_share: kept as f64 / alive.max(1) as f64 })

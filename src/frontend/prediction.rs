@@ -4,6 +4,7 @@
 
 use crate::priors::flow::FlowField;
 use crate::window::problem::{Ground, Intrinsics, PoseState};
+use rayon::prelude::*;
 
 /// The flow from the previous image to the next of a camera moving by `step`
 /// (`previous_from_current`) over `ground`, every pixel at the ground's depth where its ray meets
@@ -16,24 +17,21 @@ pub fn predicted_flow(
     ground: &Ground,
     max_depth: f64,
 ) -> FlowField {
-    let mut u = Vec::with_capacity(width * height);
-    let mut v = Vec::with_capacity(width * height);
+    let (mut u, mut v) = (vec![0.0; width * height], vec![0.0; width * height]);
     let back = step.rotation.transpose();
-    for y in 0..height {
-        for x in 0..width {
+    let rows = u.par_chunks_mut(width.max(1)).zip(v.par_chunks_mut(width.max(1)));
+    rows.enumerate().for_each(|(y, (row_u, row_v))| {
+        for (x, (du, dv)) in row_u.iter_mut().zip(row_v.iter_mut()).enumerate() {
             let pixel = nalgebra::Vector2::new(x as f64, y as f64);
             let bearing = intrinsics.bearing(&pixel);
             let along_up = ground.up.dot(&bearing);
             let depth = if along_up < 0.0 { (ground.height / -along_up).min(max_depth) } else { max_depth };
             let seen = back * (bearing * depth - step.translation);
-            let (du, dv) = match intrinsics.project(&seen) {
-                Some(q) => ((q.x - pixel.x) as f32, (q.y - pixel.y) as f32),
-                None => (0.0, 0.0),
-            };
-            u.push(du);
-            v.push(dv);
+            if let Some(q) = intrinsics.project(&seen) {
+                (*du, *dv) = ((q.x - pixel.x) as f32, (q.y - pixel.y) as f32);
+            }
         }
-    }
+    });
     FlowField { width, height, u, v }
 }
 

@@ -3,6 +3,7 @@
 //! pixels); new tracks start on the most textured pixel of every grid cell no track holds.
 
 use nalgebra::Vector2;
+use rayon::prelude::*;
 
 use crate::priors::flow::FlowField;
 use crate::priors::pyramid::ImageF32;
@@ -86,13 +87,13 @@ pub fn follow(
 /// underestimates large displacements: on synthetic roads, flow of 50–70 px by a quarter, of
 /// 140–200 px by three quarters, and 13–16 px by 7 %).
 pub fn warp_by(image: &ImageF32, flow: &FlowField) -> ImageF32 {
-    let mut data = Vec::with_capacity(image.width * image.height);
-    for y in 0..image.height {
-        for x in 0..image.width {
+    let mut data = vec![0.0; image.width * image.height];
+    data.par_chunks_mut(image.width.max(1)).enumerate().for_each(|(y, row)| {
+        for (x, value) in row.iter_mut().enumerate() {
             let (u, v) = flow.at(x.min(flow.width - 1), y.min(flow.height - 1));
-            data.push(image.sample(x as f32 + u, y as f32 + v));
+            *value = image.sample(x as f32 + u, y as f32 + v);
         }
-    }
+    });
     ImageF32 { width: image.width, height: image.height, data }
 }
 

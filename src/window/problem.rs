@@ -5,6 +5,7 @@
 //! is the poses' and the ground's: at most a few dozen unknowns, solved dense).
 
 use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Matrix6, Rotation3, Vector2, Vector3, Vector6};
+use rayon::prelude::*;
 
 /// Pinhole intrinsics of the tracked image, pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -261,6 +262,10 @@ pub struct Problem {
 /// a measurement, tight enough that no other factor moves it.
 pub const LENGTH_ANCHOR_SIGMA: f64 = 1e-3;
 
+/// Points a thread takes at a time where the points' factors are summed: fixed, so that the
+/// sums, and the solution, do not depend on how many threads share the work.
+const POINTS_PER_TASK: usize = 128;
+
 /// Which unknowns one solve frees.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Freed {
@@ -419,23 +424,23 @@ impl SmallJacobian {
 impl Problem {
     /// The robust cost of the whole problem.
     pub fn cost(&self) -> f64 {
-        let mut cost = 0.0;
-        for point in &self.points {
-            if point.sightings.is_empty() {
-                continue;
-            }
-            for s in &point.sightings {
-                if let Some(r) = self.reprojection(point, s) {
-                    cost += cauchy(r.norm_squared(), self.noise.kernel).0;
-                }
-            }
-            if let Some(r) = self.road_residual(point) {
-                cost += geman_mcclure(r * r, self.noise.kernel).0;
-            }
-            if let Some(r) = self.depth_residual(point) {
-                cost += cauchy(r * r, self.noise.kernel).0;
-            }
-        }
+        self.cost_with(true)
+    }
+
+    /// The cost less the reprojections', which rescaling the scene about the held pose does not
+    /// change ([`Self::scale_in_place`]): what a choice between scales compares.
+    fn cost_moved_by_scale(&self) -> f64 {
+        self.cost_with(false)
+    }
+
+    /// The robust cost, the points' sightings' in it where `with_reprojections`.
+    fn cost_with(&self, with_reprojections: bool) -> f64 {
+        let parts: Vec<f64> = self
+            .points
+            .par_chunks(POINTS_PER_TASK)
+            .map(|chunk| chunk.iter().map(|point| self.point_cost(point, with_reprojections)).sum())
+            .collect();
+        let cost: f64 = parts.iter().sum();
         cost + self.prior_residuals().norm_squared()
             + self
                 .length_anchor
@@ -447,6 +452,27 @@ impl Problem {
                 .filter_map(|i| self.travel_residual(&self.poses[i - 1], &self.poses[i], &self.ground.up))
                 .map(|r| cauchy(r * r, self.noise.kernel).0)
                 .sum::<f64>()
+    }
+
+    /// One point's robust cost: its sightings' (where `with_reprojections`), road's and measured
+    /// depth's.
+    fn point_cost(&self, point: &Point, with_reprojections: bool) -> f64 {
+        if point.sightings.is_empty() {
+            return 0.0;
+        }
+        let kernel = self.noise.kernel;
+        let sightings: f64 = match with_reprojections {
+            true => point
+                .sightings
+                .iter()
+                .filter_map(|s| self.reprojection(point, s))
+                .map(|r| cauchy(r.norm_squared(), kernel).0)
+                .sum(),
+            false => 0.0,
+        };
+        sightings
+            + self.road_residual(point).map_or(0.0, |r| geman_mcclure(r * r, kernel).0)
+            + self.depth_residual(point).map_or(0.0, |r| cauchy(r * r, kernel).0)
     }
 
     /// The length anchor's whitened residual ([`Problem::length_anchor`]) between the held pose
@@ -611,75 +637,99 @@ impl Problem {
         Vector6::new(dv.x, dv.y, dv.z, dw.x, dw.y, dw.z)
     }
 
+    /// One point's factors (its sightings', road's and measured depth's) added to `h` and `g`,
+    /// and its own block (`None`: a point no keyframe sees).
+    fn linearise_point(
+        &self,
+        point: &Point,
+        layout: &Layout,
+        h: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+    ) -> Option<PointBlock> {
+        if point.sightings.is_empty() {
+            return None;
+        }
+        let c = self.noise.kernel;
+        let k = &self.intrinsics;
+        let sigma = self.noise.pixel_sigma;
+        let mut block = PointBlock { hpp: 0.0, gp: 0.0, couplings: Vec::new() };
+        let host = &self.poses[point.host];
+        let x_host = point.in_host();
+        let world = host.to_world(&x_host);
+        let d_xhost_d_rho = -point.bearing / (point.inverse_depth * point.inverse_depth);
+        let host_offset = layout.pose(point.host);
+        for s in &point.sightings {
+            let target = &self.poses[s.keyframe];
+            let x = target.to_camera(&world);
+            if x.z <= MIN_DEPTH {
+                continue;
+            }
+            let r = (Vector2::new(k.fx * x.x / x.z + k.cx, k.fy * x.y / x.z + k.cy) - s.pixel) / sigma;
+            let (_, w) = cauchy(r.norm_squared(), c);
+            let z2 = x.z * x.z;
+            let d_pix = Matrix2x3::new(k.fx / x.z, 0.0, -k.fx * x.x / z2, 0.0, k.fy / x.z, -k.fy * x.y / z2) / sigma;
+            let rt = target.rotation.transpose();
+            let mut jacobians = [SmallJacobian::new(0, &[]); 2];
+            let mut count = 0;
+            if let Some(offset) = layout.pose(s.keyframe) {
+                let jw = d_pix * x.cross_matrix();
+                jacobians[count] = SmallJacobian::new(offset, &row_major(&(-d_pix), &jw));
+                count += 1;
+            }
+            if let Some(offset) = host_offset {
+                let d_world = d_pix * rt * host.rotation;
+                let jw = -(d_world * x_host.cross_matrix());
+                jacobians[count] = SmallJacobian::new(offset, &row_major(&d_world, &jw));
+                count += 1;
+            }
+            let j_rho = d_pix * (rt * (host.rotation * d_xhost_d_rho));
+            let jacobians = &jacobians[..count];
+            accumulate(h, g, &mut block, layout, jacobians, r.as_slice(), j_rho.as_slice(), w);
+        }
+        if let Some(r) = self.road_residual(point) {
+            let (_, w) = geman_mcclure(r * r, c);
+            let height = self.ground.height;
+            let sigma = self.road_sigma_rel() * height;
+            let up = self.ground.up;
+            let mut jacobians = Vec::with_capacity(1);
+            if let Some(offset) = layout.ground {
+                let basis = tangent_basis(&up);
+                let angles = (up.cross(&x_host)).transpose() * basis / sigma;
+                let d_height = -up.dot(&x_host) / (height * sigma);
+                jacobians.push(SmallJacobian::new(offset, &[angles[0], angles[1], d_height]));
+            }
+            let j_rho = up.dot(&d_xhost_d_rho) / sigma;
+            accumulate(h, g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
+        }
+        if let (Some(r), Some(measured)) = (self.depth_residual(point), point.measured_depth) {
+            let (_, w) = cauchy(r * r, c);
+            let j_rho = -1.0 / (point.inverse_depth * point.inverse_depth * self.depth_sigma(measured));
+            accumulate(h, g, &mut block, layout, &[], &[r], &[j_rho], w);
+        }
+        Some(block)
+    }
+
     /// Linearises the problem about its current state for the unknowns of `layout`.
     fn linearise(&self, layout: &Layout) -> Linear {
         let mut h = DMatrix::zeros(layout.size, layout.size);
         let mut g = DVector::zeros(layout.size);
+        // The points' factors, in chunks of a fixed size summed in order: the same sums however
+        // many threads share them.
+        let parts: Vec<Linear> = self
+            .points
+            .par_chunks(POINTS_PER_TASK)
+            .map(|chunk| {
+                let mut h = DMatrix::zeros(layout.size, layout.size);
+                let mut g = DVector::zeros(layout.size);
+                let points = chunk.iter().map(|point| self.linearise_point(point, layout, &mut h, &mut g)).collect();
+                Linear { h, g, points }
+            })
+            .collect();
         let mut points = Vec::with_capacity(self.points.len());
-        let c = self.noise.kernel;
-        let k = &self.intrinsics;
-        let sigma = self.noise.pixel_sigma;
-        for point in &self.points {
-            if point.sightings.is_empty() {
-                points.push(None);
-                continue;
-            }
-            let mut block = PointBlock { hpp: 0.0, gp: 0.0, couplings: Vec::new() };
-            let host = &self.poses[point.host];
-            let x_host = point.in_host();
-            let world = host.to_world(&x_host);
-            let d_xhost_d_rho = -point.bearing / (point.inverse_depth * point.inverse_depth);
-            let host_offset = layout.pose(point.host);
-            for s in &point.sightings {
-                let target = &self.poses[s.keyframe];
-                let x = target.to_camera(&world);
-                if x.z <= MIN_DEPTH {
-                    continue;
-                }
-                let r = (Vector2::new(k.fx * x.x / x.z + k.cx, k.fy * x.y / x.z + k.cy) - s.pixel) / sigma;
-                let (_, w) = cauchy(r.norm_squared(), c);
-                let z2 = x.z * x.z;
-                let d_pix =
-                    Matrix2x3::new(k.fx / x.z, 0.0, -k.fx * x.x / z2, 0.0, k.fy / x.z, -k.fy * x.y / z2) / sigma;
-                let rt = target.rotation.transpose();
-                let mut jacobians = [SmallJacobian::new(0, &[]); 2];
-                let mut count = 0;
-                if let Some(offset) = layout.pose(s.keyframe) {
-                    let jw = d_pix * x.cross_matrix();
-                    jacobians[count] = SmallJacobian::new(offset, &row_major(&(-d_pix), &jw));
-                    count += 1;
-                }
-                if let Some(offset) = host_offset {
-                    let d_world = d_pix * rt * host.rotation;
-                    let jw = -(d_world * x_host.cross_matrix());
-                    jacobians[count] = SmallJacobian::new(offset, &row_major(&d_world, &jw));
-                    count += 1;
-                }
-                let j_rho = d_pix * (rt * (host.rotation * d_xhost_d_rho));
-                let jacobians = &jacobians[..count];
-                accumulate(&mut h, &mut g, &mut block, layout, jacobians, r.as_slice(), j_rho.as_slice(), w);
-            }
-            if let Some(r) = self.road_residual(point) {
-                let (_, w) = geman_mcclure(r * r, c);
-                let height = self.ground.height;
-                let sigma = self.road_sigma_rel() * height;
-                let up = self.ground.up;
-                let mut jacobians = Vec::with_capacity(1);
-                if let Some(offset) = layout.ground {
-                    let basis = tangent_basis(&up);
-                    let angles = (up.cross(&x_host)).transpose() * basis / sigma;
-                    let d_height = -up.dot(&x_host) / (height * sigma);
-                    jacobians.push(SmallJacobian::new(offset, &[angles[0], angles[1], d_height]));
-                }
-                let j_rho = up.dot(&d_xhost_d_rho) / sigma;
-                accumulate(&mut h, &mut g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
-            }
-            if let (Some(r), Some(measured)) = (self.depth_residual(point), point.measured_depth) {
-                let (_, w) = cauchy(r * r, c);
-                let j_rho = -1.0 / (point.inverse_depth * point.inverse_depth * self.depth_sigma(measured));
-                accumulate(&mut h, &mut g, &mut block, layout, &[], &[r], &[j_rho], w);
-            }
-            points.push(Some(block));
+        for part in parts {
+            h += part.h;
+            g += part.g;
+            points.extend(part.points);
         }
         if let Some(offset) = layout.ground {
             let r = self.prior_residuals();
@@ -826,10 +876,11 @@ impl Problem {
     /// `candidates` that lowers the cost most below `cost`, if any; returns the cost after.
     fn rescale_to_best(&mut self, cost: f64, candidates: &[f64], with_height: bool) -> f64 {
         let saved = self.state();
-        let mut best = (cost, 1.0);
+        let unscaled = self.cost_moved_by_scale();
+        let mut best = (unscaled, 1.0);
         for &s in candidates {
             self.rescale(s, with_height);
-            let trial = self.cost();
+            let trial = self.cost_moved_by_scale();
             self.restore(saved.clone());
             if trial < best.0 {
                 best = (trial, s);
@@ -838,7 +889,7 @@ impl Problem {
         if best.1 != 1.0 {
             self.rescale(best.1, with_height);
         }
-        best.0
+        cost - unscaled + best.0
     }
 
     fn rescale(&mut self, s: f64, with_height: bool) {
@@ -1021,27 +1072,57 @@ fn reduced_system(linear: &Linear, layout: &Layout, lambda: f64) -> (DMatrix<f64
         s[(i, i)] += lambda * linear.h[(i, i)] + 1e-12;
     }
     if layout.points_free {
-        for block in linear.points.iter().flatten() {
-            let hpp = damped_hpp(block, lambda);
-            for ca in &block.couplings {
-                for i in 0..ca.len {
-                    b[ca.offset + i] += ca.values[i] * block.gp / hpp;
+        // Each point's Schur complement, in chunks of a fixed size summed in order.
+        let n = s.nrows();
+        let parts: Vec<(DMatrix<f64>, DVector<f64>)> = linear
+            .points
+            .par_chunks(POINTS_PER_TASK)
+            .map(|blocks| {
+                let mut eliminated = DMatrix::zeros(n, n);
+                let mut moved = DVector::zeros(n);
+                for block in blocks.iter().flatten() {
+                    eliminate_point(block, lambda, &mut eliminated, &mut moved);
                 }
-                let n = s.nrows();
-                let data = s.as_mut_slice();
-                for cb in &block.couplings {
-                    for j in 0..cb.len {
-                        let scaled = cb.values[j] / hpp;
-                        let start = (cb.offset + j) * n + ca.offset;
-                        for (entry, a) in data[start..start + ca.len].iter_mut().zip(&ca.values) {
-                            *entry -= a * scaled;
-                        }
-                    }
+                (eliminated, moved)
+            })
+            .collect();
+        let mut eliminated = DMatrix::zeros(n, n);
+        for (part, moved) in parts {
+            eliminated += part;
+            b += moved;
+        }
+        // Only the blocks on and above the diagonal were summed: the rest is their mirror.
+        for col in 0..n {
+            for row in col + 1..n {
+                eliminated[(row, col)] = eliminated[(col, row)];
+            }
+        }
+        s -= eliminated;
+    }
+    (s, b)
+}
+
+/// Adds a point's share of the Schur complement: its couplings' outer product over its own
+/// (damped) block to `eliminated` (the blocks on and above the diagonal only: it is symmetric),
+/// and its gradient carried onto the reduced unknowns to `moved`.
+fn eliminate_point(block: &PointBlock, lambda: f64, eliminated: &mut DMatrix<f64>, moved: &mut DVector<f64>) {
+    let hpp = damped_hpp(block, lambda);
+    let n = eliminated.nrows();
+    for ca in &block.couplings {
+        for i in 0..ca.len {
+            moved[ca.offset + i] += ca.values[i] * block.gp / hpp;
+        }
+        let data = eliminated.as_mut_slice();
+        for cb in block.couplings.iter().filter(|cb| cb.offset >= ca.offset) {
+            for j in 0..cb.len {
+                let scaled = cb.values[j] / hpp;
+                let start = (cb.offset + j) * n + ca.offset;
+                for (entry, a) in data[start..start + ca.len].iter_mut().zip(&ca.values) {
+                    *entry += a * scaled;
                 }
             }
         }
     }
-    (s, b)
 }
 
 /// The damped step: the reduced unknowns' and each point's.
@@ -1271,6 +1352,24 @@ mod tests {
         let last = truth.len() - 1;
         let ratio = problem.poses[last].translation.norm() / truth[last].translation.norm();
         assert!((ratio - 1.0).abs() < 1e-3, "{ratio}");
+    }
+
+    #[test]
+    fn rescaling_the_scene_leaves_the_reprojections_as_they_are() {
+        // The scale search compares costs without the reprojections: they must not move.
+        let (mut problem, _, depths) = drive(6);
+        for (i, (point, depth)) in problem.points.iter_mut().zip(&depths).enumerate() {
+            point.inverse_depth *= 1.0 + 0.01 * (i % 7) as f64;
+            point.measured_depth = (i % 3 == 0).then(|| 1.1 / depth);
+        }
+        problem.poses[3].translation.x += 0.2;
+        let reprojections = |p: &Problem| p.cost() - p.cost_moved_by_scale();
+        let before = reprojections(&problem);
+        assert!(before > 1.0, "{before}");
+        let moved = problem.cost_moved_by_scale();
+        problem.scale_in_place(1.3);
+        assert!((reprojections(&problem) - before).abs() < 1e-9 * before, "{before} -> {}", reprojections(&problem));
+        assert!((problem.cost_moved_by_scale() - moved).abs() > 1e-6, "the scale moved no other factor");
     }
 
     #[test]

@@ -512,40 +512,53 @@ pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunErro
         return Err(RunError::Option(format!("--use-depth: {} has no depth/ folder", dir.display())));
     }
     let mut session = Session::new(options, indices.len())?;
-    // The next frames are decoded on a thread of their own while the estimator works on this
-    // one (at most DECODED_AHEAD of them waiting), so decoding costs no time of its own.
-    std::thread::scope(|scope| {
-        let (decoded, frames) = std::sync::mpsc::sync_channel(DECODED_AHEAD);
-        let (folder, indices) = (&folder, &indices);
-        scope.spawn(move || {
-            for &i in indices {
+    decoded_ahead(
+        |send| {
+            for &i in &indices {
                 let depth = options.use_depth.then(|| folder.load_depth(i));
-                // The receiver is gone only where the run stopped on an error: nothing to do.
-                if decoded.send((i, depth, folder.load(i))).is_err() {
+                if !send((i, depth, folder.load(i))) {
                     break;
                 }
             }
-        });
-        for (i, depth, image) in frames {
+        },
+        |(i, depth, image)| {
             match depth {
                 Some(Ok(depth)) => session.next_depth = Some(depth),
                 Some(Err(e)) => session.bar.println(format!("frame {i} goes without depth: {e}")),
                 None => {}
             }
             match image {
-                Ok(image) => {
-                    session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None)?
+                Ok(image) => session.frame(&format!("frame {i}"), (folder.stamps[i] * 1e9).round() as i64, image, None),
+                Err(e) => {
+                    session.unreadable(e.to_string());
+                    Ok(())
                 }
-                Err(e) => session.unreadable(e.to_string()),
             }
-        }
-        Ok::<(), RunError>(())
-    })?;
+        },
+    )?;
     session.finish(dir)
 }
 
-/// Frames a folder's reader decodes ahead of the estimator.
+/// Frames decoded ahead of the estimator ([`decoded_ahead`]).
 const DECODED_AHEAD: usize = 2;
+
+/// Runs `produce` (a decoder) on a thread of its own while `consume` (the estimator) takes what
+/// it sends here, at most [`DECODED_AHEAD`] items waiting, so decoding costs no time of its own.
+/// `send` says false once `consume` has stopped on an error, which is returned; else what
+/// `produce` returned.
+fn decoded_ahead<T: Send, R: Send>(
+    produce: impl FnOnce(&mut dyn FnMut(T) -> bool) -> R + Send,
+    mut consume: impl FnMut(T) -> Result<(), RunError>,
+) -> Result<R, RunError> {
+    std::thread::scope(|scope| {
+        let (decoded, items) = std::sync::mpsc::sync_channel(DECODED_AHEAD);
+        let producer = scope.spawn(move || produce(&mut |item| decoded.send(item).is_ok()));
+        for item in items {
+            consume(item)?;
+        }
+        producer.join().map_err(|_| RunError::Option("the decoder panicked".into()))
+    })
+}
 
 const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
 const COMPRESSED_TYPE: &str = "sensor_msgs/msg/CompressedImage";
@@ -755,32 +768,29 @@ pub fn run_video(path: &Path, options: &RunOptions) -> Result<RunResult, RunErro
     let mut source = VideoSource::open(path)?;
     let stride = options.stride.max(1);
     let mut session = Session::new(options, source.frames_hint().div_ceil(stride))?;
-    // The video is decoded on a thread of its own while the estimator works (at most
-    // DECODED_AHEAD frames waiting), so decoding costs no time of its own.
-    std::thread::scope(|scope| {
-        let (decoded, frames) = std::sync::mpsc::sync_channel(DECODED_AHEAD);
-        let decoder = scope.spawn(move || {
-            // Once the estimator has stopped on an error, the rest is decoded and dropped.
-            let mut sink = |frame| drop(decoded.send(frame));
-            source.decode(path, &mut sink)
-        });
-        let mut index = 0usize;
-        for frame in frames {
-            match frame {
-                VideoFrame::Picture { stamp_s, image } => {
-                    let k = index;
-                    index += 1;
-                    if !k.is_multiple_of(stride) {
-                        continue;
-                    }
-                    let stamp_s = options.fps.map(|f| k as f64 / f).unwrap_or(stamp_s);
-                    session.frame(&format!("frame {k}"), (stamp_s * 1e9).round() as i64, image, None)?;
+    let mut index = 0usize;
+    decoded_ahead(
+        // Once the estimator has stopped on an error, the rest is decoded and dropped.
+        |send| {
+            source.decode(path, &mut |frame| {
+                send(frame);
+            })
+        },
+        |frame| match frame {
+            VideoFrame::Picture { stamp_s, image } => {
+                let k = index;
+                index += 1;
+                if !k.is_multiple_of(stride) {
+                    return Ok(());
                 }
-                VideoFrame::Unreadable(why) => session.unreadable(why),
+                let stamp_s = options.fps.map(|f| k as f64 / f).unwrap_or(stamp_s);
+                session.frame(&format!("frame {k}"), (stamp_s * 1e9).round() as i64, image, None)
             }
-        }
-        decoder.join().map_err(|_| RunError::Option("the video decoder panicked".into()))??;
-        Ok::<(), RunError>(())
-    })?;
+            VideoFrame::Unreadable(why) => {
+                session.unreadable(why);
+                Ok(())
+            }
+        },
+    )??;
     session.finish(path)
 }

@@ -415,10 +415,10 @@ impl MotionEstimator for WindowedEstimator {
     /// for a camera that sees no road); nothing where the window's lengths are assumed.
     fn scale_source(&self) -> Option<ScaleSource> {
         let step = self.last_step.as_ref()?;
-        let sees_road = self.window.as_ref().is_none_or(|w| w.sees_road());
         if self.window.as_ref().is_some_and(|w| !w.scale_observed()) {
             return Some(ScaleSource::Unobserved);
         }
+        let sees_road = self.window.as_ref().is_none_or(|w| w.sees_road());
         Some(if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
             ScaleSource::Road
         } else if step.depth_inliers >= crate::window::MIN_ROAD_POINTS {

@@ -289,7 +289,8 @@ impl SlidingWindow {
     fn length_anchor(&self) -> Option<(usize, f64)> {
         let n = self.poses.len();
         let origin = self.poses.first()?.translation;
-        (1..n.saturating_sub(1).max(2).min(n))
+        let others = if n <= 2 { 1..n } else { 1..n - 1 };
+        others
             .map(|k| (k, (self.poses[k].translation - origin).norm()))
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .filter(|(_, length)| *length > 1e-9)

@@ -5,6 +5,8 @@
 
 use std::str::FromStr;
 
+use crate::window::problem::Sideways;
+
 /// A car's direction of travel out of its camera's ground plane within a window of keyframes,
 /// degrees, as a standard deviation: the RMS, over the ground truth of KITTI sequences 00–05 and
 /// 07–10 (06 holds the clip the benchmarks report on), of each 10 Hz step's angle above the
@@ -12,6 +14,21 @@ use std::str::FromStr;
 /// window's span, which the window's one ground plane does not follow. (The robust spread is
 /// 0.21°: the tail is braking and bumps, which the factor's Cauchy kernel takes.)
 pub const WHEELED_TRAVEL_SIGMA_DEG: f64 = 0.42;
+
+/// A car's direction of travel across its heading, degrees, as a standard deviation: the robust
+/// spread (1.4826 × the median absolute deviation), over the ground truth of KITTI sequences
+/// 00–05 and 07–10 (06 holds the clip the benchmarks report on), of each 10 Hz step's chord
+/// angle off the heading half-way through the step (the camera's yaw at its start plus half the
+/// step's turn), steps of 0.3 m or more. Its RMS on the near-straight steps (curvature under
+/// 0.005 /m, 61 % of them) is 0.62°.
+pub const WHEELED_SLIP_SIGMA_DEG: f64 = 0.63;
+
+/// A car's camera's distance ahead of the axle that does not steer, metres, as the standard
+/// deviation of the sideways motion it adds (`L·ψ` turning by `ψ`): least squares of each step's
+/// sideways motion on its turn over the same KITTI steps gives L = 0.85 m, and with it and
+/// [`WHEELED_SLIP_SIGMA_DEG`] the steps' whitened sideways motion has an RMS of 1.05 and 98.6 %
+/// of them within 3σ.
+pub const WHEELED_LEVER_SIGMA_M: f64 = 0.85;
 
 /// The vehicle or person carrying the camera.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -43,6 +60,19 @@ impl Platform {
     pub fn travel_sigma_rad(&self) -> Option<f64> {
         match self {
             Platform::Car | Platform::Robot => Some(WHEELED_TRAVEL_SIGMA_DEG.to_radians()),
+            Platform::Handheld => None,
+        }
+    }
+
+    /// How far a step leaves the platform's forward direction: a wheeled platform's wheels roll
+    /// where they point ([`WHEELED_SLIP_SIGMA_DEG`], [`WHEELED_LEVER_SIGMA_M`]); a hand-held
+    /// camera moves any way (`None`).
+    pub fn sideways(&self) -> Option<Sideways> {
+        match self {
+            Platform::Car | Platform::Robot => Some(Sideways {
+                slip_sigma_rad: WHEELED_SLIP_SIGMA_DEG.to_radians(),
+                lever_sigma_m: WHEELED_LEVER_SIGMA_M,
+            }),
             Platform::Handheld => None,
         }
     }

@@ -69,6 +69,8 @@ pub struct WindowedConfig {
     pub camera_height: f64,
     /// Up direction of the ground plane in the camera's optical frame.
     pub ground_up_in_camera: Vector3<f64>,
+    /// The platform's forward direction in the camera's optical frame.
+    pub forward_in_camera: Vector3<f64>,
     /// Images wider than this are downscaled before flow, pixels.
     pub max_width: u32,
     /// Flow settings.
@@ -86,6 +88,7 @@ impl WindowedConfig {
         WindowedConfig {
             camera_height: base_from_camera.translation.vector.z,
             ground_up_in_camera: up_in_camera,
+            forward_in_camera: base_from_camera.rotation.inverse() * Vector3::x(),
             max_width: 640,
             flow: FlowParams::MEDIUM,
             tracker: TrackerConfig::default(),
@@ -137,7 +140,7 @@ impl WindowedEstimator {
 
     /// The ground as the mount declares it.
     fn ground_prior(&self) -> Ground {
-        Ground { up: self.config.ground_up_in_camera.normalize(), height: self.config.camera_height }
+        Ground::new(self.config.ground_up_in_camera, self.config.camera_height, self.config.forward_in_camera)
     }
 
     /// The step between the frames of pyramids `p0` (at `stamp0`) and `p1` (at `stamp1`),
@@ -472,16 +475,18 @@ impl MotionEstimator for WindowedEstimator {
         let mount = WindowedConfig::for_mount(base_from_camera);
         self.config.camera_height = mount.camera_height;
         self.config.ground_up_in_camera = mount.ground_up_in_camera;
+        self.config.forward_in_camera = mount.forward_in_camera;
         self.window = None;
     }
 
     fn set_platform(&mut self, platform: Platform) {
-        let sigma = platform.travel_sigma_rad();
-        self.config.window.noise.travel_sigma_rad = sigma;
+        let (travel, sideways) = (platform.travel_sigma_rad(), platform.sideways());
+        self.config.window.noise.travel_sigma_rad = travel;
+        self.config.window.noise.sideways = sideways;
         self.config.window.road = platform.has_ground();
         self.config.window.assumed_speed_m_s = platform.assumed_speed_m_s();
         if let Some(window) = &mut self.window {
-            window.set_travel_sigma(sigma);
+            window.set_wheeled_motion(travel, sideways);
             if window.sees_road() != platform.has_ground() {
                 // A window with a ground plane cannot drop it, nor one without gain it.
                 self.window = None;

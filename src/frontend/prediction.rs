@@ -43,7 +43,7 @@ mod tests {
     #[test]
     fn a_road_pixel_moves_as_the_ground_under_a_forward_step() {
         let k = Intrinsics { fx: 100.0, fy: 100.0, cx: 50.0, cy: 30.0 };
-        let ground = Ground { up: Vector3::new(0.0, -1.0, 0.0), height: 1.5 };
+        let ground = Ground::new(Vector3::new(0.0, -1.0, 0.0), 1.5, Vector3::z());
         let step = PoseState { rotation: Matrix3::identity(), translation: Vector3::new(0.0, 0.0, 1.0) };
         let flow = predicted_flow(100, 60, &k, &step, &ground, 50.0);
         // Row 45: 15 px below the horizon, ground 10 m ahead; 1 m on it is at 9 m: row 46.67.

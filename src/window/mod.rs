@@ -18,7 +18,7 @@ use nalgebra::{DMatrix, Matrix3, Matrix6, Vector2, Vector3};
 
 use crate::core::platform::Platform;
 use crate::geometry::two_view::{relative_pose, RansacParams};
-use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, RelativePose, Sighting};
+use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, RelativePose, Sideways, Sighting};
 
 /// The χ²(3) value 99 % of a correct 3-vector measurement's squared whitened residual stays
 /// under: where a measured relative pose's translation or rotation lies beyond it, the Cauchy
@@ -74,6 +74,11 @@ impl WindowConfig {
                 kernel: 2.0,
                 relative_gate_chi2: RELATIVE_GATE_CHI2,
                 travel_sigma_rad: Platform::default().travel_sigma_rad(),
+                sideways: Platform::default().sideways(),
+                // Solved for rather than taken as mounted: on development drives (seeds 201
+                // and 203) with the camera yawed 5-10 deg without saying so, a fixed forward
+                // direction made the sideways factors bend the steps.
+                forward_sigma_rad: 2f64.to_radians(),
                 depth_sigma_per_m2: DEPTH_SIGMA_PER_M2,
             },
             iterations: 5,
@@ -157,7 +162,10 @@ pub struct SlidingWindow {
     points: Vec<Point>,
     tips: Vec<Tip>,
     ground: Ground,
+    /// The ground as mounted, its forward direction as the drive has measured it so far.
     ground_prior: Ground,
+    /// The standard deviation of `ground_prior`'s forward direction about up, radians.
+    forward_sigma_rad: f64,
     relative: Vec<RelativePose>,
     /// Whether the window's lengths are metric (else they are the first step's assumed speed's).
     scale_observed: bool,
@@ -185,6 +193,7 @@ impl SlidingWindow {
             tips: Vec::new(),
             ground: ground_prior,
             ground_prior,
+            forward_sigma_rad: config.noise.forward_sigma_rad,
             relative: Vec::new(),
             scale_observed: true,
         };
@@ -194,10 +203,12 @@ impl SlidingWindow {
         window
     }
 
-    /// The platform's direction of travel out of the ground plane as a standard deviation
-    /// (`None`: not carried on wheels; [`Noise::travel_sigma_rad`]).
-    pub fn set_travel_sigma(&mut self, sigma_rad: Option<f64>) {
-        self.config.noise.travel_sigma_rad = sigma_rad;
+    /// The platform's direction of travel out of the ground plane as a standard deviation and
+    /// its sideways motion (`None`: not carried on wheels; [`Noise::travel_sigma_rad`],
+    /// [`Noise::sideways`]).
+    pub fn set_wheeled_motion(&mut self, travel_sigma_rad: Option<f64>, sideways: Option<Sideways>) {
+        self.config.noise.travel_sigma_rad = travel_sigma_rad;
+        self.config.noise.sideways = sideways;
     }
 
     /// Whether the window's lengths are metric: false where it started on an assumed speed
@@ -276,7 +287,7 @@ impl SlidingWindow {
             ground_prior: self.ground_prior,
             points: self.points.clone(),
             intrinsics: self.intrinsics,
-            noise: self.config.noise,
+            noise: Noise { forward_sigma_rad: self.forward_sigma_rad, ..self.config.noise },
             motion_prior: true,
             solve_ground: self.config.road,
             relative: self.relative.clone(),
@@ -385,6 +396,8 @@ impl SlidingWindow {
         let step = self.poses[previous].between(&self.poses[new]);
         let covariance = step_covariance(report.covariance.as_ref(), &step, previous, new, 1);
         self.drop_outliers(&keep);
+        let dropping = self.poses.len().saturating_sub(self.config.keyframes.max(2));
+        self.keep_forward_information(report.covariance.as_ref(), dropping);
         while self.poses.len() > self.config.keyframes.max(2) {
             self.drop_oldest();
         }
@@ -397,6 +410,31 @@ impl SlidingWindow {
             ground: self.ground,
             measured_steps,
         })
+    }
+
+    /// Keeps what the `dropping` oldest steps told of the mount's forward direction (a constant
+    /// of the drive, unlike the steps) in its prior, as marginalising them would: the window's
+    /// information on it beyond the prior's (its solved marginal `covariance`'s last unknown),
+    /// taken as shared evenly by the window's steps, the dropped steps' share moving the prior
+    /// towards the solved direction. Without it each window would measure the forward direction
+    /// anew from a few steps, and its wander would turn the newest steps with it.
+    fn keep_forward_information(&mut self, covariance: Option<&DMatrix<f64>>, dropping: usize) {
+        let steps = self.poses.len().saturating_sub(1);
+        let Some(covariance) = covariance.filter(|_| self.config.road && dropping > 0 && steps > 0) else {
+            return;
+        };
+        let solved_variance = covariance[(covariance.nrows() - 1, covariance.nrows() - 1)];
+        let prior_information = self.forward_sigma_rad.powi(-2);
+        if !(solved_variance > 0.0 && solved_variance.is_finite()) {
+            return;
+        }
+        let gained = (1.0 / solved_variance - prior_information).max(0.0) * dropping.min(steps) as f64 / steps as f64;
+        let information = prior_information + gained;
+        let prior = self.ground_prior;
+        let turn = self.ground.yaw_from(&prior.forward) * gained / information;
+        self.ground_prior =
+            Ground::new(prior.up, prior.height, nalgebra::Rotation3::new(prior.up * turn) * prior.forward);
+        self.forward_sigma_rad = information.sqrt().recip();
     }
 
     /// The essential matrix's step between the two newest keyframes, unit length, as
@@ -736,7 +774,7 @@ mod tests {
         mut check: impl FnMut(usize, &WindowStep, &PoseState),
     ) -> Result<(SlidingWindow, PoseState), WindowError> {
         let world = World::new();
-        let ground = Ground { up: Vector3::new(0.0, -1.0, 0.0), height: 1.5 };
+        let ground = Ground::new(Vector3::new(0.0, -1.0, 0.0), 1.5, Vector3::z());
         // The world point seen at a pixel from a pose (tracks are exact, so it is exact).
         let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
         let seen_from = |pose: &PoseState| -> std::collections::HashMap<(i64, i64), usize> {

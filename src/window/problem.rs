@@ -1,10 +1,12 @@
 //! The window's least-squares problem — keyframe poses, the ground plane and the points' inverse
-//! depths, with reprojection, road-plane, prior, motion and (a wheeled platform's) travel factors
-//! — and its Levenberg–Marquardt solve, the points eliminated by the Schur complement (each
-//! point's inverse depth is one unknown touching only the poses that see it, so the reduced system
-//! is the poses' and the ground's: at most a few dozen unknowns, solved dense).
+//! depths, with reprojection, road-plane, prior, motion and (a wheeled platform's) travel and
+//! sideways factors — and its Levenberg–Marquardt solve, the points eliminated by the Schur
+//! complement (each point's inverse depth is one unknown touching only the poses that see it, so
+//! the reduced system is the poses' and the ground's: at most a few dozen unknowns, solved dense).
 
-use nalgebra::{DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Matrix6, Rotation3, Vector2, Vector3, Vector6};
+use nalgebra::{
+    DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x2, Matrix6, Rotation3, Vector2, Vector3, Vector4, Vector6,
+};
 use rayon::prelude::*;
 
 /// Pinhole intrinsics of the tracked image, pixels.
@@ -103,13 +105,45 @@ fn orthonormalised(m: &Matrix3<f64>) -> Matrix3<f64> {
 }
 
 /// The ground plane in the camera's frame (the camera is rigidly mounted, so it is one plane
-/// for every keyframe): points `X` on it have `up · X = −height`.
+/// for every keyframe): points `X` on it have `up · X = −height`; and the platform's forward
+/// direction on it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ground {
     /// The ground's up direction, unit.
     pub up: Vector3<f64>,
     /// The camera's height above it, metres.
     pub height: f64,
+    /// The platform's forward direction in the camera's frame, unit and orthogonal to `up`:
+    /// where a wheeled platform drives.
+    pub forward: Vector3<f64>,
+}
+
+impl Ground {
+    /// The plane with up direction `up` (normalised) at `height`, the platform driving towards
+    /// `ahead` (any direction not along `up`; its part in the plane is kept), or where `ahead`
+    /// lies along `up`, towards the camera's optical axis.
+    pub fn new(up: Vector3<f64>, height: f64, ahead: Vector3<f64>) -> Self {
+        let up = up.normalize();
+        let in_plane = |d: Vector3<f64>| (d - up * up.dot(&d)).try_normalize(1e-6);
+        let forward =
+            in_plane(ahead).or_else(|| in_plane(Vector3::z())).unwrap_or_else(|| tangent_basis(&up).column(0).into());
+        Ground { up, height, forward }
+    }
+
+    /// The ground moved by its unknowns' `delta`: the up direction (and the forward with it)
+    /// turned by the two tangent angles, the height, the forward direction turned about up.
+    fn retract(&self, delta: &[f64; GROUND_UNKNOWNS]) -> Ground {
+        let tilt = Rotation3::new(tangent_basis(&self.up) * Vector2::new(delta[0], delta[1]));
+        let up = (tilt * self.up).normalize();
+        let forward = Rotation3::new(up * delta[3]) * (tilt * self.forward);
+        Ground::new(up, self.height + delta[2], forward)
+    }
+
+    /// The angle from `from` (projected into the plane) to the forward direction, about up.
+    pub fn yaw_from(&self, from: &Vector3<f64>) -> f64 {
+        let from = from - self.up * self.up.dot(from);
+        self.up.dot(&from.cross(&self.forward)).atan2(from.dot(&self.forward))
+    }
 }
 
 /// Two unit vectors spanning the plane orthogonal to the unit vector `n`.
@@ -185,6 +219,24 @@ pub struct Noise {
     /// in the plane up to the body's pitching on its suspension. `None`: a camera not carried on
     /// wheels (hand-held), whose steps leave the plane freely.
     pub travel_sigma_rad: Option<f64>,
+    /// A wheeled platform's sideways motion between keyframes ([`Sideways`]); `None` for a
+    /// camera not carried on wheels.
+    pub sideways: Option<Sideways>,
+    /// The mount's declared forward direction's standard deviation about up, radians.
+    pub forward_sigma_rad: f64,
+}
+
+/// How far a wheeled platform's step leaves its forward direction: its wheels roll where they
+/// point, so a step's chord lies along the heading half-way through the step's turn, up to the
+/// tyres' slip and the camera's lever arm ahead of the axle that does not steer (turning by `ψ`,
+/// a camera `L` ahead of it moves `L·ψ` sideways).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sideways {
+    /// The chord's angle off the mid-step heading, radians, as a standard deviation.
+    pub slip_sigma_rad: f64,
+    /// The camera's distance ahead of the axle that does not steer, metres, as a standard
+    /// deviation about zero (it is not known).
+    pub lever_sigma_m: f64,
 }
 
 /// A measured relative pose between two keyframes (the network's step), each half whitened by
@@ -262,6 +314,10 @@ pub struct Problem {
 /// a measurement, tight enough that no other factor moves it.
 pub const LENGTH_ANCHOR_SIGMA: f64 = 1e-3;
 
+/// The ground's unknowns: its up direction's two tangent angles, its height, and its forward
+/// direction's angle about up.
+const GROUND_UNKNOWNS: usize = 4;
+
 /// Points a thread takes at a time where the points' factors are summed: fixed, so that the
 /// sums, and the solution, do not depend on how many threads share the work.
 const POINTS_PER_TASK: usize = 128;
@@ -286,7 +342,8 @@ pub struct SolveReport {
     pub iterations: usize,
     /// Covariance of the freed poses' and the ground's unknowns at the solution (the points
     /// marginalised), in the order of the unknowns: 6 per freed pose (v, ω), then the ground's
-    /// (two tangent angles, height) when it is solved. `None` where it is singular.
+    /// (two tangent angles, height, forward's angle about up) when it is solved. `None` where it
+    /// is singular.
     pub covariance: Option<DMatrix<f64>>,
 }
 
@@ -304,7 +361,7 @@ fn geman_mcclure(s: f64, c: f64) -> (f64, f64) {
     (s * c2 / (s + c2), (c2 / (s + c2)).powi(2))
 }
 
-/// One point's coupling to one block of reduced unknowns (a pose's 6 or the ground's 3).
+/// One point's coupling to one block of reduced unknowns (a pose's 6 or the ground's 4).
 #[derive(Debug, Clone, Copy)]
 struct Coupling {
     offset: usize,
@@ -360,7 +417,7 @@ impl Layout {
             Freed::NewestPose => (n.saturating_sub(1).max(problem.fixed.min(n)), false, false),
         };
         let poses = n - first_free;
-        let size = 6 * poses + if ground { 3 } else { 0 };
+        let size = 6 * poses + if ground { GROUND_UNKNOWNS } else { 0 };
         Layout { first_free, ground: ground.then_some(6 * poses), points_free, size }
     }
 
@@ -441,7 +498,7 @@ impl Problem {
             .map(|chunk| chunk.iter().map(|point| self.point_cost(point, with_reprojections)).sum())
             .collect();
         let cost: f64 = parts.iter().sum();
-        cost + self.prior_residuals().norm_squared()
+        cost + self.prior_residuals(&self.ground).norm_squared()
             + self
                 .length_anchor
                 .and_then(|(to, _)| self.anchor_residual(&self.poses[0], self.poses.get(to)?))
@@ -449,7 +506,11 @@ impl Problem {
             + self.motion_residuals().iter().map(|r| r.norm_squared()).sum::<f64>()
             + self.relative.iter().map(|f| self.relative_cost(f)).sum::<f64>()
             + (1..self.poses.len())
-                .filter_map(|i| self.travel_residual(&self.poses[i - 1], &self.poses[i], &self.ground.up))
+                .flat_map(|i| {
+                    let (a, b) = (&self.poses[i - 1], &self.poses[i]);
+                    [self.travel_residual(a, b, &self.ground), self.sideways_residual(a, b, &self.ground)]
+                })
+                .flatten()
                 .map(|r| cauchy(r * r, self.noise.kernel).0)
                 .sum::<f64>()
     }
@@ -482,27 +543,54 @@ impl Problem {
         Some(((to.translation - held.translation).norm() - length) / (LENGTH_ANCHOR_SIGMA * length))
     }
 
-    /// The whitened angle out of the ground plane (`up` in the camera's frame) of the step from
-    /// `a` to `b`, a wheeled platform's (`None` for one that is not). A standing step's direction
-    /// is its noise: below [`TRAVEL_STANDING_M`] the angle is taken over that length instead.
-    fn travel_residual(&self, a: &PoseState, b: &PoseState, up: &Vector3<f64>) -> Option<f64> {
+    /// The whitened angle out of the `ground` plane of the step from `a` to `b`, a wheeled
+    /// platform's (`None` for one that is not). A standing step's direction is its noise: below
+    /// [`TRAVEL_STANDING_M`] the angle is taken over that length instead.
+    fn travel_residual(&self, a: &PoseState, b: &PoseState, ground: &Ground) -> Option<f64> {
         let sigma = self.noise.travel_sigma_rad?;
         let t = a.between(b).translation;
-        Some(up.dot(&t) / (sigma * (t.norm_squared() + TRAVEL_STANDING_M * TRAVEL_STANDING_M).sqrt()))
+        Some(ground.up.dot(&t) / (sigma * (t.norm_squared() + TRAVEL_STANDING_M * TRAVEL_STANDING_M).sqrt()))
     }
 
-    /// The travel factors' part: each a scalar on two consecutive poses and the ground's
-    /// direction, by central differences, re-weighted by its kernel.
+    /// The whitened sideways motion of the step from `a` to `b` ([`Sideways`]), a wheeled
+    /// platform's (`None` for one that is not): the step's part across the platform's heading
+    /// half-way through its turn about up, over the slip's share of its length (at least
+    /// [`TRAVEL_STANDING_M`]'s) and the unknown lever arm's share of its turn.
+    fn sideways_residual(&self, a: &PoseState, b: &PoseState, ground: &Ground) -> Option<f64> {
+        let Sideways { slip_sigma_rad, lever_sigma_m } = self.noise.sideways?;
+        let step = a.between(b);
+        // The heading's turn over the step: the forward direction's, turned by the step, about up.
+        let turn = ground.yaw_from(&(step.rotation.transpose() * ground.forward));
+        let across = ground.up.cross(&(Rotation3::new(ground.up * (turn / 2.0)) * ground.forward));
+        let t = step.translation;
+        let slip = slip_sigma_rad * (t.norm_squared() + TRAVEL_STANDING_M * TRAVEL_STANDING_M).sqrt();
+        Some(across.dot(&t) / slip.hypot(lever_sigma_m * turn))
+    }
+
+    /// The travel and sideways factors' part.
     fn linearise_travel(&self, layout: &Layout, h: &mut DMatrix<f64>, g: &mut DVector<f64>) {
-        const STEP: f64 = 1e-6;
-        if self.noise.travel_sigma_rad.is_none() {
-            return;
+        if self.noise.travel_sigma_rad.is_some() {
+            self.linearise_step_factor(layout, h, g, Self::travel_residual);
         }
-        let up = self.ground.up;
-        let basis = tangent_basis(&up);
+        if self.noise.sideways.is_some() {
+            self.linearise_step_factor(layout, h, g, Self::sideways_residual);
+        }
+    }
+
+    /// The part of the scalar factor `residual` on each two consecutive poses and the ground,
+    /// by central differences, re-weighted by its kernel.
+    fn linearise_step_factor(
+        &self,
+        layout: &Layout,
+        h: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        residual: fn(&Self, &PoseState, &PoseState, &Ground) -> Option<f64>,
+    ) {
+        const STEP: f64 = 1e-6;
+        let ground = self.ground;
         for i in 1..self.poses.len() {
             let (a, b) = (self.poses[i - 1], self.poses[i]);
-            let Some(r) = self.travel_residual(&a, &b, &up) else { continue };
+            let Some(r) = residual(self, &a, &b, &ground) else { continue };
             let w = cauchy(r * r, self.noise.kernel).1;
             let mut blocks: Vec<(usize, Vec<f64>)> = Vec::with_capacity(3);
             for (slot, index) in [(0, i - 1), (1, i)] {
@@ -513,7 +601,7 @@ impl Problem {
                     let moved = |sign: f64| {
                         let mut pair = [a, b];
                         pair[slot] = pair[slot].retract(&(delta * sign));
-                        self.travel_residual(&pair[0], &pair[1], &up).unwrap_or(r)
+                        residual(self, &pair[0], &pair[1], &ground).unwrap_or(r)
                     };
                     (moved(1.0) - moved(-1.0)) / (2.0 * STEP)
                 };
@@ -522,14 +610,13 @@ impl Problem {
             if let Some(offset) = layout.ground {
                 let column = |d: usize| {
                     let moved = |sign: f64| {
-                        let mut angles = Vector2::zeros();
-                        angles[d] = STEP * sign;
-                        let turned = (Rotation3::new(basis * angles) * up).normalize();
-                        self.travel_residual(&a, &b, &turned).unwrap_or(r)
+                        let mut delta = [0.0; GROUND_UNKNOWNS];
+                        delta[d] = STEP * sign;
+                        residual(self, &a, &b, &ground.retract(&delta)).unwrap_or(r)
                     };
                     (moved(1.0) - moved(-1.0)) / (2.0 * STEP)
                 };
-                blocks.push((offset, vec![column(0), column(1), 0.0]));
+                blocks.push((offset, (0..GROUND_UNKNOWNS).map(column).collect()));
             }
             for (oa, ja) in &blocks {
                 for (ob, jb) in &blocks {
@@ -602,14 +689,16 @@ impl Problem {
         self.noise.road_sigma / self.ground_prior.height.max(1e-3)
     }
 
-    /// The ground's prior residuals (height, then the up direction's two tangent angles).
-    fn prior_residuals(&self) -> Vector3<f64> {
+    /// The prior's residuals of the ground at `ground` (height, then the up direction's two
+    /// tangent angles, then the forward direction's angle about up).
+    fn prior_residuals(&self, ground: &Ground) -> Vector4<f64> {
         if !self.solve_ground {
-            return Vector3::zeros();
+            return Vector4::zeros();
         }
         let b0 = tangent_basis(&self.ground_prior.up);
-        let angles = b0.transpose() * (self.ground.up - self.ground_prior.up) / self.noise.up_sigma_rad;
-        Vector3::new((self.ground.height - self.ground_prior.height) / self.noise.height_sigma, angles.x, angles.y)
+        let angles = b0.transpose() * (ground.up - self.ground_prior.up) / self.noise.up_sigma_rad;
+        let yaw = ground.yaw_from(&self.ground_prior.forward) / self.noise.forward_sigma_rad;
+        Vector4::new((ground.height - self.ground_prior.height) / self.noise.height_sigma, angles.x, angles.y, yaw)
     }
 
     /// The motion factors' whitened residuals: for each three consecutive keyframes, the change
@@ -696,7 +785,7 @@ impl Problem {
                 let basis = tangent_basis(&up);
                 let angles = (up.cross(&x_host)).transpose() * basis / sigma;
                 let d_height = -up.dot(&x_host) / (height * sigma);
-                jacobians.push(SmallJacobian::new(offset, &[angles[0], angles[1], d_height]));
+                jacobians.push(SmallJacobian::new(offset, &[angles[0], angles[1], d_height, 0.0]));
             }
             let j_rho = up.dot(&d_xhost_d_rho) / sigma;
             accumulate(h, g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
@@ -732,22 +821,22 @@ impl Problem {
             points.extend(part.points);
         }
         if let Some(offset) = layout.ground {
-            let r = self.prior_residuals();
-            let b0 = tangent_basis(&self.ground_prior.up);
-            let d_up = b0.transpose() * -(self.ground.up.cross_matrix() * tangent_basis(&self.ground.up))
-                / self.noise.up_sigma_rad;
-            let j = [
-                0.0,
-                0.0,
-                1.0 / self.noise.height_sigma,
-                d_up[(0, 0)],
-                d_up[(0, 1)],
-                0.0,
-                d_up[(1, 0)],
-                d_up[(1, 1)],
-                0.0,
-            ];
-            add_block(&mut h, offset, offset, &j, &j, 3, 1.0);
+            // The ground's prior, by central differences on its four unknowns.
+            const STEP: f64 = 1e-6;
+            let r = self.prior_residuals(&self.ground);
+            let mut j = [0.0; GROUND_UNKNOWNS * GROUND_UNKNOWNS];
+            for d in 0..GROUND_UNKNOWNS {
+                let moved = |sign: f64| {
+                    let mut delta = [0.0; GROUND_UNKNOWNS];
+                    delta[d] = STEP * sign;
+                    self.prior_residuals(&self.ground.retract(&delta))
+                };
+                let column = (moved(1.0) - moved(-1.0)) / (2.0 * STEP);
+                for row in 0..GROUND_UNKNOWNS {
+                    j[row * GROUND_UNKNOWNS + d] = column[row];
+                }
+            }
+            add_block(&mut h, offset, offset, &j, &j, GROUND_UNKNOWNS, 1.0);
             add_gradient(&mut g, offset, &j, r.as_slice(), 1.0);
         }
         if self.motion_prior {
@@ -799,10 +888,8 @@ impl Problem {
             self.poses[i] = self.poses[i].retract(&delta);
         }
         if let Some(offset) = layout.ground {
-            let basis = tangent_basis(&self.ground.up);
-            let turn = basis * Vector2::new(reduced[offset], reduced[offset + 1]);
-            self.ground.up = (Rotation3::new(turn) * self.ground.up).normalize();
-            self.ground.height += reduced[offset + 2];
+            let delta: [f64; GROUND_UNKNOWNS] = std::array::from_fn(|i| reduced[offset + i]);
+            self.ground = self.ground.retract(&delta);
         }
         if layout.points_free {
             for (point, d) in self.points.iter_mut().zip(points) {
@@ -1175,6 +1262,8 @@ mod tests {
             kernel: 2.0,
             relative_gate_chi2: 11.34,
             travel_sigma_rad: None,
+            sideways: None,
+            forward_sigma_rad: 0.03,
             depth_sigma_per_m2: 0.0016,
         }
     }
@@ -1221,7 +1310,7 @@ mod tests {
                 may_be_road: road,
             });
         }
-        let ground = Ground { up, height: 1.5 };
+        let ground = Ground::new(up, 1.5, Vector3::z());
         let problem = Problem {
             poses: poses.clone(),
             dt_s: vec![0.1; keyframes],
@@ -1266,9 +1355,9 @@ mod tests {
             assert!((point.inverse_depth / depth - 1.0).abs() < 1e-4);
         }
         assert!((problem.ground.height - 1.5).abs() < 1e-5);
-        // 6 × 5 pose unknowns and the ground's 3, positive definite.
+        // 6 × 5 pose unknowns and the ground's 4, positive definite.
         let cov = report.covariance.expect("observable");
-        assert_eq!(cov.nrows(), 33);
+        assert_eq!(cov.nrows(), 6 * 5 + GROUND_UNKNOWNS);
         assert!(cov.symmetric_eigenvalues().iter().all(|e| *e > 0.0));
     }
 
@@ -1438,13 +1527,57 @@ mod tests {
             problem.noise.travel_sigma_rad = travel;
             let report = problem.solve(Freed::All, 20);
             let covariance = report.covariance.expect("a covariance");
-            assert_eq!(covariance.nrows(), 6 * (truth.len() - 1) + 3);
+            assert_eq!(covariance.nrows(), 6 * (truth.len() - 1) + GROUND_UNKNOWNS);
             (covariance[(1, 1)].sqrt(), covariance[(0, 0)].sqrt())
         };
         let (vertical_free, lateral_free) = sigmas(None);
         let (vertical_held, lateral_held) = sigmas(Some(0.42f64.to_radians()));
         assert!(vertical_held < 0.5 * vertical_free, "{vertical_held} vs {vertical_free}");
         assert!((lateral_held - lateral_free).abs() < 0.05 * lateral_free, "{lateral_held} vs {lateral_free}");
+    }
+
+    /// The [`Sideways`] noise of a car ([`crate::core::platform::Platform::sideways`]).
+    fn car_sideways() -> Sideways {
+        crate::core::platform::Platform::Car.sideways().expect("a car is wheeled")
+    }
+
+    #[test]
+    fn a_wheeled_platforms_steps_do_not_go_sideways() {
+        // Tracks weak (20 px): the sideways factors (each step along the heading half-way
+        // through its turn) hold the pose one step from the held one across the road; its
+        // height, which they say nothing of, is as free as without them.
+        let sigmas = |sideways: Option<Sideways>| {
+            let (mut problem, _, _) = drive(6);
+            problem.noise.pixel_sigma = 20.0;
+            problem.noise.sideways = sideways;
+            let covariance = problem.solve(Freed::All, 20).covariance.expect("a covariance");
+            (covariance[(0, 0)].sqrt(), covariance[(1, 1)].sqrt())
+        };
+        let (lateral_free, vertical_free) = sigmas(None);
+        let (lateral_held, vertical_held) = sigmas(Some(car_sideways()));
+        assert!(lateral_held < 0.6 * lateral_free, "{lateral_held} vs {lateral_free}");
+        assert!((vertical_held - vertical_free).abs() < 0.05 * vertical_free, "{vertical_held} vs {vertical_free}");
+    }
+
+    #[test]
+    fn the_sideways_factors_find_the_mounts_yaw_instead_of_bending_the_steps() {
+        // The drive's steps point 0.86° off the optical axis from their mid-step heading: a
+        // camera yawed on its mount. Declared straight (forward along z), the window solves the
+        // forward direction to the steps' and leaves the steps where the tracks put them.
+        let (mut problem, truth, _) = drive(8);
+        problem.noise.sideways = Some(car_sideways());
+        let step = truth[0].between(&truth[1]);
+        let up = problem.ground.up;
+        let turn = up.dot(&Rotation3::from_matrix_unchecked(step.rotation).scaled_axis());
+        let heading = Rotation3::new(up * (-turn / 2.0)) * step.translation;
+        let mount_yaw = Ground::new(up, 1.5, heading).yaw_from(&Vector3::z());
+        assert!(mount_yaw.abs() > 0.01, "the drive's mount is yawed: {mount_yaw}");
+        problem.solve(Freed::All, 20);
+        let solved = problem.ground.yaw_from(&Vector3::z());
+        assert!((solved - mount_yaw).abs() < 1e-3, "forward {solved} rad, the steps' {mount_yaw}");
+        for (solved, true_pose) in problem.poses.iter().zip(&truth) {
+            assert!((solved.translation - true_pose.translation).norm() < 1e-3);
+        }
     }
 
     #[test]
@@ -1455,17 +1588,18 @@ mod tests {
         let (mut problem, truth, _) = drive(4);
         problem.poses[2] = problem.poses[2].retract(&Vector6::new(0.05, 0.02, -0.06, 0.002, 0.003, -0.002));
         problem.poses[3] = problem.poses[3].retract(&Vector6::new(-0.04, 0.01, 0.08, -0.001, 0.002, 0.001));
-        problem.ground.height = 1.4;
-        problem.ground.up = (problem.ground.up + Vector3::new(0.01, 0.0, 0.02)).normalize();
+        let up = (problem.ground.up + Vector3::new(0.01, 0.0, 0.02)).normalize();
+        problem.ground = Ground::new(up, 1.4, Vector3::new(0.03, 0.0, 1.0));
         for (i, point) in problem.points.iter_mut().enumerate() {
             point.inverse_depth *= 1.0 + 0.05 * ((i % 5) as f64 - 2.0);
         }
         // Two measured relative poses, one far enough off for its kernel to bite.
         problem.relative = measured_steps(&truth, 0.05, 0.002, 1.0);
         problem.relative[1].measured.translation *= 1.3;
-        // The travel factors on, the perturbed steps out of the ground plane; every third point
-        // with a measured depth 3 % off its own.
+        // The travel and sideways factors on, the perturbed steps out of the ground plane and off
+        // its forward direction; every third point with a measured depth 3 % off its own.
         problem.noise.travel_sigma_rad = Some(0.01);
+        problem.noise.sideways = Some(car_sideways());
         for point in problem.points.iter_mut().step_by(3) {
             point.measured_depth = Some(1.03 / point.inverse_depth);
         }
@@ -1487,7 +1621,7 @@ mod tests {
             }
         }
         let ground = layout.ground.unwrap();
-        for d in 0..3 {
+        for d in 0..GROUND_UNKNOWNS {
             let (mut plus, mut minus) = (problem.clone(), problem.clone());
             let mut delta = DVector::zeros(layout.size);
             delta[ground + d] = h;

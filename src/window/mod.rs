@@ -806,6 +806,28 @@ mod tests {
     }
 
     #[test]
+    fn dropped_keyframes_leave_their_share_of_the_forward_direction_in_its_prior() {
+        let config = WindowConfig::new();
+        let mounted = Ground::new(Vector3::new(0.0, -1.0, 0.0), 1.5, Vector3::z());
+        let mut window = SlidingWindow::start(config, K, mounted, 0, &[], &[]);
+        window.poses = vec![PoseState::identity(); 9];
+        let yaw = 3f64.to_radians();
+        window.ground = Ground::new(mounted.up, mounted.height, Rotation3::new(mounted.up * yaw) * mounted.forward);
+        // The window measured the forward direction 16 times as well as the prior says (σ 0.5°
+        // against 2°): 15 priors' worth over 8 steps, of which the one dropped takes its eighth.
+        let sigma = config.noise.forward_sigma_rad;
+        let mut covariance = DMatrix::identity(4, 4);
+        covariance[(3, 3)] = (sigma / 4.0).powi(2);
+        window.keep_forward_information(Some(&covariance), 0);
+        assert_eq!(window.ground_prior, mounted, "nothing dropped, nothing kept");
+        window.keep_forward_information(Some(&covariance), 1);
+        let information = 1.0 + 15.0 / 8.0;
+        assert!((window.ground_prior.yaw_from(&mounted.forward) - yaw * (15.0 / 8.0) / information).abs() < 1e-9);
+        assert!((window.forward_sigma_rad - sigma / information.sqrt()).abs() < 1e-12);
+        assert_eq!((window.ground_prior.up, window.ground_prior.height), (mounted.up, mounted.height));
+    }
+
+    #[test]
     fn a_drive_through_the_window_keeps_its_length_and_heading() {
         let (window, odometry) = drive(WindowConfig::new(), 30, |k, step, truth| {
             assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");

@@ -14,7 +14,7 @@
 
 pub mod problem;
 
-use nalgebra::{DMatrix, Matrix3, Matrix6, Vector2, Vector3};
+use nalgebra::{DMatrix, Matrix3, Matrix6, Rotation3, Vector2, Vector3};
 
 use crate::core::platform::Platform;
 use crate::geometry::two_view::{relative_pose, RansacParams};
@@ -162,10 +162,9 @@ pub struct SlidingWindow {
     points: Vec<Point>,
     tips: Vec<Tip>,
     ground: Ground,
-    /// The ground as mounted, its forward direction as the drive has measured it so far.
+    /// The ground as mounted, its forward direction as the drive has measured it so far (its
+    /// standard deviation `config.noise.forward_sigma_rad`).
     ground_prior: Ground,
-    /// The standard deviation of `ground_prior`'s forward direction about up, radians.
-    forward_sigma_rad: f64,
     relative: Vec<RelativePose>,
     /// Whether the window's lengths are metric (else they are the first step's assumed speed's).
     scale_observed: bool,
@@ -193,7 +192,6 @@ impl SlidingWindow {
             tips: Vec::new(),
             ground: ground_prior,
             ground_prior,
-            forward_sigma_rad: config.noise.forward_sigma_rad,
             relative: Vec::new(),
             scale_observed: true,
         };
@@ -287,7 +285,7 @@ impl SlidingWindow {
             ground_prior: self.ground_prior,
             points: self.points.clone(),
             intrinsics: self.intrinsics,
-            noise: Noise { forward_sigma_rad: self.forward_sigma_rad, ..self.config.noise },
+            noise: self.config.noise,
             motion_prior: true,
             solve_ground: self.config.road,
             relative: self.relative.clone(),
@@ -420,21 +418,21 @@ impl SlidingWindow {
     /// anew from a few steps, and its wander would turn the newest steps with it.
     fn keep_forward_information(&mut self, covariance: Option<&DMatrix<f64>>, dropping: usize) {
         let steps = self.poses.len().saturating_sub(1);
-        let Some(covariance) = covariance.filter(|_| self.config.road && dropping > 0 && steps > 0) else {
+        let Some(covariance) = covariance else { return };
+        if !self.config.road || dropping == 0 || steps == 0 {
             return;
-        };
+        }
         let solved_variance = covariance[(covariance.nrows() - 1, covariance.nrows() - 1)];
-        let prior_information = self.forward_sigma_rad.powi(-2);
         if !(solved_variance > 0.0 && solved_variance.is_finite()) {
             return;
         }
+        let prior_information = self.config.noise.forward_sigma_rad.powi(-2);
         let gained = (1.0 / solved_variance - prior_information).max(0.0) * dropping.min(steps) as f64 / steps as f64;
         let information = prior_information + gained;
         let prior = self.ground_prior;
         let turn = self.ground.yaw_from(&prior.forward) * gained / information;
-        self.ground_prior =
-            Ground::new(prior.up, prior.height, nalgebra::Rotation3::new(prior.up * turn) * prior.forward);
-        self.forward_sigma_rad = information.sqrt().recip();
+        self.ground_prior = Ground::new(prior.up, prior.height, Rotation3::new(prior.up * turn) * prior.forward);
+        self.config.noise.forward_sigma_rad = information.sqrt().recip();
     }
 
     /// The essential matrix's step between the two newest keyframes, unit length, as
@@ -678,8 +676,8 @@ impl SlidingWindow {
 
 /// `step` at the same velocity and turn rate over `ratio` times its time.
 fn constant_velocity(step: &PoseState, ratio: f64) -> PoseState {
-    let turn = nalgebra::Rotation3::from_matrix_unchecked(step.rotation).scaled_axis() * ratio;
-    PoseState { rotation: nalgebra::Rotation3::new(turn).into_inner(), translation: step.translation * ratio }
+    let turn = Rotation3::from_matrix_unchecked(step.rotation).scaled_axis() * ratio;
+    PoseState { rotation: Rotation3::new(turn).into_inner(), translation: step.translation * ratio }
 }
 
 /// Fewer points tracked than this and the keyframe is not added.
@@ -728,7 +726,6 @@ fn step_covariance(
 mod tests {
     use super::*;
     use crate::geometry::rng::SplitMix64;
-    use nalgebra::Rotation3;
 
     const K: Intrinsics = Intrinsics { fx: 320.0, fy: 320.0, cx: 320.0, cy: 96.0 };
 
@@ -823,7 +820,7 @@ mod tests {
         window.keep_forward_information(Some(&covariance), 1);
         let information = 1.0 + 15.0 / 8.0;
         assert!((window.ground_prior.yaw_from(&mounted.forward) - yaw * (15.0 / 8.0) / information).abs() < 1e-9);
-        assert!((window.forward_sigma_rad - sigma / information.sqrt()).abs() < 1e-12);
+        assert!((window.config.noise.forward_sigma_rad - sigma / information.sqrt()).abs() < 1e-12);
         assert_eq!((window.ground_prior.up, window.ground_prior.height), (mounted.up, mounted.height));
     }
 

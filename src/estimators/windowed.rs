@@ -115,6 +115,9 @@ pub struct WindowedEstimator {
     /// Some step since the last reset had lengths that nothing observed (the window started on
     /// an assumed speed): the trajectory's scale is then a guess.
     scale_assumed: bool,
+    /// The squares of the keyframes' road-tilt standard deviations since the last reset
+    /// ([`WindowStep::road_tilt_sigma_rad`]), summed, and how many.
+    road_tilt_squares: (f64, usize),
 }
 
 impl WindowedEstimator {
@@ -129,6 +132,7 @@ impl WindowedEstimator {
             network: None,
             network_error: None,
             scale_assumed: false,
+            road_tilt_squares: (0.0, 0),
         }
     }
 
@@ -217,6 +221,10 @@ impl WindowedEstimator {
         let t = relative.translation.norm();
         let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).max(0.0).sqrt();
         let scale_confidence = (1.0 / (1.0 + sigma_t / t.max(0.1))).clamp(0.0, 1.0);
+        if let Some(tilt) = step.road_tilt_sigma_rad.filter(|t| t.is_finite()) {
+            self.road_tilt_squares.0 += tilt * tilt;
+            self.road_tilt_squares.1 += 1;
+        }
         self.last_step = Some(step);
         let scale_observed = window.scale_observed();
         self.scale_assumed |= !scale_observed;
@@ -403,12 +411,18 @@ impl MotionEstimator for WindowedEstimator {
         }
     }
 
-    /// [`WINDOW_SHARED_BIAS`]; once a step's lengths were assumed, the scale's error as large
-    /// as the scale ([`UNOBSERVED_SCALE_SIGMA`]) until the trajectory restarts.
+    /// [`WINDOW_SHARED_BIAS`], its pitch with the road planes' tilt uncertainty (the RMS of
+    /// the keyframes' [`WindowStep::road_tilt_sigma_rad`]: every step is held in its plane, so a
+    /// tilt the road's shape puts on the plane lifts the path); once a step's lengths were
+    /// assumed, the scale's error as large as the scale ([`UNOBSERVED_SCALE_SIGMA`]) until the
+    /// trajectory restarts.
     fn shared_bias(&self) -> SharedBias {
+        let (sum, count) = self.road_tilt_squares;
+        let tilt = if count > 0 { (sum / count as f64).sqrt() } else { 0.0 };
+        let bias = SharedBias { pitch: WINDOW_SHARED_BIAS.pitch.hypot(tilt), ..WINDOW_SHARED_BIAS };
         match self.scale_assumed {
-            true => SharedBias { scale: UNOBSERVED_SCALE_SIGMA, ..WINDOW_SHARED_BIAS },
-            false => WINDOW_SHARED_BIAS,
+            true => SharedBias { scale: UNOBSERVED_SCALE_SIGMA, ..bias },
+            false => bias,
         }
     }
 
@@ -499,6 +513,7 @@ impl MotionEstimator for WindowedEstimator {
         self.cache = None;
         self.last_step = None;
         self.scale_assumed = false;
+        self.road_tilt_squares = (0.0, 0);
         if let Some(network) = &mut self.network {
             network.reset();
         }

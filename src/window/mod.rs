@@ -127,6 +127,10 @@ pub struct WindowStep {
     /// Road points the solve kept on the ground (within the kernel's scale): how many hold the
     /// metric scale.
     pub road_inliers: usize,
+    /// How well the solved ground plane's tilt is known, radians, from how far the road
+    /// departs from it ([`road_tilt_sigma`]); `None` with fewer than [`MIN_ROAD_POINTS`] road
+    /// points kept.
+    pub road_tilt_sigma_rad: Option<f64>,
     /// Points whose measured depth the solve kept (within the kernel's scale).
     pub depth_inliers: usize,
     /// The ground plane as solved.
@@ -374,17 +378,9 @@ impl SlidingWindow {
         if problem.poses.iter().any(|p| !p.translation.iter().chain(p.rotation.iter()).all(|v| v.is_finite())) {
             return Err(WindowError::Diverged);
         }
-        let road_inliers = problem
-            .points
-            .iter()
-            .filter(|p| {
-                p.may_be_road
-                    && !p.sightings.is_empty()
-                    && (problem.ground.up.dot(&p.in_host()) + problem.ground.height).abs()
-                        < problem.noise.kernel * problem.noise.road_sigma * problem.ground.height
-                            / problem.ground_prior.height
-            })
-            .count();
+        let road = road_fit(&problem);
+        let road_inliers = road.len();
+        let road_tilt_sigma_rad = road_tilt_sigma(&road);
         let depth_inliers = problem.depth_inliers();
         let measured_steps = (problem.relative.len(), problem.relative_within_gate());
         let keep = self.inliers(&problem);
@@ -404,6 +400,7 @@ impl SlidingWindow {
             covariance,
             tracked,
             road_inliers,
+            road_tilt_sigma_rad,
             depth_inliers,
             ground: self.ground,
             measured_steps,
@@ -686,6 +683,42 @@ const MIN_TRACKS: usize = 20;
 /// takes its scale from the window's older ones).
 pub const MIN_ROAD_POINTS: usize = 10;
 
+/// The road points the solve kept on the ground (within the kernel's scale): each one's
+/// distance from the solved plane, metres, and its depth in its host keyframe.
+fn road_fit(problem: &Problem) -> Vec<(f64, f64)> {
+    let bound = problem.noise.kernel * problem.noise.road_sigma * problem.ground.height / problem.ground_prior.height;
+    problem
+        .points
+        .iter()
+        .filter(|p| p.may_be_road && !p.sightings.is_empty())
+        .map(|p| {
+            let in_host = p.in_host();
+            (problem.ground.up.dot(&in_host) + problem.ground.height, in_host.z)
+        })
+        .filter(|(off, _)| off.abs() < bound)
+        .collect()
+}
+
+/// How well the ground plane's tilt is known, radians, from the road's own departure from it
+/// (`road`: each kept road point's distance from the plane and depth): a real road's camber,
+/// crown and bumps are not independent noise on each point — they stay in view from keyframe
+/// to keyframe, so the plane the points fit is tilted by them however many points there are.
+/// The tilt is taken as uncertain by the points' robust spread about the plane (1.4826 times
+/// their median distance from it) over their median depth. `None` with fewer than
+/// [`MIN_ROAD_POINTS`].
+pub fn road_tilt_sigma(road: &[(f64, f64)]) -> Option<f64> {
+    if road.len() < MIN_ROAD_POINTS {
+        return None;
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let spread = 1.4826 * median(road.iter().map(|(off, _)| off.abs()).collect());
+    let depth = median(road.iter().map(|(_, z)| *z).collect());
+    (depth > 0.0).then(|| spread / depth)
+}
+
 /// The covariance of the step between keyframes `a` and `b` (translation, rotation in `a`'s
 /// frame) from the solve's covariance of the free poses (the first `first_free` held); where
 /// the solve had none, a wide one (the step is then barely known).
@@ -800,6 +833,20 @@ mod tests {
             check(k, &step, &previous.between(&pose));
         }
         Ok((window, odometry))
+    }
+
+    #[test]
+    fn a_road_that_departs_from_its_plane_leaves_the_plane_tilt_as_uncertain() {
+        // A flat road: the plane's tilt is as certain as its points.
+        let flat: Vec<(f64, f64)> = (0..40).map(|i| (0.0, 5.0 + i as f64 * 0.5)).collect();
+        assert_eq!(road_tilt_sigma(&flat), Some(0.0));
+        // Bumps of ±5 cm seen at a median depth near 15 m: about 0.2 deg, however many points.
+        let bumpy: Vec<(f64, f64)> =
+            (0..400).map(|i| (if i % 2 == 0 { 0.05 } else { -0.05 }, 5.0 + (i % 40) as f64 * 0.5)).collect();
+        let tilt = road_tilt_sigma(&bumpy).unwrap();
+        assert!((tilt - 1.4826 * 0.05 / 15.0).abs() < 1e-3, "{tilt}");
+        // Too few road points to say.
+        assert_eq!(road_tilt_sigma(&bumpy[..MIN_ROAD_POINTS - 1]), None);
     }
 
     #[test]

@@ -174,7 +174,7 @@ impl WindowedEstimator {
             return Err(EstimateError::TrackingFailed("no window".into()));
         };
         let mut tracked = match window.predicted_step(dt_s) {
-            Some(prediction) => track(window, p0, p1, Some((&prediction, &window.ground())), &self.config)?,
+            Some(prediction) => track(window, p0, p1, Some(&prediction), &self.config)?,
             None => track_first_pair(window, p0, p1, dt_s, network.map(|n| &n.step), &self.config)?,
         };
         if window.len() == 1 {
@@ -187,9 +187,8 @@ impl WindowedEstimator {
                 return Ok(MotionStep { previous_from_current: Pose3::identity(), covariance, scale_confidence: 0.5 });
             }
             // The first pair has no prediction: it is measured on the plain flow, then tracked
-            // again after the flow of the step and the ground plane measured (the plain flow's
-            // underestimate of the road's large motion would otherwise start the window short,
-            // and the mount's plane where the road is tilted from it would tilt the flow).
+            // again after the flow of the step measured (the plain flow's underestimate of the
+            // road's large motion would otherwise start the window short).
             for _ in 0..FIRST_PAIR_RETRACKS {
                 let depths = depths_at(depth, tracked.started.iter().map(|(from, _)| from));
                 let Ok(first) =
@@ -197,7 +196,7 @@ impl WindowedEstimator {
                 else {
                     break;
                 };
-                tracked = track(window, p0, p1, Some((&first.previous_from_current, &first.ground)), &self.config)?;
+                tracked = track(window, p0, p1, Some(&first.previous_from_current), &self.config)?;
             }
         }
         self.flow_confidence = Some(tracked.kept_share);
@@ -314,19 +313,19 @@ struct Tracked {
 }
 
 /// Tracks `window`'s points from the image of pyramid `p0` (its newest keyframe) into that of
-/// `p1`, and new points where the view has none, on the flow after the predicted flow of a step
-/// over a ground plane (`prediction`) where there is one.
+/// `p1`, and new points where the view has none, on the flow after `step`'s predicted flow
+/// where there is one.
 fn track(
     window: &SlidingWindow,
     p0: &[ImageF32],
     p1: &[ImageF32],
-    prediction: Option<(&PoseState, &Ground)>,
+    step: Option<&PoseState>,
     config: &WindowedConfig,
 ) -> Result<Tracked, EstimateError> {
     let tracker = &config.tracker;
-    let predicted = prediction.map(|(step, ground)| {
-        let max_depth = config.window.road_depth_heights * ground.height;
-        predicted_flow(p0[0].width, p0[0].height, window.intrinsics(), step, ground, max_depth)
+    let predicted = step.map(|step| {
+        let max_depth = config.window.road_depth_heights * window.ground().height;
+        predicted_flow(p0[0].width, p0[0].height, window.intrinsics(), step, &window.ground(), max_depth)
     });
     let warped = predicted.as_ref().map(|f| flow_pyramid(warp_by(&p1[0], f), &config.flow));
     let failed = |e: FlowError| EstimateError::TrackingFailed(e.to_string());
@@ -369,15 +368,14 @@ fn track_first_pair(
     network: Option<&PoseState>,
     config: &WindowedConfig,
 ) -> Result<Tracked, EstimateError> {
-    let ground = window.ground();
-    let up = ground.up;
+    let up = window.ground().up;
     let ahead = (Vector3::z() - up * up.z).try_normalize(1e-6).unwrap_or_else(Vector3::z);
     let straight = FIRST_PAIR_SPEEDS.into_iter().map(|speed| {
         (speed > 0.0).then(|| PoseState { rotation: nalgebra::Matrix3::identity(), translation: ahead * speed * dt_s })
     });
     let mut best: Option<(usize, Tracked)> = None;
     for step in straight.chain(network.map(|n| Some(*n))) {
-        let tracked = track(window, p0, p1, step.as_ref().map(|s| (s, &ground)), config)?;
+        let tracked = track(window, p0, p1, step.as_ref(), config)?;
         let consistent = tracked.moved.iter().filter(|m| m.is_some()).count() + tracked.started.len();
         if best.as_ref().is_none_or(|(most, _)| consistent > *most) {
             best = Some((consistent, tracked));

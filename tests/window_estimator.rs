@@ -62,6 +62,11 @@ fn the_window_with_network_factors_tracks_a_held_out_drive() {
     // A road in view: it holds the scale, and the diagnostics say so.
     let source = &diagnostics.iter().find(|(k, _)| k == "scale_source").expect("scale_source").1;
     assert_eq!(source, openvo::core::estimator::ScaleSource::Road.describe());
+    // A synthetic road is a plane: its points' spread about it leaves the tilt known to well
+    // under 0.2 deg (measured: about 0.05 deg; a real road's camber gives about 0.3).
+    let tilt = &diagnostics.iter().find(|(k, _)| k == "road_tilt").expect("road_tilt").1;
+    let degrees: f64 = tilt.split_whitespace().next().and_then(|w| w.parse().ok()).expect(tilt);
+    assert!(degrees > 0.0 && degrees < 0.2, "{tilt}");
 }
 
 #[test]

@@ -136,6 +136,13 @@ impl WindowedEstimator {
         }
     }
 
+    /// The RMS of the keyframes' road-tilt standard deviations since the last reset, radians
+    /// (`None` before any keyframe measured one).
+    fn road_tilt_rms(&self) -> Option<f64> {
+        let (sum, count) = self.road_tilt_squares;
+        (count > 0).then(|| (sum / count as f64).sqrt())
+    }
+
     /// The same window with `network`'s step of every pair as a factor.
     pub fn with_network(mut self, network: NetworkStepper) -> Self {
         self.network = Some(network);
@@ -417,8 +424,7 @@ impl MotionEstimator for WindowedEstimator {
     /// assumed, the scale's error as large as the scale ([`UNOBSERVED_SCALE_SIGMA`]) until the
     /// trajectory restarts.
     fn shared_bias(&self) -> SharedBias {
-        let (sum, count) = self.road_tilt_squares;
-        let tilt = if count > 0 { (sum / count as f64).sqrt() } else { 0.0 };
+        let tilt = self.road_tilt_rms().unwrap_or(0.0);
         let bias = SharedBias { pitch: WINDOW_SHARED_BIAS.pitch.hypot(tilt), ..WINDOW_SHARED_BIAS };
         match self.scale_assumed {
             true => SharedBias { scale: UNOBSERVED_SCALE_SIGMA, ..bias },
@@ -466,6 +472,19 @@ impl MotionEstimator for WindowedEstimator {
             _ => "n/a".into(),
         };
         out.push(("window".into(), window));
+        let tilt = match (self.last_step.as_ref().and_then(|s| s.road_tilt_sigma_rad), self.road_tilt_rms()) {
+            (Some(now), Some(run)) => format!(
+                "{:.3} deg RMS over the run ({:.3} deg this keyframe): how well the road plane's tilt is known \
+                 from its points' spread about it, carried in the pose covariance's pitch",
+                run.to_degrees(),
+                now.to_degrees()
+            ),
+            (None, Some(run)) => {
+                format!("{:.3} deg RMS over the run (too few road points this keyframe)", run.to_degrees())
+            }
+            _ => "n/a: no road measured".into(),
+        };
+        out.push(("road_tilt".into(), tilt));
         out.push(("scale_source".into(), self.scale_source().map_or("n/a", |s| s.describe()).into()));
         if self.network.is_some() {
             let factors = match (&self.network_error, &self.last_step) {

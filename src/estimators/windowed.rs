@@ -462,12 +462,17 @@ impl MotionEstimator for WindowedEstimator {
         );
         let window = match (&self.window, &self.last_step) {
             (Some(window), Some(step)) => format!(
-                "{} keyframes, {} points tracked, {} road points and {} measured depths hold the scale (ground {:.2} m below)",
+                "{} keyframes, {} points tracked, {} road points and {} measured depths hold the scale (ground {:.2} m below){}",
                 window.len(),
                 step.tracked,
                 step.road_inliers,
                 step.depth_inliers,
-                step.ground.height
+                step.ground.height,
+                if window.initialising() {
+                    "; initialising: its first keyframe is still in it, and each published step carries the solve's corrections of the earlier ones"
+                } else {
+                    ""
+                }
             ),
             _ => "n/a".into(),
         };

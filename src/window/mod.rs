@@ -10,7 +10,9 @@
 //! constant-velocity prediction and from the essential matrix of its matches), its new points
 //! triangulated, then the whole window solved. When the window is full its oldest keyframe
 //! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
-//! gauge. The newest step and its covariance (the solver's, the points marginalised) go out.
+//! gauge. The newest step and its covariance (the solver's, the points marginalised) go out;
+//! until the window first slides, the step from the newest keyframe as published to the new one
+//! as solved, so that the published path follows the solve while its scale is being found.
 
 pub mod problem;
 
@@ -118,9 +120,12 @@ pub enum WindowError {
 /// The newest step out of the window.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WindowStep {
-    /// `previous_from_current` of the two newest keyframes.
+    /// `previous_from_current` of the two newest keyframes: from the previous one as it was
+    /// published to the new one as solved while the window is [`SlidingWindow::initialising`]
+    /// (so that composing the published steps gives the solve's newest pose), the solved step
+    /// once it slides.
     pub previous_from_current: PoseState,
-    /// Its covariance, (translation, rotation) in the previous keyframe's frame.
+    /// The solved step's covariance, (translation, rotation) in the previous keyframe's frame.
     pub covariance: Matrix6<f64>,
     /// Points tracked into the newest keyframe.
     pub tracked: usize,
@@ -172,6 +177,10 @@ pub struct SlidingWindow {
     relative: Vec<RelativePose>,
     /// Whether the window's lengths are metric (else they are the first step's assumed speed's).
     scale_observed: bool,
+    /// The newest keyframe's pose as last published ([`WindowStep::previous_from_current`]).
+    published: PoseState,
+    /// Whether a keyframe has left the window.
+    slid: bool,
 }
 
 impl SlidingWindow {
@@ -198,6 +207,8 @@ impl SlidingWindow {
             ground_prior,
             relative: Vec::new(),
             scale_observed: true,
+            published: PoseState::identity(),
+            slid: false,
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
         window.points =
@@ -217,6 +228,13 @@ impl SlidingWindow {
     /// ([`WindowConfig::assumed_speed_m_s`]), nothing it sees measuring the scale.
     pub fn scale_observed(&self) -> bool {
         self.scale_observed
+    }
+
+    /// Whether the window still holds its first keyframe (it has not slid yet): its scale is
+    /// then still being found, and the steps it publishes carry its corrections of the earlier
+    /// ones ([`WindowStep::previous_from_current`]).
+    pub fn initialising(&self) -> bool {
+        !self.slid
     }
 
     /// Whether the camera sees a ground plane at the camera height ([`WindowConfig::road`]).
@@ -389,6 +407,16 @@ impl SlidingWindow {
         self.points = problem.points;
         let step = self.poses[previous].between(&self.poses[new]);
         let covariance = step_covariance(report.covariance.as_ref(), &step, previous, new, 1);
+        // While the window still holds its first keyframe, its scale is still being found from
+        // the road it sees: the first pair's rests on one pair's road points alone (on the KITTI
+        // clip at 3.3 Hz it came out a fifth long, the window's later solves of the same step
+        // within 1 %). The step published is then the one from the newest keyframe as last
+        // published to the new one as solved, so that the solve's corrections of the earlier
+        // steps reach the published path. Once the window slides, the solved step goes out as it
+        // is: the later corrections are small, and as jumps they would break the odometry
+        // frame's continuity (REP 105), which a user's controller relies on.
+        let published = if self.initialising() { self.published.between(&self.poses[new]) } else { step };
+        self.published = self.poses[new];
         self.drop_outliers(&keep);
         let dropping = self.poses.len().saturating_sub(self.config.keyframes.max(2));
         self.keep_forward_information(report.covariance.as_ref(), dropping);
@@ -396,7 +424,7 @@ impl SlidingWindow {
             self.drop_oldest();
         }
         Ok(WindowStep {
-            previous_from_current: step,
+            previous_from_current: published,
             covariance,
             tracked,
             road_inliers,
@@ -660,6 +688,7 @@ impl SlidingWindow {
         }
         self.points = points;
         self.tips = tips;
+        self.slid = true;
         self.poses.remove(0);
         self.stamps.remove(0);
         self.dt_s.remove(0);
@@ -873,17 +902,18 @@ mod tests {
 
     #[test]
     fn a_drive_through_the_window_keeps_its_length_and_heading() {
+        let mut path = PoseState::identity();
         let (window, odometry) = drive(WindowConfig::new(), 30, |k, step, truth| {
             assert!(step.road_inliers > 10, "keyframe {k}: {step:?}");
-            let error = (step.previous_from_current.translation - truth.translation).norm();
+            path = path.compose(&step.previous_from_current);
             // The first pair's scale comes from its road points alone (a few walls' feet among
-            // them); once the window holds a few keyframes every step is within millimetres.
-            let limit = if k < 4 {
-                0.02
-            } else if k < 8 {
-                0.01
+            // them): until the window slides, what it publishes is its newest pose as solved
+            // (the earlier steps' corrections in it), within centimetres of the truth; once it
+            // slides every step is within millimetres.
+            let (error, limit) = if k < 8 {
+                ((path.translation - World::pose(k).translation).norm(), 0.04)
             } else {
-                0.003
+                ((step.previous_from_current.translation - truth.translation).norm(), 0.003)
             };
             assert!(error < limit, "keyframe {k}: {error} m off");
             // The reported covariance is positive and covers the (tiny) error.
@@ -896,6 +926,20 @@ mod tests {
         let truth = World::pose(29);
         let error = (odometry.translation - truth.translation).norm();
         assert!(error < 0.1, "{:?} against {:?}", odometry.translation, truth.translation);
+    }
+
+    #[test]
+    fn until_it_slides_the_published_path_is_the_window_as_solved() {
+        // Six keyframes in a window of eight: the published steps compose to the newest pose as
+        // the last solve placed it, the earlier steps' corrections included.
+        let (window, odometry) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
+        assert!(window.initialising());
+        let newest = window.poses.last().unwrap();
+        assert!((odometry.translation - newest.translation).norm() < 1e-9, "{odometry:?} against {newest:?}");
+        assert!((odometry.rotation - newest.rotation).norm() < 1e-9);
+        // Once a keyframe has left, it is slid: the steps go out as solved.
+        let (window, _) = drive(WindowConfig::new(), 12, |_, _, _| ()).unwrap();
+        assert!(!window.initialising());
     }
 
     #[test]

@@ -118,6 +118,16 @@ pub struct WindowedEstimator {
     /// The squares of the keyframes' road-tilt standard deviations since the last reset
     /// ([`WindowStep::road_tilt_sigma_rad`]), summed, and how many.
     road_tilt_squares: (f64, usize),
+    /// The newest keyframe's images, for the frames tracked from it after it.
+    keyframe: Option<KeyframeImages>,
+}
+
+/// A keyframe's flow pyramid and depth image: the frames after it are tracked from it.
+struct KeyframeImages {
+    stamp_ns: i64,
+    pyramid: Vec<ImageF32>,
+    /// Its depth image and the tracked image's width over its width.
+    depth: Option<(DepthImage, f64)>,
 }
 
 impl WindowedEstimator {
@@ -133,6 +143,7 @@ impl WindowedEstimator {
             network_error: None,
             scale_assumed: false,
             road_tilt_squares: (0.0, 0),
+            keyframe: None,
         }
     }
 
@@ -165,11 +176,11 @@ impl WindowedEstimator {
         dt_s: f64,
         cues: PairCues,
     ) -> Result<MotionStep, EstimateError> {
-        let PairCues { network, depth } = cues;
+        let PairCues { network, depth, current_depth } = cues;
         // A window that does not end at the previous frame (a restart, a failed frame) or whose
         // camera changed starts again from it.
-        let continues =
-            self.window.as_ref().is_some_and(|w| w.newest_stamp() == stamp0 && *w.intrinsics() == intrinsics);
+        let continues = self.window.as_ref().is_some_and(|w| w.last_stamp() == stamp0 && *w.intrinsics() == intrinsics);
+        let keyframe = self.keyframe.take();
         if !continues {
             let pixels = new_track_pixels(&p0[0], &[], &self.config.tracker);
             let depths = depths_at(depth, &pixels);
@@ -180,7 +191,19 @@ impl WindowedEstimator {
         let Some(window) = self.window.as_mut() else {
             return Err(EstimateError::TrackingFailed("no window".into()));
         };
-        let mut tracked = match window.predicted_step(dt_s) {
+        // The tips are in the newest keyframe: the previous frame, or one before it whose
+        // images were kept.
+        let (p0, depth) = match &keyframe {
+            _ if window.newest_stamp() == stamp0 => (p0, depth),
+            Some(k) if k.stamp_ns == window.newest_stamp() => (&k.pyramid[..], k.depth.as_ref().map(|(d, s)| (d, *s))),
+            _ => {
+                self.window = None;
+                return Err(EstimateError::TrackingFailed("the newest keyframe's images are gone".into()));
+            }
+        };
+        let since_keyframe_s = dt_s + (stamp0 - window.newest_stamp()) as f64 * 1e-9;
+        let prediction = window.predicted_frame(dt_s);
+        let mut tracked = match prediction {
             Some(prediction) => track(window, p0, p1, Some(&prediction), &self.config)?,
             None => track_first_pair(window, p0, p1, dt_s, network.map(|n| &n.step), &self.config)?,
         };
@@ -207,13 +230,32 @@ impl WindowedEstimator {
             }
         }
         self.flow_confidence = Some(tracked.kept_share);
+        // Too little parallax since the newest keyframe for a new one: the frame is tracked
+        // against the window (where that fails, it is tried as a keyframe).
+        if let Some(prediction) = prediction.filter(|_| window.len() >= 2 && !lost_half(window.tips(), &tracked.moved))
+        {
+            if let Ok(seen) = window.locate_frame(since_keyframe_s, &tracked.moved, &prediction) {
+                let baseline_heights = seen.translation.norm() / window.ground().height;
+                if median_flow(window.tips(), &tracked.moved) < KEYFRAME_FLOW_PX
+                    && baseline_heights < KEYFRAME_BASELINE_HEIGHTS
+                {
+                    let frame = window.publish_frame(stamp1, since_keyframe_s, &seen);
+                    let scale_observed = window.scale_observed();
+                    self.keyframe = keyframe;
+                    return Ok(motion_step(&frame.previous_from_current, frame.covariance, scale_observed));
+                }
+            }
+        }
         let (moved, started) = (tracked.moved, tracked.started);
+        // The network measured the pair from the previous frame: a factor where that is the
+        // newest keyframe.
         let measured: Vec<MeasuredStep> = network
+            .filter(|_| window.newest_stamp() == stamp0)
             .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })
             .into_iter()
             .collect();
         let depths = depths_at(depth, started.iter().map(|(from, _)| from));
-        let result = window.add_keyframe(stamp1, dt_s, &moved, &started, &depths, &measured);
+        let result = window.add_keyframe(stamp1, since_keyframe_s, &moved, &started, &depths, &measured);
         let step = match result {
             Ok(step) => step,
             Err(e) => {
@@ -221,22 +263,20 @@ impl WindowedEstimator {
                 return Err(EstimateError::TrackingFailed(e.to_string()));
             }
         };
-        let relative = &step.previous_from_current;
-        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(relative.rotation));
-        let previous_from_current = Pose3::from_parts(Translation3::from(relative.translation), rotation);
-        let covariance: Matrix6<f64> = step.covariance;
-        let t = relative.translation.norm();
-        let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).max(0.0).sqrt();
-        let scale_confidence = (1.0 / (1.0 + sigma_t / t.max(0.1))).clamp(0.0, 1.0);
+        self.keyframe = Some(KeyframeImages {
+            stamp_ns: stamp1,
+            pyramid: p1.to_vec(),
+            depth: current_depth.map(|(d, s)| (d.clone(), s)),
+        });
         if let Some(tilt) = step.road_tilt_sigma_rad.filter(|t| t.is_finite()) {
             self.road_tilt_squares.0 += tilt * tilt;
             self.road_tilt_squares.1 += 1;
         }
-        self.last_step = Some(step);
         let scale_observed = window.scale_observed();
         self.scale_assumed |= !scale_observed;
-        let scale_confidence = if scale_observed { scale_confidence } else { 0.0 };
-        Ok(MotionStep { previous_from_current, covariance, scale_confidence })
+        let out = motion_step(&step.previous_from_current, step.covariance, scale_observed);
+        self.last_step = Some(step);
+        Ok(out)
     }
 
     /// The flow pyramid of a frame (taken from the cache when it is the last current frame).
@@ -254,6 +294,49 @@ struct PairCues<'a> {
     network: Option<&'a NetworkMeasurement>,
     /// The previous frame's depth image, and the tracked image's width over its width.
     depth: Option<(&'a DepthImage, f64)>,
+    /// The current frame's, kept with it should it become a keyframe.
+    current_depth: Option<(&'a DepthImage, f64)>,
+}
+
+/// A frame becomes a keyframe once the window's points have moved this far since the newest
+/// keyframe (median, pixels of the tracked image), or the camera has moved
+/// [`KEYFRAME_BASELINE_HEIGHTS`] camera heights, or half the points are lost; the frames before
+/// it are tracked against the window. With every frame a keyframe, a window of 8 spans 0.4 s
+/// at 20 Hz, too short a baseline for its points' depths. Chosen on the development drives
+/// (seeds 201–203, 60°, 2.5–20 Hz): their mean t_err is 0.70 % with every frame a keyframe,
+/// 0.50 % with these.
+const KEYFRAME_FLOW_PX: f64 = 10.0;
+
+/// See [`KEYFRAME_FLOW_PX`]: a car's baseline that makes a keyframe whatever the flow (the
+/// road's scale needs it; 0.8 m for a car at 1.65 m).
+const KEYFRAME_BASELINE_HEIGHTS: f64 = 0.5;
+
+/// The median distance the tracked `tips` moved to `moved`, pixels (infinite: none tracked).
+fn median_flow(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> f64 {
+    let mut motion: Vec<f64> =
+        tips.iter().zip(moved).filter_map(|(tip, to)| Some((to.as_ref()? - tip.as_ref()?).norm())).collect();
+    if motion.is_empty() {
+        return f64::INFINITY;
+    }
+    let mid = motion.len() / 2;
+    *motion.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+/// Whether half the tips or more were lost.
+fn lost_half(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> bool {
+    let alive = tips.iter().filter(|t| t.is_some()).count();
+    let kept = tips.iter().zip(moved).filter(|(tip, to)| tip.is_some() && to.is_some()).count();
+    kept * 2 < alive
+}
+
+/// The estimator's step out of the window's `relative` step and its `covariance`.
+fn motion_step(relative: &PoseState, covariance: Matrix6<f64>, scale_observed: bool) -> MotionStep {
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(relative.rotation));
+    let previous_from_current = Pose3::from_parts(Translation3::from(relative.translation), rotation);
+    let t = relative.translation.norm();
+    let sigma_t = (covariance[(0, 0)] + covariance[(1, 1)] + covariance[(2, 2)]).max(0.0).sqrt();
+    let scale_confidence = if scale_observed { (1.0 / (1.0 + sigma_t / t.max(0.1))).clamp(0.0, 1.0) } else { 0.0 };
+    MotionStep { previous_from_current, covariance, scale_confidence }
 }
 
 /// The depths `depth` (an image, and the tracked image's width over its width) measured at
@@ -538,6 +621,7 @@ impl MotionEstimator for WindowedEstimator {
         self.last_step = None;
         self.scale_assumed = false;
         self.road_tilt_squares = (0.0, 0);
+        self.keyframe = None;
         if let Some(network) = &mut self.network {
             network.reset();
         }
@@ -553,7 +637,7 @@ impl MotionEstimator for WindowedEstimator {
         }
         let camera = intrinsics(current)?;
         let ground = match &self.window {
-            Some(window) if window.newest_stamp() == previous.stamp_ns => window.ground(),
+            Some(window) if window.last_stamp() == previous.stamp_ns => window.ground(),
             _ => self.ground_prior(),
         };
         let network = self.network.as_mut().map(|n| n.measure(previous, current, &camera, &ground, dt_s));
@@ -564,7 +648,8 @@ impl MotionEstimator for WindowedEstimator {
         let stamps = (previous.stamp_ns, current.stamp_ns);
         let depth = previous.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
         let intrinsics = scaled(&camera, p0[0].width, pw);
-        let cues = PairCues { network: network.as_ref(), depth };
+        let current_depth = current.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
+        let cues = PairCues { network: network.as_ref(), depth, current_depth };
         let measured = self.measure(&p0, &p1, intrinsics, stamps, dt_s, cues);
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));

@@ -120,12 +120,13 @@ pub enum WindowError {
 /// The newest step out of the window.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WindowStep {
-    /// `previous_from_current` of the two newest keyframes: from the previous one as it was
-    /// published to the new one as solved while the window is [`SlidingWindow::initialising`]
-    /// (so that composing the published steps gives the solve's newest pose), the solved step
-    /// once it slides.
+    /// `previous_from_current` from the last frame as published (the previous keyframe, or a
+    /// frame tracked since) to the new keyframe: where the solve puts it while the window is
+    /// [`SlidingWindow::initialising`] (so that composing the published steps gives the solve's
+    /// newest pose), at the solved step from the previous keyframe as published once it slides.
     pub previous_from_current: PoseState,
-    /// The solved step's covariance, (translation, rotation) in the previous keyframe's frame.
+    /// Its covariance, (translation, rotation): the solved keyframe step's, the share of it the
+    /// time since the last frame is.
     pub covariance: Matrix6<f64>,
     /// Points tracked into the newest keyframe.
     pub tracked: usize,
@@ -157,6 +158,15 @@ pub struct MeasuredStep {
     pub covariance: Matrix6<f64>,
 }
 
+/// A frame between keyframes, tracked against the window ([`SlidingWindow::publish_frame`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameStep {
+    /// `previous_from_current` from the last frame as published.
+    pub previous_from_current: PoseState,
+    /// Its covariance, (translation, rotation) in the last frame's frame.
+    pub covariance: Matrix6<f64>,
+}
+
 /// A point's place in the newest keyframe while it is still tracked.
 type Tip = Option<Vector2<f64>>;
 
@@ -177,8 +187,19 @@ pub struct SlidingWindow {
     relative: Vec<RelativePose>,
     /// Whether the window's lengths are metric (else they are the first step's assumed speed's).
     scale_observed: bool,
-    /// The newest keyframe's pose as last published ([`WindowStep::previous_from_current`]).
+    /// The last frame's pose as published, in the published path's frame (the window's until
+    /// it slides).
     published: PoseState,
+    /// The newest keyframe's pose as published, in the published path's frame.
+    published_keyframe: PoseState,
+    /// The last frame's stamp (a keyframe's or one tracked between keyframes).
+    last_stamp_ns: i64,
+    /// The newest keyframe step's covariance and its time, seconds: frames between keyframes
+    /// publish their share of it.
+    keyframe_step: (Matrix6<f64>, f64),
+    /// The last frame's pose in the window, and its step from the frame before and that step's
+    /// time, seconds: the next frame's prediction.
+    last_frame: (PoseState, PoseState, f64),
     /// Whether a keyframe has left the window.
     slid: bool,
 }
@@ -208,6 +229,10 @@ impl SlidingWindow {
             relative: Vec::new(),
             scale_observed: true,
             published: PoseState::identity(),
+            published_keyframe: PoseState::identity(),
+            last_stamp_ns: stamp_ns,
+            keyframe_step: (Matrix6::identity(), 1.0),
+            last_frame: (PoseState::identity(), PoseState::identity(), 0.0),
             slid: false,
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
@@ -252,6 +277,12 @@ impl SlidingWindow {
         self.stamps.last().copied().unwrap_or(i64::MIN)
     }
 
+    /// The last frame's stamp: the newest keyframe's, or a later frame's tracked against the
+    /// window ([`SlidingWindow::track_frame`]).
+    pub fn last_stamp(&self) -> i64 {
+        self.last_stamp_ns
+    }
+
     /// Keyframes in the window.
     pub fn len(&self) -> usize {
         self.poses.len()
@@ -274,6 +305,17 @@ impl SlidingWindow {
         (n >= 2).then(|| {
             constant_velocity(&self.poses[n - 2].between(&self.poses[n - 1]), dt_s / self.dt_s[n - 1].max(1e-6))
         })
+    }
+
+    /// The next frame, `dt_s` after the last one, seen from the newest keyframe, if it keeps the
+    /// last frame's velocity and turn rate (`None` before the window has a step).
+    pub fn predicted_frame(&self, dt_s: f64) -> Option<PoseState> {
+        if self.last_stamp_ns == self.newest_stamp() {
+            return self.predicted_step(dt_s);
+        }
+        let (pose, step, step_s) = &self.last_frame;
+        let newest = self.poses.last()?;
+        Some(newest.between(pose).compose(&constant_velocity(step, dt_s / step_s.max(1e-6))))
     }
 
     /// Where the tracked points are in the newest keyframe (`None`: no longer tracked).
@@ -410,13 +452,18 @@ impl SlidingWindow {
         // While the window still holds its first keyframe, its scale is still being found from
         // the road it sees: the first pair's rests on one pair's road points alone (on the KITTI
         // clip at 3.3 Hz it came out a fifth long, the window's later solves of the same step
-        // within 1 %). The step published is then the one from the newest keyframe as last
-        // published to the new one as solved, so that the solve's corrections of the earlier
-        // steps reach the published path. Once the window slides, the solved step goes out as it
-        // is: the later corrections are small, and as jumps they would break the odometry
-        // frame's continuity (REP 105), which a user's controller relies on.
-        let published = if self.initialising() { self.published.between(&self.poses[new]) } else { step };
-        self.published = self.poses[new];
+        // within 1 %). The new keyframe is then published where the solve puts it, so that the
+        // solve's corrections of the earlier steps reach the published path. Once the window
+        // slides, it is published at the solved step from the newest keyframe as published:
+        // the later corrections are small, and as jumps they would break the odometry frame's
+        // continuity (REP 105), which a user's controller relies on.
+        let now = if self.initialising() { self.poses[new] } else { self.published_keyframe.compose(&step) };
+        let published = self.published.between(&now);
+        let share = self.frame_share(stamp_ns, dt_s);
+        let since_last = (stamp_ns - self.last_stamp_ns) as f64 * 1e-9;
+        self.last_frame = (self.poses[new], self.last_frame.0.between(&self.poses[new]), since_last);
+        (self.published, self.published_keyframe, self.last_stamp_ns) = (now, now, stamp_ns);
+        self.keyframe_step = (covariance, dt_s);
         self.drop_outliers(&keep);
         let dropping = self.poses.len().saturating_sub(self.config.keyframes.max(2));
         self.keep_forward_information(report.covariance.as_ref(), dropping);
@@ -425,7 +472,7 @@ impl SlidingWindow {
         }
         Ok(WindowStep {
             previous_from_current: published,
-            covariance,
+            covariance: covariance * share,
             tracked,
             road_inliers,
             road_tilt_sigma_rad,
@@ -433,6 +480,61 @@ impl SlidingWindow {
             ground: self.ground,
             measured_steps,
         })
+    }
+
+    /// Locates a frame `dt_s` after the newest keyframe against the window's points (motion
+    /// only, from `prediction`, the newest keyframe's view of it; the window is unchanged):
+    /// `moved[i]` is where tip `i` went. Returns the newest keyframe's view of the frame.
+    pub fn locate_frame(&self, dt_s: f64, moved: &[Tip], prediction: &PoseState) -> Result<PoseState, WindowError> {
+        let n = self.poses.len();
+        let mut problem = self.problem();
+        let mut tracked = 0;
+        for ((point, tip), to) in problem.points.iter_mut().zip(&self.tips).zip(moved) {
+            if let (Some(_), Some(to)) = (tip, to) {
+                point.sightings.push(Sighting { keyframe: n, pixel: *to });
+                tracked += 1;
+            }
+        }
+        if tracked < MIN_TRACKS {
+            return Err(WindowError::TooFewTracks(tracked));
+        }
+        problem.poses.push(self.poses[n - 1].compose(prediction));
+        problem.dt_s.push(dt_s);
+        problem.solve(Freed::NewestPose, self.config.iterations);
+        let pose = problem.poses[n];
+        if !pose.translation.iter().chain(pose.rotation.iter()).all(|v| v.is_finite()) {
+            return Err(WindowError::Diverged);
+        }
+        Ok(self.poses[n - 1].between(&pose))
+    }
+
+    /// Publishes the frame at `stamp_ns`, `dt_s` after the newest keyframe, where the newest
+    /// keyframe sees it at `from_keyframe` ([`SlidingWindow::locate_frame`]): the step from the
+    /// last frame as published to it, and its covariance, the newest keyframe step's share of
+    /// it by time.
+    pub fn publish_frame(&mut self, stamp_ns: i64, dt_s: f64, from_keyframe: &PoseState) -> FrameStep {
+        let newest = self.poses[self.poses.len() - 1];
+        let keyframe = if self.initialising() { newest } else { self.published_keyframe };
+        let now = keyframe.compose(from_keyframe);
+        let published = self.published.between(&now);
+        let share = self.frame_share(stamp_ns, self.keyframe_step.1.max(dt_s));
+        let in_window = newest.compose(from_keyframe);
+        let since_last = (stamp_ns - self.last_stamp_ns) as f64 * 1e-9;
+        self.last_frame = (in_window, self.last_frame.0.between(&in_window), since_last);
+        (self.published, self.last_stamp_ns) = (now, stamp_ns);
+        FrameStep { previous_from_current: published, covariance: self.keyframe_step.0 * share }
+    }
+
+    /// The share of a keyframe step `step_s` long that the time since the last frame is: the
+    /// share of the step's covariance a frame at `stamp_ns` publishes, so that the frames a
+    /// keyframe step spans add up to its covariance (1 where every frame is a keyframe).
+    fn frame_share(&self, stamp_ns: i64, step_s: f64) -> f64 {
+        let since_last = (stamp_ns - self.last_stamp_ns) as f64 * 1e-9;
+        if step_s > 0.0 && since_last > 0.0 {
+            (since_last / step_s).min(1.0)
+        } else {
+            1.0
+        }
     }
 
     /// Keeps what the `dropping` oldest steps told of the mount's forward direction (a constant
@@ -579,10 +681,16 @@ impl SlidingWindow {
         established: usize,
     ) -> PoseState {
         let n = self.poses.len();
-        let last = self.poses[n - 2].between(&self.poses[n - 1]);
-        let ratio = dt_s / self.dt_s[n - 1].max(1e-6);
-        let speed_step = last.translation.norm() * ratio;
-        let constant_velocity = constant_velocity(&last, ratio);
+        let constant_velocity = if self.last_stamp_ns == self.stamps[n - 1] {
+            let last = self.poses[n - 2].between(&self.poses[n - 1]);
+            constant_velocity(&last, dt_s / self.dt_s[n - 1].max(1e-6))
+        } else {
+            // Frames were tracked since the newest keyframe: the last one's velocity.
+            let since_last = (self.stamps[n] - self.last_stamp_ns) as f64 * 1e-9;
+            let (pose, step, step_s) = &self.last_frame;
+            self.poses[n - 1].between(pose).compose(&constant_velocity(step, since_last / step_s.max(1e-6)))
+        };
+        let speed_step = constant_velocity.translation.norm();
         let mut candidates = vec![constant_velocity];
         if let Some(e) = essential {
             candidates.push(PoseState { rotation: e.rotation, translation: e.translation * speed_step });
@@ -857,7 +965,7 @@ mod tests {
                 .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
                 .take(40)
                 .collect();
-            let step = window.add_keyframe(k as i64, 0.1, &moved, &started, &[], &[])?;
+            let step = window.add_keyframe(k as i64 * 100_000_000, 0.1, &moved, &started, &[], &[])?;
             odometry = odometry.compose(&step.previous_from_current);
             check(k, &step, &previous.between(&pose));
         }
@@ -940,6 +1048,36 @@ mod tests {
         // Once a keyframe has left, it is slid: the steps go out as solved.
         let (window, _) = drive(WindowConfig::new(), 12, |_, _, _| ()).unwrap();
         assert!(!window.initialising());
+    }
+
+    #[test]
+    fn a_frame_between_keyframes_is_located_against_the_window_and_published_from_the_last() {
+        let (mut window, odometry) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
+        let world = World::new();
+        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
+        let newest = World::pose(5);
+        let seen: std::collections::HashMap<(i64, i64), usize> =
+            (0..world.points.len()).filter_map(|i| world.pixel(i, &newest).map(|p| (key(&p), i))).collect();
+        // A frame 0.4 m on from the newest keyframe, 40 ms later.
+        let frame = newest.compose(&PoseState { rotation: Matrix3::identity(), translation: Vector3::z() * 0.4 });
+        let moved: Vec<Tip> = window
+            .tips()
+            .iter()
+            .map(|t| t.and_then(|t| seen.get(&key(&t))).and_then(|i| world.pixel(*i, &frame)))
+            .collect();
+        let prediction = window.predicted_frame(0.04).unwrap();
+        let located = window.locate_frame(0.04, &moved, &prediction).unwrap();
+        let truth = newest.between(&frame);
+        assert!((located.translation - truth.translation).norm() < 0.01, "{located:?} against {truth:?}");
+        // Published from the last frame (the newest keyframe), with a share of the keyframe
+        // step's covariance by time: 40 ms of a 100 ms step.
+        let stamp = window.newest_stamp() + 40_000_000;
+        let step = window.publish_frame(stamp, 0.04, &located);
+        assert_eq!(window.last_stamp(), stamp);
+        let published = odometry.compose(&step.previous_from_current);
+        assert!((published.translation - frame.translation).norm() < 0.05, "{published:?}");
+        let trace = |c: &Matrix6<f64>| (0..6).map(|i| c[(i, i)]).sum::<f64>();
+        assert!((trace(&step.covariance) / trace(&window.keyframe_step.0) - 0.4).abs() < 1e-9);
     }
 
     #[test]

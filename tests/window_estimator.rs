@@ -43,8 +43,12 @@ fn factor_counts(diagnostics: &[(String, String)]) -> (usize, usize) {
 
 #[test]
 fn the_window_with_network_factors_tracks_a_held_out_drive() {
+    // At 5 Hz every frame is a keyframe (the car moves more than half its camera height a
+    // frame), so the network's step of every pair is a factor; at higher rates the frames
+    // between keyframes are tracked, and their pairs' network steps are not factors.
     let mut config = SynthConfig::default_with_seed(103);
-    config.frames = 60;
+    config.fps = 5.0;
+    config.frames = 30;
     config.hfov_deg = 70.0;
     let seq = Sequence::new(config).unwrap();
     let (report, diagnostics) = run(&seq, &EstimatorChoice::from_names("window", "").unwrap());
@@ -55,7 +59,7 @@ fn the_window_with_network_factors_tracks_a_held_out_drive() {
     assert!(report.path_length_m > 20.0, "the drive must move");
     assert!(report.s_err < 0.03, "scale error {:.3}", report.s_err);
     assert!(report.ate_m < 0.02 * report.path_length_m, "ATE {:.2} m on {:.1} m", report.ate_m, report.path_length_m);
-    // Measured: ATE 0.40 m on 42.7 m, s_err 0.016, all 8 network steps within the gate. The
+    // Measured: ATE 0.09 m on 42.0 m, s_err 0.006, all 8 network steps within the gate. The
     // network knows this world: most of its steps agree with the window's geometry.
     let (within, total) = factor_counts(&diagnostics);
     assert!(total >= 6 && within * 2 > total, "{within} of {total}");
@@ -75,7 +79,8 @@ fn a_network_that_does_not_know_the_view_is_held_off_by_the_gate() {
     // front cameras, the car seems to reverse. Its steps fail the gate, and the window keeps
     // the geometric estimator's accuracy.
     let mut config = SynthConfig::default_with_seed(104);
-    config.frames = 40;
+    config.fps = 5.0;
+    config.frames = 20;
     config.mount.yaw = std::f64::consts::PI;
     let seq = Sequence::new(config).unwrap();
     let (window, diagnostics) = run(&seq, &EstimatorChoice::from_names("window", "").unwrap());
@@ -85,7 +90,7 @@ fn a_network_that_does_not_know_the_view_is_held_off_by_the_gate() {
         window.ate_m, window.s_err, geometric.ate_m, geometric.s_err
     );
     assert!(window.path_length_m > 10.0, "the drive must move");
-    // Measured: none of the 8 in the window within the gate.
+    // Measured: none of the 6 in the window within the gate.
     let (within, total) = factor_counts(&diagnostics);
     assert!(total >= 6 && within * 2 < total, "{within} of {total}");
     assert!(window.ate_m < 1.5 * geometric.ate_m + 0.01 * window.path_length_m, "{window:?} vs {geometric:?}");

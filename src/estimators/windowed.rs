@@ -248,7 +248,8 @@ impl WindowedEstimator {
         }
         let (moved, started) = (tracked.moved, tracked.started);
         // The network measured the pair from the previous frame: a factor where that is the
-        // newest keyframe.
+        // newest keyframe. (Chained through the frames between keyframes, its steps made the
+        // development drives at 20 Hz worse: the window's mean t_err 0.61 -> 1.12 %.)
         let measured: Vec<MeasuredStep> = network
             .filter(|_| window.newest_stamp() == stamp0)
             .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })

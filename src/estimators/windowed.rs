@@ -1,11 +1,13 @@
 //! The estimator: the keyframe window ([`crate::window`]) over flow tracks, with the OpenVO
-//! network's step of every pair as a factor — or without it, the weight-free geometric
+//! network's step of each keyframe pair as a factor — or without it, the weight-free geometric
 //! estimator.
 //!
 //! Every frame: dense flow both ways ([`crate::priors::flow`]) carries the window's point tracks
-//! into it (forward–backward checked, each refined on its own patch, [`crate::frontend::tracks`])
-//! and starts new ones where the view has none; the network measures the pair
-//! ([`super::network_step`]); the window then solves its keyframes' poses, the ground plane and
+//! from the newest keyframe into it (forward–backward checked, each refined on its own patch,
+//! [`crate::frontend::tracks`]) and starts new ones where the view has none; the network
+//! measures the pair ([`super::network_step`]). Until the points have moved far enough for a
+//! new keyframe ([`KEYFRAME_FLOW_PX`]) the frame is located against the window alone; a new
+//! keyframe is added and the window solves its keyframes' poses, the ground plane and
 //! the points' depths together — reprojection factors, road points on the ground at the camera
 //! height (the metric scale), the motion's smoothness, a wheeled platform's steps in the ground
 //! plane, the network's step (its covariance its weight, gated by its consistency with the rest)

@@ -11,8 +11,10 @@
 //! triangulated, then the whole window solved. When the window is full its oldest keyframe
 //! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
 //! gauge. The newest step and its covariance (the solver's, the points marginalised) go out;
-//! until the window first slides, the step from the newest keyframe as published to the new one
-//! as solved, so that the published path follows the solve while its scale is being found.
+//! until the window first slides, the step from the last frame as published to the new keyframe
+//! as solved, so that the published path follows the solve while its scale is being found. A
+//! frame between keyframes is located against the window's points alone and published from the
+//! last frame.
 
 pub mod problem;
 
@@ -278,7 +280,7 @@ impl SlidingWindow {
     }
 
     /// The last frame's stamp: the newest keyframe's, or a later frame's tracked against the
-    /// window ([`SlidingWindow::track_frame`]).
+    /// window ([`SlidingWindow::publish_frame`]).
     pub fn last_stamp(&self) -> i64 {
         self.last_stamp_ns
     }

@@ -51,17 +51,18 @@ fn is_standing(
     moved: &[Option<Vector2<f64>>],
     started: &[(Vector2<f64>, Vector2<f64>)],
 ) -> bool {
-    let mut motion: Vec<f64> = tips
-        .iter()
-        .zip(moved)
-        .filter_map(|(a, b)| Some((b.as_ref()? - a.as_ref()?).norm()))
-        .chain(started.iter().map(|(a, b)| (b - a).norm()))
-        .collect();
+    let tracked = tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
+    median_displacement(tracked.chain(started.iter().copied())).is_some_and(|m| m < STANDING_FLOW_PX)
+}
+
+/// The median distance between the pixels of each pair, `None` for no pairs.
+fn median_displacement(pairs: impl Iterator<Item = (Vector2<f64>, Vector2<f64>)>) -> Option<f64> {
+    let mut motion: Vec<f64> = pairs.map(|(a, b)| (b - a).norm()).collect();
     if motion.is_empty() {
-        return false;
+        return None;
     }
     let mid = motion.len() / 2;
-    *motion.select_nth_unstable_by(mid, f64::total_cmp).1 < STANDING_FLOW_PX
+    Some(*motion.select_nth_unstable_by(mid, f64::total_cmp).1)
 }
 
 /// Settings of the window estimators (window and geometric).
@@ -233,14 +234,13 @@ impl WindowedEstimator {
         }
         self.flow_confidence = Some(tracked.kept_share);
         // Too little parallax since the newest keyframe for a new one: the frame is tracked
-        // against the window (where that fails, it is tried as a keyframe).
-        if let Some(prediction) = prediction.filter(|_| window.len() >= 2 && !lost_half(window.tips(), &tracked.moved))
-        {
+        // against the window (where that fails, it is tried as a keyframe). The flow is looked
+        // at first: where it makes a keyframe, the frame is not located.
+        let small_flow = || median_flow(window.tips(), &tracked.moved) < KEYFRAME_FLOW_PX;
+        let candidate = window.len() >= 2 && !lost_half(window.tips(), &tracked.moved) && small_flow();
+        if let Some(prediction) = prediction.filter(|_| candidate) {
             if let Ok(seen) = window.locate_frame(since_keyframe_s, &tracked.moved, &prediction) {
-                let baseline_heights = seen.translation.norm() / window.ground().height;
-                if median_flow(window.tips(), &tracked.moved) < KEYFRAME_FLOW_PX
-                    && baseline_heights < KEYFRAME_BASELINE_HEIGHTS
-                {
+                if seen.translation.norm() / window.ground().height < KEYFRAME_BASELINE_HEIGHTS {
                     let frame = window.publish_frame(stamp1, since_keyframe_s, &seen);
                     let scale_observed = window.scale_observed();
                     self.keyframe = keyframe;
@@ -316,13 +316,8 @@ const KEYFRAME_BASELINE_HEIGHTS: f64 = 0.5;
 
 /// The median distance the tracked `tips` moved to `moved`, pixels (infinite: none tracked).
 fn median_flow(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> f64 {
-    let mut motion: Vec<f64> =
-        tips.iter().zip(moved).filter_map(|(tip, to)| Some((to.as_ref()? - tip.as_ref()?).norm())).collect();
-    if motion.is_empty() {
-        return f64::INFINITY;
-    }
-    let mid = motion.len() / 2;
-    *motion.select_nth_unstable_by(mid, f64::total_cmp).1
+    let tracked = tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
+    median_displacement(tracked).unwrap_or(f64::INFINITY)
 }
 
 /// Whether half the tips or more were lost.

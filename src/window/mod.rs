@@ -315,9 +315,14 @@ impl SlidingWindow {
         if self.last_stamp_ns == self.newest_stamp() {
             return self.predicted_step(dt_s);
         }
+        Some(self.extrapolated_frame(self.poses.len() - 1, dt_s))
+    }
+
+    /// A frame `dt_s` after the last one (which is not keyframe `keyframe`), seen from keyframe
+    /// `keyframe`, at the last frame's velocity and turn rate.
+    fn extrapolated_frame(&self, keyframe: usize, dt_s: f64) -> PoseState {
         let (pose, step, step_s) = &self.last_frame;
-        let newest = self.poses.last()?;
-        Some(newest.between(pose).compose(&constant_velocity(step, dt_s / step_s.max(1e-6))))
+        self.poses[keyframe].between(pose).compose(&constant_velocity(step, dt_s / step_s.max(1e-6)))
     }
 
     /// Where the tracked points are in the newest keyframe (`None`: no longer tracked).
@@ -688,9 +693,7 @@ impl SlidingWindow {
             constant_velocity(&last, dt_s / self.dt_s[n - 1].max(1e-6))
         } else {
             // Frames were tracked since the newest keyframe: the last one's velocity.
-            let since_last = (self.stamps[n] - self.last_stamp_ns) as f64 * 1e-9;
-            let (pose, step, step_s) = &self.last_frame;
-            self.poses[n - 1].between(pose).compose(&constant_velocity(step, since_last / step_s.max(1e-6)))
+            self.extrapolated_frame(n - 1, (self.stamps[n] - self.last_stamp_ns) as f64 * 1e-9)
         };
         let speed_step = constant_velocity.translation.norm();
         let mut candidates = vec![constant_velocity];

@@ -26,7 +26,7 @@ use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
 use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowError, FlowParams};
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, Intrinsics, PoseState};
-use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowStep};
+use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowError, WindowStep};
 use rayon::prelude::*;
 
 use super::network_step::{NetworkMeasurement, NetworkStepper};
@@ -208,7 +208,12 @@ impl WindowedEstimator {
         let prediction = window.predicted_frame(dt_s);
         let mut tracked = match prediction {
             Some(prediction) => track(window, p0, p1, Some(&prediction), &self.config)?,
-            None => track_first_pair(window, p0, p1, dt_s, network.map(|n| &n.step), &self.config)?,
+            None => {
+                // The network measured the pair from the previous frame: a warp to try where
+                // that is the keyframe.
+                let network = network.filter(|_| window.newest_stamp() == stamp0).map(|n| &n.step);
+                track_first_pair(window, p0, p1, since_keyframe_s, network, &self.config)?
+            }
         };
         if window.len() == 1 {
             if is_standing(window.tips(), &tracked.moved, &tracked.started) {
@@ -224,9 +229,14 @@ impl WindowedEstimator {
             // road's large motion would otherwise start the window short).
             for _ in 0..FIRST_PAIR_RETRACKS {
                 let depths = depths_at(depth, tracked.started.iter().map(|(from, _)| from));
-                let Ok(first) =
-                    window.clone().add_keyframe(stamp1, dt_s, &tracked.moved, &tracked.started, &depths, &[])
-                else {
+                let Ok(first) = window.clone().add_keyframe(
+                    stamp1,
+                    since_keyframe_s,
+                    &tracked.moved,
+                    &tracked.started,
+                    &depths,
+                    &[],
+                ) else {
                     break;
                 };
                 tracked = track(window, p0, p1, Some(&first.previous_from_current), &self.config)?;
@@ -258,9 +268,37 @@ impl WindowedEstimator {
             .into_iter()
             .collect();
         let depths = depths_at(depth, started.iter().map(|(from, _)| from));
-        let result = window.add_keyframe(stamp1, since_keyframe_s, &moved, &started, &depths, &measured);
+        let first_pair = window.len() == 1;
+        let result = if first_pair {
+            // Tried on a copy: where the pair has too little parallax, the window keeps its
+            // first keyframe for the next frame.
+            let mut trial = window.clone();
+            let result = trial.add_keyframe(stamp1, since_keyframe_s, &moved, &started, &depths, &measured);
+            if result.is_ok() {
+                *window = trial;
+            }
+            result
+        } else {
+            window.add_keyframe(stamp1, since_keyframe_s, &moved, &started, &depths, &measured)
+        };
         let step = match result {
             Ok(step) => step,
+            Err(e @ WindowError::NoInitialPose(_)) if first_pair => {
+                // A camera pulling away too slowly for the pair's parallax: the frame is turned
+                // from the first keyframe, which the next frame is paired with again.
+                if let Some(frame) = window.publish_turn(stamp1, &moved, &started) {
+                    let scale_observed = window.scale_observed();
+                    let images = (window.newest_stamp() == stamp0).then(|| KeyframeImages {
+                        stamp_ns: stamp0,
+                        pyramid: p0.to_vec(),
+                        depth: depth.map(|(d, s)| (d.clone(), s)),
+                    });
+                    self.keyframe = images.or(keyframe);
+                    return Ok(motion_step(&frame.previous_from_current, frame.covariance, scale_observed));
+                }
+                self.window = None;
+                return Err(EstimateError::TrackingFailed(e.to_string()));
+            }
             Err(e) => {
                 self.window = None;
                 return Err(EstimateError::TrackingFailed(e.to_string()));

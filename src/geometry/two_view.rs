@@ -202,6 +202,42 @@ pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], params: &RansacPa
     Some(RelativePose { rotation, translation, inliers, depths })
 }
 
+/// A rotation between two views, `camera2_from_camera1`, with its support.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotationFit {
+    /// `X₂ = R X₁` for the far points.
+    pub rotation: Matrix3<f64>,
+    /// The median angle between each view-2 ray and its rotated view-1 ray, radians: noise and
+    /// the parallax a translation left.
+    pub median_residual_rad: f64,
+}
+
+/// The rotation that best turns the unit rays `b1` onto `b2` (Wahba's problem, solved by SVD),
+/// re-weighted twice under a Cauchy kernel at `scale_rad` so that the points a translation
+/// moved most weigh least. `None` with fewer than three pairs or a degenerate set.
+pub fn rotation_between(b1: &[Vector3<f64>], b2: &[Vector3<f64>], scale_rad: f64) -> Option<RotationFit> {
+    if b1.len() < 3 || b1.len() != b2.len() {
+        return None;
+    }
+    let mut weights = vec![1.0; b1.len()];
+    let mut rotation = Matrix3::identity();
+    for _ in 0..3 {
+        let b: Matrix3<f64> = b1.iter().zip(b2).zip(&weights).map(|((a, c), w)| c * a.transpose() * *w).sum();
+        let svd = b.svd(true, true);
+        let (u, v_t) = (svd.u?, svd.v_t?);
+        let d = (u * v_t).determinant().signum();
+        rotation = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t;
+        for ((a, c), w) in b1.iter().zip(b2).zip(weights.iter_mut()) {
+            let r = (rotation * a).angle(c) / scale_rad;
+            *w = 1.0 / (1.0 + r * r);
+        }
+    }
+    let mut residuals: Vec<f64> = b1.iter().zip(b2).map(|(a, c)| (rotation * a).angle(c)).collect();
+    residuals.sort_by(f64::total_cmp);
+    let median_residual_rad = residuals[residuals.len() / 2];
+    rotation.iter().all(|v| v.is_finite()).then_some(RotationFit { rotation, median_residual_rad })
+}
+
 /// `E = [t]ₓ R` of a known motion.
 pub fn essential_of(rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Matrix3<f64> {
     skew(translation) * rotation
@@ -210,6 +246,26 @@ pub fn essential_of(rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Matr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rotation_is_found_from_rays_with_some_moved_by_a_translation() {
+        let truth = nalgebra::Rotation3::from_euler_angles(0.01, -0.03, 0.005).into_inner();
+        let mut rng = SplitMix64::new(7);
+        let mut uniform = |a: f64, b: f64| a + (b - a) * rng.unit();
+        let (mut b1, mut b2) = (Vec::new(), Vec::new());
+        for i in 0..200 {
+            let x = Vector3::new(uniform(-1.0, 1.0), uniform(-0.6, 0.6), 1.0) * uniform(5.0, 80.0);
+            // A fifth of the points are near and moved by a translation the rest hardly see.
+            let t = if i % 5 == 0 { Vector3::new(0.0, 0.0, -1.0) } else { Vector3::zeros() };
+            b1.push(x.normalize());
+            b2.push((truth * x + t).normalize());
+        }
+        let fit = rotation_between(&b1, &b2, 2e-3).unwrap();
+        let error = (fit.rotation.transpose() * truth).trace();
+        assert!(((error - 1.0) / 2.0).clamp(-1.0, 1.0).acos() < 1e-4, "{:?}", fit.rotation);
+        assert!(fit.median_residual_rad < 1e-4, "{}", fit.median_residual_rad);
+        assert!(rotation_between(&b1[..2], &b2[..2], 2e-3).is_none());
+    }
     use nalgebra::Rotation3;
 
     fn scene(r: &Matrix3<f64>, t: &Vector3<f64>, n: usize, outliers: usize) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {

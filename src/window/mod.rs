@@ -21,7 +21,7 @@ pub mod problem;
 use nalgebra::{DMatrix, Matrix3, Matrix6, Rotation3, Vector2, Vector3};
 
 use crate::core::platform::Platform;
-use crate::geometry::two_view::{relative_pose, RansacParams};
+use crate::geometry::two_view::{relative_pose, rotation_between, RansacParams};
 use problem::{Freed, Ground, Intrinsics, Noise, Point, PoseState, Problem, RelativePose, Sideways, Sighting};
 
 /// The χ²(3) value 99 % of a correct 3-vector measurement's squared whitened residual stays
@@ -204,6 +204,9 @@ pub struct SlidingWindow {
     last_frame: (PoseState, PoseState, f64),
     /// Whether a keyframe has left the window.
     slid: bool,
+    /// The translation variance per axis published for the frames turned from the first
+    /// keyframe ([`SlidingWindow::publish_turn`]), m².
+    turn_variance: f64,
 }
 
 impl SlidingWindow {
@@ -236,6 +239,7 @@ impl SlidingWindow {
             keyframe_step: (Matrix6::identity(), 1.0),
             last_frame: (PoseState::identity(), PoseState::identity(), 0.0),
             slid: false,
+            turn_variance: 0.0,
         };
         window.tips = pixels.iter().map(|p| Some(*p)).collect();
         window.points =
@@ -312,7 +316,7 @@ impl SlidingWindow {
     /// The next frame, `dt_s` after the last one, seen from the newest keyframe, if it keeps the
     /// last frame's velocity and turn rate (`None` before the window has a step).
     pub fn predicted_frame(&self, dt_s: f64) -> Option<PoseState> {
-        if self.last_stamp_ns == self.newest_stamp() {
+        if self.last_stamp_ns == self.newest_stamp() || self.poses.len() < 2 {
             return self.predicted_step(dt_s);
         }
         Some(self.extrapolated_frame(self.poses.len() - 1, dt_s))
@@ -520,16 +524,82 @@ impl SlidingWindow {
     /// last frame as published to it, and its covariance, the newest keyframe step's share of
     /// it by time.
     pub fn publish_frame(&mut self, stamp_ns: i64, dt_s: f64, from_keyframe: &PoseState) -> FrameStep {
+        let share = self.frame_share(stamp_ns, self.keyframe_step.1.max(dt_s));
+        let covariance = self.keyframe_step.0 * share;
+        self.publish_at(stamp_ns, from_keyframe, covariance)
+    }
+
+    /// Publishes a frame whose pair with the window's only keyframe had too little parallax to
+    /// start the window ([`WindowError::NoInitialPose`]): a camera pulling away slowly, whose
+    /// turn the window would otherwise lose. `moved` and `started` are as for
+    /// [`SlidingWindow::add_keyframe`]; the window keeps its keyframe, and the next frame is
+    /// paired with it again. The frame is turned from the keyframe by the rotation that best
+    /// explains its matches ([`rotation_between`], the points' parallax down-weighted) and not
+    /// moved; its covariance is the rotation's residual, and, in translation, what the
+    /// residual's parallax on the road implies the camera has moved since the keyframe (each
+    /// ray's residual angle times its depth on the ground plane over the sine of its angle to
+    /// the direction of travel, the median; on no road, the assumed speed's distance), so that
+    /// the frames published since the keyframe add up to it. `None` before the window has a
+    /// single keyframe or with too few matches.
+    pub fn publish_turn(
+        &mut self,
+        stamp_ns: i64,
+        moved: &[Tip],
+        started: &[(Vector2<f64>, Vector2<f64>)],
+    ) -> Option<FrameStep> {
+        if self.poses.len() != 1 {
+            return None;
+        }
+        let tracked = self.tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
+        let (b1, b2): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = tracked
+            .chain(started.iter().copied())
+            .map(|(a, b)| (self.intrinsics.bearing(&a).normalize(), self.intrinsics.bearing(&b).normalize()))
+            .unzip();
+        if b1.len() < MIN_TRACKS {
+            return None;
+        }
+        let pixel_rad = self.config.noise.pixel_sigma / self.intrinsics.fx;
+        let fit = rotation_between(&b1, &b2, self.config.noise.kernel * pixel_rad)?;
+        let since_keyframe_s = (stamp_ns - self.stamps[0]) as f64 * 1e-9;
+        let ground = self.ground;
+        let mut moved_m: Vec<f64> = Vec::new();
+        if self.config.road {
+            for (a, c) in b1.iter().zip(&b2) {
+                let below = -ground.up.dot(a);
+                let depth = ground.height / below;
+                let sine = ground.forward.cross(a).norm();
+                if below > 0.0 && depth < self.config.road_depth_heights * ground.height && sine > 0.2 {
+                    moved_m.push((fit.rotation * a).angle(c) * depth / sine);
+                }
+            }
+        }
+        moved_m.sort_by(f64::total_cmp);
+        let moved_m = match moved_m.get(moved_m.len() / 2) {
+            Some(m) if moved_m.len() >= MIN_ROAD_POINTS => *m,
+            _ => self.config.assumed_speed_m_s.map_or(0.0, |v| v * since_keyframe_s),
+        };
+        let variance = (moved_m * moved_m - self.turn_variance).max(TURN_SIGMA_FLOOR_M.powi(2));
+        self.turn_variance += variance;
+        let rotation_variance = fit.median_residual_rad.max(pixel_rad).powi(2);
+        let mut covariance = Matrix6::zeros();
+        covariance.fixed_view_mut::<3, 3>(0, 0).fill_diagonal(variance);
+        covariance.fixed_view_mut::<3, 3>(3, 3).fill_diagonal(rotation_variance);
+        let turned = PoseState { rotation: fit.rotation.transpose(), translation: Vector3::zeros() };
+        Some(self.publish_at(stamp_ns, &turned, covariance))
+    }
+
+    /// Publishes the frame at `stamp_ns` where the newest keyframe sees it at `from_keyframe`,
+    /// with `covariance`: the step from the last frame as published.
+    fn publish_at(&mut self, stamp_ns: i64, from_keyframe: &PoseState, covariance: Matrix6<f64>) -> FrameStep {
         let newest = self.poses[self.poses.len() - 1];
         let keyframe = if self.initialising() { newest } else { self.published_keyframe };
         let now = keyframe.compose(from_keyframe);
         let published = self.published.between(&now);
-        let share = self.frame_share(stamp_ns, self.keyframe_step.1.max(dt_s));
         let in_window = newest.compose(from_keyframe);
         let since_last = (stamp_ns - self.last_stamp_ns) as f64 * 1e-9;
         self.last_frame = (in_window, self.last_frame.0.between(&in_window), since_last);
         (self.published, self.last_stamp_ns) = (now, stamp_ns);
-        FrameStep { previous_from_current: published, covariance: self.keyframe_step.0 * share }
+        FrameStep { previous_from_current: published, covariance }
     }
 
     /// The share of a keyframe step `step_s` long that the time since the last frame is: the
@@ -824,6 +894,9 @@ const MIN_TRACKS: usize = 20;
 /// The first pair needs this many road points for its scale (and a keyframe that sees fewer
 /// takes its scale from the window's older ones).
 pub const MIN_ROAD_POINTS: usize = 10;
+/// The least translation standard deviation per axis of a frame turned from the first keyframe
+/// ([`SlidingWindow::publish_turn`]), metres: a standing camera's.
+const TURN_SIGMA_FLOOR_M: f64 = 0.01;
 
 /// The road points the solve kept on the ground (within the kernel's scale): each one's
 /// distance from the solved plane, metres, and its depth in its host keyframe.
@@ -989,6 +1062,36 @@ mod tests {
         assert!((tilt - 1.4826 * 0.05 / 15.0).abs() < 1e-3, "{tilt}");
         // Too few road points to say.
         assert_eq!(road_tilt_sigma(&bumpy[..MIN_ROAD_POINTS - 1]), None);
+    }
+
+    #[test]
+    fn a_camera_pulling_away_too_slowly_to_start_is_published_turned_with_its_distance_as_uncertainty() {
+        let world = World::new();
+        let ground = Ground::new(Vector3::new(0.0, -1.0, 0.0), 1.5, Vector3::z());
+        let first = PoseState::identity();
+        let ids: Vec<usize> =
+            (0..world.points.len()).step_by(5).filter(|i| world.pixel(*i, &first).is_some()).collect();
+        let pixels: Vec<Vector2<f64>> = ids.iter().filter_map(|i| world.pixel(*i, &first)).collect();
+        let mut window = SlidingWindow::start(WindowConfig::new(), K, ground, 0, &pixels, &[]);
+        let mut odometry = PoseState::identity();
+        let mut variance = 0.0;
+        for j in 1..=3 {
+            // 2 cm and a 0.5 deg turn a frame.
+            let turn = Rotation3::from_axis_angle(&Vector3::y_axis(), (0.5 * j as f64).to_radians());
+            let pose = PoseState { rotation: turn.into_inner(), translation: Vector3::z() * 0.02 * j as f64 };
+            let moved: Vec<Tip> = ids.iter().map(|i| world.pixel(*i, &pose)).collect();
+            let frame = window.publish_turn(j as i64 * 100_000_000, &moved, &[]).expect("turned");
+            odometry = odometry.compose(&frame.previous_from_current);
+            variance += frame.covariance[(2, 2)];
+            let error = Rotation3::from_matrix_unchecked(odometry.rotation.transpose() * pose.rotation).angle();
+            assert!(error < 0.02f64.to_radians(), "frame {j}: turned {error} rad off");
+            assert!(odometry.translation.norm() < 1e-12, "not moved: {odometry:?}");
+            // The frames' variances add up to the distance the parallax left, 2 cm a frame.
+            let moved_m = 0.02 * j as f64;
+            assert!(variance.sqrt() > 0.5 * moved_m && variance.sqrt() < 2.0 * moved_m, "frame {j}: {variance}");
+        }
+        assert_eq!(window.len(), 1, "the keyframe is kept for the next frame");
+        assert_eq!(window.predicted_frame(0.1), None, "no step to predict from");
     }
 
     #[test]

@@ -4,8 +4,8 @@
 #    given (self-calibration; the clip does not turn, so the 80 deg default) and with its
 #    calibration;
 #  - held-out synthetic drives (seeds no test or tuning uses) at 2.5-20 Hz, 60 and 90 deg FoV.
-# Estimators (OPENVO_ESTIMATORS; default window network geometric): window (the keyframe window
-# with the network's step of every pair as a factor), network (the default: the OpenVO network,
+# Estimators (OPENVO_ESTIMATORS; default window network geometric): window (the default: the
+# keyframe window with the network's step of every pair as a factor), network (the OpenVO network,
 # each step's length and direction measured on the road), network-own (the network's own steps,
 # --no-road-scale), network-rot-kept (--no-rotation-refinement), geometric (the window without
 # network factors).

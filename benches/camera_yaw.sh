@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A camera yawed on its mount (`--camera-yaw-deg`), from straight ahead to looking sideways: a
 # held-out synthetic drive (world 131, 300 frames at 10 Hz, 80 deg FoV) seen by the same camera
-# turned by each yaw, with the default estimator (the OpenVO network shown a view turned to face
+# turned by each yaw, with the network estimator (the OpenVO network shown a view turned to face
 # the vehicle's axis, forward or backward; the geometric estimator beyond 50 deg, where the
 # camera looks more to the side than along it) and the geometric estimator, as markdown table
 # rows for BENCHMARKS.md. Then the same drive seen by cameras yawed without saying so (declared
@@ -18,7 +18,7 @@ YAWS=("$@")
 [ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
 read -r -a UNDECLARED <<<"${OPENVO_UNDECLARED_YAWS-2 5 10 -10 20}"
 
-echo "| camera yaw deg | default: t_err % / r_err deg/100m / ATE m / s_err | geometric |"
+echo "| camera yaw deg | network: t_err % / r_err deg/100m / ATE m / s_err | geometric |"
 echo "|---|---|---|"
 for yaw in "${YAWS[@]}"; do
   "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null

@@ -10,7 +10,7 @@
     invert_tf: false
     publish_camera_tf: true
     input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
-    estimator: network          # network (OpenVO, shipped weights) | geometric (weight-free)
+    estimator: window           # window (keyframe window + the network's steps) | geometric (the window, weight-free) | network (per-pair)
     platform: car               # car (70 m/s) | robot (3 m/s) | handheld (5 m/s): faster steps are limited to it and reported
     weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
     use_depth: false
@@ -19,7 +19,7 @@
     rotation_refinement: true   # network: refine unsure rotations (large turns) on the flow
     measure_camera_yaw: true    # network: measure the camera's yaw from the direction of travel
     level_view: true            # network: see each pair from a camera turned level with the road
-    keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (network 0.2, geometric 0)
+    keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (network 0.2, window 0)
     max_gap_s: 1.0
     backward_reset_s: 1.0
     path_max_length: 10000

@@ -321,10 +321,10 @@ struct DemoArgs {
     frames: usize,
     #[command(flatten)]
     common: SynthCommon,
-    /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
-    /// road), window (the keyframe window over flow tracks with the network's steps as factors)
-    /// or geometric (the same window without the network).
-    #[arg(long, default_value = "network")]
+    /// Motion estimator: window (the keyframe window over flow tracks with the network's steps
+    /// as factors), geometric (the same window without the network) or network (the OpenVO
+    /// network pair by pair, each step measured on the road).
+    #[arg(long, default_value = "window")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
     #[arg(long, default_value = "")]
@@ -364,10 +364,10 @@ struct RunArgs {
     /// reading, named as the image) and measure the scale on it (the window estimators).
     #[arg(long)]
     use_depth: bool,
-    /// Motion estimator: network (the OpenVO network, shipped weights, each step measured on the
-    /// road), window (the keyframe window over flow tracks with the network's steps as factors)
-    /// or geometric (the same window without the network).
-    #[arg(long, default_value = "network")]
+    /// Motion estimator: window (the keyframe window over flow tracks with the network's steps
+    /// as factors), geometric (the same window without the network) or network (the OpenVO
+    /// network pair by pair, each step measured on the road).
+    #[arg(long, default_value = "window")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
     #[arg(long, default_value = "")]
@@ -399,7 +399,7 @@ struct RunArgs {
     #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
     self_calibration_frames: usize,
     /// Time between keyframes, seconds: each frame is measured from the last keyframe (default:
-    /// the estimator's own, network 0.2 s, geometric 0 = every frame).
+    /// the estimator's own: 0 = every frame for the window estimators, network 0.2 s).
     #[arg(long)]
     keyframe_interval: Option<f64>,
     /// Network: take the depth prior's road plane from the mount as given (--camera-pitch-deg)

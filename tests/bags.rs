@@ -125,8 +125,8 @@ fn the_same_sequence_gives_the_same_trajectory_from_a_bag_and_a_folder() {
     assert_eq!(from_bag.outputs.len(), 12);
     assert_eq!(from_bag.camera_poses.len(), from_folder.camera_poses.len());
     for (a, b) in from_bag.camera_poses.iter().zip(&from_folder.camera_poses) {
-        // calib.txt rounds K to 10 digits: the trajectories agree to far below a millimetre.
-        assert!((a.translation.vector - b.translation.vector).norm() < 1e-4, "{a:?} vs {b:?}");
+        // calib.txt holds K to the last bit, times.txt the stamps to the nanosecond.
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-9, "{a:?} vs {b:?}");
     }
 }
 

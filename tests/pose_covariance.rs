@@ -2,8 +2,8 @@
 //! by no other test, no tuning and no benchmark): the position's NEES over the run must be
 //! neither over-confident (at least 90 % of frames inside the 3σ ellipsoid) nor under-confident
 //! (median NEES at least 0.1, a covariance under five times too wide; calibrated: 2.37; see below
-//! for the network estimator's), for the default estimator and the window. The camera height is exact there (its standard deviation 0)
-//! and the intrinsics calibrated, so what is measured is the estimators' own covariance and
+//! for the network estimator's), for the window (the default) and the network estimator. The
+//! camera height is exact there (its standard deviation 0) and the intrinsics calibrated, so what is measured is the estimators' own covariance and
 //! shared biases. Then the same drive without intrinsics: the default field of view's wide
 //! focal prior must widen the covariance along the path, not leave it as confident as before.
 

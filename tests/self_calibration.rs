@@ -68,9 +68,8 @@ fn a_turning_drive_gives_the_focal_length_and_better_odometry_than_the_default_f
         with.ate_m, with.s_err, without.ate_m, without.s_err
     );
     // The focal length sets the scale (the road's geometry is read through it) and the rotation
-    // read from the flow (measured with the weights trained on slow drives: ATE 0.76 m, s_err
-    // 0.033 self-calibrated against 23.8 m, 0.410 with the 80° default; the weights before them
-    // made the rotation up to 1.3° off a frame while this car pulls away, ATE 9.7 m).
+    // read from the flow (measured: ATE 0.77 m, s_err 0.041 self-calibrated against 25.7 m,
+    // 0.456 with the 80° default).
     assert!(with.s_err < 0.5 * without.s_err, "self-calibrated s_err {} vs default {}", with.s_err, without.s_err);
     assert!(with.ate_m < 2.0 && with.ate_m < 0.25 * without.ate_m, "ATE {} vs default {}", with.ate_m, without.ate_m);
     assert!(with.s_err < 0.15, "self-calibrated s_err {}", with.s_err);

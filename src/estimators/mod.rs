@@ -63,15 +63,14 @@ pub enum EstimatorChoice {
 }
 
 impl Default for EstimatorChoice {
-    /// The OpenVO network with the shipped weights, the road tracked and each step measured on
-    /// it (the more accurate estimator: BENCHMARKS.md).
+    /// The keyframe window with the shipped network's steps as factors.
     fn default() -> Self {
-        EstimatorChoice::from_names("network", "").expect("a known estimator")
+        EstimatorChoice::from_names("window", "").expect("a known estimator")
     }
 }
 
 impl EstimatorChoice {
-    /// From the `estimator` parameter (`network` | `geometric`) and the `weights` parameter
+    /// From the `estimator` parameter (`window` | `geometric` | `network`) and the `weights` parameter
     /// (empty: the shipped weights).
     pub fn from_names(estimator: &str, weights: &str) -> Result<Self, String> {
         match estimator {

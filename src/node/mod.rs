@@ -76,8 +76,8 @@ pub fn run_from_args(args: &[String]) -> Result<(), NodeError> {
     })
 }
 
-/// The estimator the `estimator` and `weights` parameters name (by default the OpenVO network
-/// with the weights shipped in the binary; `geometric` the weight-free one).
+/// The estimator the `estimator` and `weights` parameters name (by default the keyframe window
+/// with the steps of the network whose weights are shipped in the binary).
 fn configured_estimator(config: &NodeConfig) -> Result<Option<BoxedEstimator>, NodeError> {
     let mount = core_state::mount_from_params(&config.params);
     let choice = EstimatorChoice::from_names(&config.params.string("estimator"), &config.params.string("weights"))

@@ -376,7 +376,7 @@ impl Sequence {
         write("poses.txt", crate::eval::trajectory::to_kitti(&self.relative_poses()))?;
         write("times.txt", self.stamps.iter().map(|t| format!("{t:.9}\n")).collect())?;
         let c = &self.camera;
-        write("calib.txt", format!("P0: {:.9e} 0 {:.9e} 0 0 {:.9e} {:.9e} 0 0 0 1 0\n", c.fx, c.cx, c.fy, c.cy))?;
+        write("calib.txt", format!("P0: {:e} 0 {:e} 0 0 {:e} {:e} 0 0 0 1 0\n", c.fx, c.cx, c.fy, c.cy))?;
         write(
             "synth.json",
             serde_json::json!({

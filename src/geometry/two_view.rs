@@ -246,10 +246,11 @@ pub fn essential_of(rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Matr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Rotation3;
 
     #[test]
     fn a_rotation_is_found_from_rays_with_some_moved_by_a_translation() {
-        let truth = nalgebra::Rotation3::from_euler_angles(0.01, -0.03, 0.005).into_inner();
+        let truth = Rotation3::from_euler_angles(0.01, -0.03, 0.005).into_inner();
         let mut rng = SplitMix64::new(7);
         let mut uniform = |a: f64, b: f64| a + (b - a) * rng.unit();
         let (mut b1, mut b2) = (Vec::new(), Vec::new());
@@ -266,7 +267,6 @@ mod tests {
         assert!(fit.median_residual_rad < 1e-4, "{}", fit.median_residual_rad);
         assert!(rotation_between(&b1[..2], &b2[..2], 2e-3).is_none());
     }
-    use nalgebra::Rotation3;
 
     fn scene(r: &Matrix3<f64>, t: &Vector3<f64>, n: usize, outliers: usize) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
         let mut rng = SplitMix64::new(7);

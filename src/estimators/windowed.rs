@@ -29,6 +29,7 @@ use crate::window::problem::{Ground, Intrinsics, PoseState};
 use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowError, WindowStep};
 use rayon::prelude::*;
 
+use super::network::MAX_NETWORK_YAW_DEG;
 use super::network_step::{NetworkMeasurement, NetworkStepper};
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -97,6 +98,15 @@ impl WindowedConfig {
             tracker: TrackerConfig::default(),
             window: WindowConfig::new(),
         }
+    }
+
+    /// Whether the camera looks more to the side than along the platform's axis (forward or
+    /// backward): its optical axis, in the ground plane, further than
+    /// [`MAX_NETWORK_YAW_DEG`] from it. The network was trained on cameras along the axis.
+    pub fn looks_sideways(&self) -> bool {
+        let up = self.ground_up_in_camera.normalize();
+        let Some(axis) = (Vector3::z() - up * up.z).try_normalize(1e-6) else { return false };
+        axis.dot(&self.forward_in_camera).abs() < MAX_NETWORK_YAW_DEG.to_radians().cos()
     }
 }
 
@@ -676,8 +686,17 @@ impl MotionEstimator for WindowedEstimator {
             Some(window) if window.last_stamp() == previous.stamp_ns => window.ground(),
             _ => self.ground_prior(),
         };
-        let network = self.network.as_mut().map(|n| n.measure(previous, current, &camera, &ground, dt_s));
-        self.network_error = network.as_ref().and_then(|n| n.as_ref().err().map(|e| e.to_string()));
+        // A camera looking sideways shows the network motion it was never trained on (on a
+        // synthetic drive looking 90° to the left, seed 131, its gated factors took the window
+        // from 1.35 to 1.57 % t_err): the window goes without it.
+        let network = match self.network.as_mut() {
+            Some(_) if self.config.looks_sideways() => {
+                Some(Err("not used: the camera looks to the side, which the network was not trained on".to_string()))
+            }
+            Some(n) => Some(n.measure(previous, current, &camera, &ground, dt_s).map_err(|e| e.to_string())),
+            None => None,
+        };
+        self.network_error = network.as_ref().and_then(|n| n.as_ref().err().cloned());
         let network = network.and_then(Result::ok);
         let p0 = self.pyramid_of(previous);
         let p1 = flow_pyramid(resize_to_width(&current.image, self.config.max_width), &self.config.flow);
@@ -690,5 +709,36 @@ impl MotionEstimator for WindowedEstimator {
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));
         measured
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::geometry::CameraMount;
+
+    #[test]
+    fn a_camera_looking_to_the_side_is_told_from_one_along_the_axis() {
+        let looks_sideways = |yaw_deg: f64, pitch_deg: f64| {
+            let mount = CameraMount {
+                yaw: yaw_deg.to_radians(),
+                pitch: pitch_deg.to_radians(),
+                ..CameraMount::forward_at_height(1.5)
+            };
+            WindowedConfig::for_mount(&mount.base_from_camera()).looks_sideways()
+        };
+        for (yaw, sideways) in [
+            (0.0, false),
+            (45.0, false),
+            (-45.0, false),
+            (60.0, true),
+            (90.0, true),
+            (-120.0, true),
+            (140.0, false),
+            (180.0, false),
+        ] {
+            assert_eq!(looks_sideways(yaw, 0.0), sideways, "yaw {yaw}");
+        }
+        assert!(!looks_sideways(0.0, 20.0), "pitched down, along the axis");
     }
 }

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # A camera yawed on its mount (`--camera-yaw-deg`), from straight ahead to looking sideways: a
 # held-out synthetic drive (world 131, 300 frames at 10 Hz, 80 deg FoV) seen by the same camera
-# turned by each yaw, with the network estimator (the OpenVO network shown a view turned to face
-# the vehicle's axis, forward or backward; the geometric estimator beyond 50 deg, where the
-# camera looks more to the side than along it) and the geometric estimator, as markdown table
-# rows for BENCHMARKS.md. Then the same drive seen by cameras yawed without saying so (declared
-# along the axis): the network with the yaw measured from the direction of travel (the
-# default) and taken as declared (--fixed-camera-yaw).
+# turned by each yaw, with the window (the default; no network factors beyond 50 deg, where the
+# camera looks more to the side than along the axis), the network estimator (the OpenVO network
+# shown a view turned to face the vehicle's axis, forward or backward; the geometric estimator
+# beyond 50 deg) and the geometric estimator, as markdown table rows for BENCHMARKS.md. Then the
+# same drive seen by cameras yawed without saying so (declared along the axis): the window
+# (which solves the mount's forward direction), and the network with the yaw measured from the
+# direction of travel (its default) and taken as declared (--fixed-camera-yaw).
 # Usage: benches/camera_yaw.sh [OPENVO_BINARY] [YAW ...]
 # (OPENVO_UNDECLARED_YAWS: the undeclared yaws, default "2 5 10 -10 20"; "" for none)
 set -euo pipefail
@@ -18,12 +19,12 @@ YAWS=("$@")
 [ ${#YAWS[@]} -gt 0 ] || YAWS=(0 5 10 20 30 45 60 90 -90 170)
 read -r -a UNDECLARED <<<"${OPENVO_UNDECLARED_YAWS-2 5 10 -10 20}"
 
-echo "| camera yaw deg | network: t_err % / r_err deg/100m / ATE m / s_err | geometric |"
-echo "|---|---|---|"
+echo "| camera yaw deg | window: t_err % / r_err deg/100m / ATE m / s_err | network | geometric |"
+echo "|---|---|---|---|"
 for yaw in "${YAWS[@]}"; do
   "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
   cells=""
-  for est in network geometric; do
+  for est in window network geometric; do
     out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 --camera-yaw-deg "$yaw" --gt "$TMP/s/poses.txt" 2>/dev/null)
     cells="$cells $(echo "$out" | summary) |"
   done
@@ -34,14 +35,14 @@ done
 echo
 echo "Yawed without saying so (declared 0):"
 echo
-echo "| camera yaw deg | yaw measured (default) | taken as declared (--fixed-camera-yaw) |"
-echo "|---|---|---|"
+echo "| camera yaw deg | window | network, yaw measured (its default) | network, taken as declared (--fixed-camera-yaw) |"
+echo "|---|---|---|---|"
 for yaw in "${UNDECLARED[@]}"; do
   "$BIN" synth --out "$TMP/s" --seed 131 --frames 300 --fps 10 --hfov 80 --camera-yaw-deg "$yaw" 2>/dev/null
   cells=""
-  for flag in "" --fixed-camera-yaw; do
+  for flags in "--estimator window" "--estimator network" "--estimator network --fixed-camera-yaw"; do
     # shellcheck disable=SC2086
-    out=$("$BIN" run "$TMP/s" --hfov 80 $flag --gt "$TMP/s/poses.txt" 2>/dev/null)
+    out=$("$BIN" run "$TMP/s" --hfov 80 $flags --gt "$TMP/s/poses.txt" 2>/dev/null)
     cells="$cells $(echo "$out" | summary) |"
   done
   echo "| $yaw |$cells"

@@ -26,7 +26,9 @@ use crate::frontend::tracks::{follow, new_track_pixels, warp_by, TrackerConfig};
 use crate::priors::flow::{flow_both_ways, flow_pyramid, resize_to_width, FlowError, FlowParams};
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, Intrinsics, PoseState};
-use crate::window::{MeasuredStep, SlidingWindow, WindowConfig, WindowError, WindowStep};
+use crate::window::{
+    tracked_pairs, MeasuredStep, SlidingWindow, WindowConfig, WindowError, WindowStep, STANDING_SIGMA_M,
+};
 use rayon::prelude::*;
 
 use super::network::MAX_NETWORK_YAW_DEG;
@@ -40,9 +42,8 @@ pub const DEFAULT_HFOV_DEG: f64 = 80.0;
 /// A first pair whose tracks move less than this (median, pixels of the tracked image) is the
 /// camera standing: about a third of the flow's error, well under a car's slowest creep.
 const STANDING_FLOW_PX: f64 = 0.3;
-/// Standard deviations of a standing step: translation, metres per axis (motion under the flow
-/// threshold at a few metres' depth), and rotation, radians per axis.
-const STANDING_SIGMA_M: f64 = 0.01;
+/// Standard deviation of a standing step's rotation, radians per axis (its translation's:
+/// [`STANDING_SIGMA_M`]).
 const STANDING_SIGMA_RAD: f64 = 1e-3;
 
 /// The median displacement of the tracks from `tips` to `moved` and of `started` is under
@@ -52,8 +53,7 @@ fn is_standing(
     moved: &[Option<Vector2<f64>>],
     started: &[(Vector2<f64>, Vector2<f64>)],
 ) -> bool {
-    let tracked = tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
-    median_displacement(tracked.chain(started.iter().copied())).is_some_and(|m| m < STANDING_FLOW_PX)
+    median_displacement(tracked_pairs(tips, moved).chain(started.iter().copied())).is_some_and(|m| m < STANDING_FLOW_PX)
 }
 
 /// The median distance between the pixels of each pair, `None` for no pairs.
@@ -364,8 +364,7 @@ const KEYFRAME_BASELINE_HEIGHTS: f64 = 0.5;
 
 /// The median distance the tracked `tips` moved to `moved`, pixels (infinite: none tracked).
 fn median_flow(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> f64 {
-    let tracked = tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
-    median_displacement(tracked).unwrap_or(f64::INFINITY)
+    median_displacement(tracked_pairs(tips, moved)).unwrap_or(f64::INFINITY)
 }
 
 /// Whether half the tips or more were lost.

@@ -550,8 +550,7 @@ impl SlidingWindow {
         if self.poses.len() != 1 {
             return None;
         }
-        let tracked = self.tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)));
-        let (b1, b2): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = tracked
+        let (b1, b2): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = tracked_pairs(&self.tips, moved)
             .chain(started.iter().copied())
             .map(|(a, b)| (self.intrinsics.bearing(&a).normalize(), self.intrinsics.bearing(&b).normalize()))
             .unzip();
@@ -578,7 +577,7 @@ impl SlidingWindow {
             Some(m) if moved_m.len() >= MIN_ROAD_POINTS => *m,
             _ => self.config.assumed_speed_m_s.map_or(0.0, |v| v * since_keyframe_s),
         };
-        let variance = (moved_m * moved_m - self.turn_variance).max(TURN_SIGMA_FLOOR_M.powi(2));
+        let variance = (moved_m * moved_m - self.turn_variance).max(STANDING_SIGMA_M.powi(2));
         self.turn_variance += variance;
         let rotation_variance = fit.median_residual_rad.max(pixel_rad).powi(2);
         let mut covariance = Matrix6::zeros();
@@ -894,9 +893,15 @@ const MIN_TRACKS: usize = 20;
 /// The first pair needs this many road points for its scale (and a keyframe that sees fewer
 /// takes its scale from the window's older ones).
 pub const MIN_ROAD_POINTS: usize = 10;
-/// The least translation standard deviation per axis of a frame turned from the first keyframe
-/// ([`SlidingWindow::publish_turn`]), metres: a standing camera's.
-const TURN_SIGMA_FLOOR_M: f64 = 0.01;
+/// The translation standard deviation per axis of a standing camera's step, metres (motion under
+/// the flow's error at a few metres' depth): also the least a frame turned from the first
+/// keyframe carries ([`SlidingWindow::publish_turn`]).
+pub const STANDING_SIGMA_M: f64 = 0.01;
+
+/// The (tip, where it moved) pairs of the tips still tracked: `tips[i]` went to `moved[i]`.
+pub fn tracked_pairs<'a>(tips: &'a [Tip], moved: &'a [Tip]) -> impl Iterator<Item = (Vector2<f64>, Vector2<f64>)> + 'a {
+    tips.iter().zip(moved).filter_map(|(a, b)| Some((*a.as_ref()?, *b.as_ref()?)))
+}
 
 /// The road points the solve kept on the ground (within the kernel's scale): each one's
 /// distance from the solved plane, metres, and its depth in its host keyframe.

@@ -3,8 +3,9 @@
 # world and route (seed 121, 30 s at 10 Hz, 80 deg FoV given, the camera height the only mount
 # prior) rendered clear and then with one thing changed at a time: moving traffic, motion blur,
 # JPEG artefacts, heavy sensor noise, jittered stamps, dropped frames, the camera pitched, rolled,
-# lower or higher than any training mount, highway speed, crossing roads. The OpenVO network
-# (default) and the geometric estimator side by side on the same frames, as markdown table rows
+# lower or higher than any training mount, highway speed, crossing roads. The window (the
+# default: the keyframe window with the OpenVO network's steps as factors) and the geometric
+# estimator (the window without them) side by side on the same frames, as markdown table rows
 # for BENCHMARKS.md.
 # Usage: benches/conditions.sh [OPENVO_BINARY]   (env OPENVO_CONDITIONS_SEED, default 121)
 set -euo pipefail
@@ -29,14 +30,14 @@ CONDITIONS=(
   "highway, up to 33 m/s|--max-speed 33|"
   "crossing roads|--intersections|"
 )
-echo "| condition | network: t_err % / r_err deg/100m / ATE m / s_err | geometric | frames/s (network) |"
+echo "| condition | window: t_err % / r_err deg/100m / ATE m / s_err | geometric | frames/s (window) |"
 echo "|---|---|---|---|"
 for c in "${CONDITIONS[@]}"; do
   IFS='|' read -r label synth_args run_args <<<"$c"
   # shellcheck disable=SC2086
   "$BIN" synth --out "$TMP/s" --seed "$SEED" --fps 10 --frames 300 --hfov 80 $synth_args 2>/dev/null
   cells="" fps=""
-  for est in network geometric; do
+  for est in window geometric; do
     # shellcheck disable=SC2086
     if out=$("$BIN" run "$TMP/s" --estimator "$est" --hfov 80 $run_args --gt "$TMP/s/poses.txt" 2>"$TMP/err"); then
       [ -n "$fps" ] || fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+' || echo "n/a")

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The paper's ablations (Tables 3-4) on our data, at an equal training budget: every variant is
 # trained from the same seeded initialisation on the same cached pairs (120 sequences) for STEPS steps, then all
-# are run side by side on held-out synthetic drives at 2.5, 5, 10 and 20 Hz, with the network's own
-# step lengths (--no-road-scale: the ablations measure the network, not the road).
+# are run side by side on held-out synthetic drives at 2.5, 5, 10 and 20 Hz by the network's own
+# steps (--estimator network-only: the ablations measure the network, not the window).
 #   full        the shipped architecture, pairs at every stride (dt 0.05-0.4 s)
 #   no-time     without the time condition layers (no PE(dt), no FiLM)
 #   no-flow3d   without the 2D-guided 3D flow branch
@@ -58,7 +58,7 @@ for v in $VARIANTS; do
     for seed in 101 102; do
       frames=$(python3 -c "print(int(30*$fps))")
       [ -d "$TMP/s-$seed-$fps" ] || "$BIN" synth --out "$TMP/s-$seed-$fps" --seed "$seed" --fps "$fps" --frames "$frames" --hfov 60 2>/dev/null
-      out=$("$BIN" run "$TMP/s-$seed-$fps" --estimator network --no-road-scale --weights "$dir/model.bpk" --hfov 60 --gt "$TMP/s-$seed-$fps/poses.txt" 2>/dev/null)
+      out=$("$BIN" run "$TMP/s-$seed-$fps" --estimator network-only --weights "$dir/model.bpk" --hfov 60 --gt "$TMP/s-$seed-$fps/poses.txt" 2>/dev/null)
       echo "$fps $(echo "$out" | metric t_err_percent r_err_deg_per_100m s_err)" >>"$TMP/rows"
     done
   done

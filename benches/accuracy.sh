@@ -4,11 +4,9 @@
 #    given (self-calibration; the clip does not turn, so the 80 deg default) and with its
 #    calibration;
 #  - held-out synthetic drives (seeds no test or tuning uses) at 2.5-20 Hz, 60 and 90 deg FoV.
-# Estimators (OPENVO_ESTIMATORS; default window network geometric): window (the default: the
-# keyframe window with the network's step of every pair as a factor), network (the OpenVO network,
-# each step's length and direction measured on the road), network-own (the network's own steps,
-# --no-road-scale), network-rot-kept (--no-rotation-refinement), geometric (the window without
-# network factors).
+# Estimators (OPENVO_ESTIMATORS; default window geometric network-only): window (the default:
+# the keyframe window with the network's step of every pair as a factor), geometric (the window
+# without network factors), network-only (the network's own steps: an ablation).
 # Usage: benches/accuracy.sh [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,21 +14,13 @@ BIN=${1:-target/release/openvo}
 . benches/common.sh
 KITTI=../shared/data/kitti/06_f0000-0050
 
-read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-window network geometric}"
-estimator_args() {
-  case "$1" in
-    network-own) echo "--estimator network --no-road-scale" ;;
-    network-rot-kept) echo "--estimator network --no-rotation-refinement" ;;
-    *) echo "--estimator $1" ;;
-  esac
-}
+read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-window geometric network-only}"
 # One row: the label cells, then each estimator's summary on folder $1 with run arguments $2...
 row() {
   local input=$1 label=$2 cells="" fps="" est out
   shift 2
   for est in "${ESTIMATORS[@]}"; do
-    # shellcheck disable=SC2046
-    out=$("$BIN" run "$input" $(estimator_args "$est") "$@" 2>"$TMP/err")
+    out=$("$BIN" run "$input" --estimator "$est" "$@" 2>"$TMP/err")
     [ -n "$fps" ] || fps=$(grep -oE '\(([0-9.]+) frames/s\)' "$TMP/err" | grep -oE '[0-9.]+')
     [ -n "$cells" ] || cells="$(echo "$out" | metric frames path_length_m) |"
     cells="$cells $(echo "$out" | summary) |"

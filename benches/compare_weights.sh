@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
-# Network weights side by side, same frames, as the network runs by default (0.2 s keyframes,
-# measured road plane): the real KITTI 06 clip at strides 1/2/3 with no intrinsics given and
+# Network weights side by side, same frames, as they run by default (the window's factors) or by
+# their own steps (network-only): the real KITTI 06 clip at strides 1/2/3 with no intrinsics given and
 # held-out synthetic drives (seeds no training or test uses, 30 s each, 640x384, FoV given).
 # Two slow drives follow: a car pulling away (a synthetic 55 deg camera on the KITTI 07 route's
 # first 12 s, which starts at walking pace) and one creeping at up to 4 m/s with stops.
 # Cells: t_err % / r_err deg/100m / ATE m / s_err; drives under 100 m (no t_err): ATE m / s_err /
 # mean rotation error per frame, degrees.
 # Usage: benches/compare_weights.sh WEIGHTS... (a burnpack with its .json; "shipped" for the
-# built-in weights, "geometric" for the geometric estimator; ",ARGS" after one adds run
-# arguments, e.g. "shipped,--no-rotation-refinement"). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
+# built-in weights, "geometric" for the geometric estimator; "own:" before one for the network's
+# own steps, e.g. "own:shipped"; ",ARGS" after one adds run arguments, e.g. "shipped,--platform,robot"). Env OPENVO_BINARY (default target/release/openvo), OPENVO_CASES
 # ("seed fps hfov;...").
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,14 +20,16 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 CASES=${OPENVO_CASES:-"101 10 60;102 10 90;104 10 60;105 10 90;101 2.5 60;102 2.5 90;106 5 60;103 20 60"}
 # The estimator arguments of a column: the built-in weights, a weights file, or "geometric".
-# A column may add run arguments after a comma: "shipped,--no-rotation-refinement".
+# "own:" before the weights runs the network's own steps; a column may add run arguments after
+# a comma: "shipped,--platform,robot".
 weights_args() {
-  local weights=${1%%,*} extra=""
+  local weights=${1%%,*} extra="" estimator=window
   [ "$weights" = "$1" ] || extra=${1#*,}
+  case "$weights" in own:*) estimator=network-only; weights=${weights#own:} ;; esac
   case "$weights" in
-    shipped) echo "--estimator network ${extra//,/ }" ;;
+    shipped) echo "--estimator $estimator ${extra//,/ }" ;;
     geometric) echo "--estimator geometric ${extra//,/ }" ;;
-    *) echo "--estimator network --weights $weights ${extra//,/ }" ;;
+    *) echo "--estimator $estimator --weights $weights ${extra//,/ }" ;;
   esac
 }
 cells() {

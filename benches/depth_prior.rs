@@ -1,9 +1,8 @@
 //! Accuracy of the metric depth prior the network gets with no depth camera: the road plane from
 //! the camera mount (`model::input::road_plane_depth`, on the network's 160×96 grid), against the
 //! exact depth of held-out synthetic drives. Cases: the mount exactly as configured, the camera
-//! pitched 2° down without telling openvo (the plane from the mount as told, and tilted to the
-//! road the `RoadNormalTracker` measures over the drive, as the network estimator does), and the
-//! camera height configured 10 % too low.
+//! pitched 2° down without telling openvo (the plane from the mount as told; the window gives
+//! the network the plane it solves instead), and the camera height configured 10 % too low.
 //!
 //! Metrics on the grid pixels the prior covers (rays that meet the ground within 80 m): AbsRel
 //! (mean |d − d*| / d*), the median relative error, δ < 1.1 (share within 10 %), and the share of
@@ -15,38 +14,20 @@
 use nalgebra::Vector3;
 use openvo::core::geometry::CameraMount;
 use openvo::model::input::{road_plane_depth, GridCamera, GRID_HEIGHT, GRID_WIDTH};
-use openvo::priors::road::RoadNormalTracker;
 use openvo::synth::{Sequence, SynthConfig};
 
 struct Case {
     name: &'static str,
     true_pitch_deg: f64,
     configured_height: f64,
-    measure_plane: bool,
 }
 
 fn main() {
     let frames: usize = std::env::var("OPENVO_BENCH_FRAMES").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
     let cases = [
-        Case { name: "mount as configured", true_pitch_deg: 0.0, configured_height: 1.65, measure_plane: false },
-        Case {
-            name: "camera pitched 2 deg down, not configured",
-            true_pitch_deg: 2.0,
-            configured_height: 1.65,
-            measure_plane: false,
-        },
-        Case {
-            name: "camera pitched 2 deg down, not configured, plane measured",
-            true_pitch_deg: 2.0,
-            configured_height: 1.65,
-            measure_plane: true,
-        },
-        Case {
-            name: "height configured 10 % low (1.485 m)",
-            true_pitch_deg: 0.0,
-            configured_height: 1.485,
-            measure_plane: false,
-        },
+        Case { name: "mount as configured", true_pitch_deg: 0.0, configured_height: 1.65 },
+        Case { name: "camera pitched 2 deg down, not configured", true_pitch_deg: 2.0, configured_height: 1.65 },
+        Case { name: "height configured 10 % low (1.485 m)", true_pitch_deg: 0.0, configured_height: 1.485 },
     ];
     println!("| case | drive | AbsRel | median rel. error | δ < 1.1 | covered |");
     println!("|---|---|---|---|---|---|");
@@ -68,18 +49,7 @@ fn main() {
             // What openvo is told: a level camera at the configured height.
             let told = CameraMount::forward_at_height(case.configured_height).base_from_camera();
             let told_up = told.rotation.inverse() * Vector3::z();
-            let (up, name) = if case.measure_plane {
-                // The tracker over the whole drive (10 Hz, four pairs a second), as at inference.
-                let mut tracker = RoadNormalTracker::new(told_up);
-                for k in 0..seq.len() {
-                    tracker.observe((seq.stamps[k] * 1e9) as i64, &seq.render(k).image, &cam);
-                }
-                let e = tracker.estimate();
-                (e.up_in_camera, format!("{} ({:+.2} deg found)", case.name, e.pitch_offset_deg))
-            } else {
-                (told_up, case.name.to_string())
-            };
-            let prior = road_plane_depth(&grid, &up.cast::<f32>(), case.configured_height as f32);
+            let prior = road_plane_depth(&grid, &told_up.cast::<f32>(), case.configured_height as f32);
             let (mut rel, mut total) = (Vec::new(), 0usize);
             for k in (0..seq.len()).step_by(5) {
                 let view = seq.render(k);
@@ -102,7 +72,8 @@ fn main() {
             let median = rel.get(rel.len() / 2).copied().unwrap_or(f64::NAN);
             let within = rel.iter().filter(|r| **r < 0.1).count() as f64 / rel.len().max(1) as f64;
             println!(
-                "| {name} | seed {seed}, {hfov} deg | {abs_rel:.3} | {median:.3} | {:.1} % | {:.1} % |",
+                "| {} | seed {seed}, {hfov} deg | {abs_rel:.3} | {median:.3} | {:.1} % | {:.1} % |",
+                case.name,
                 100.0 * within,
                 100.0 * rel.len() as f64 / total as f64
             );

@@ -1,13 +1,11 @@
-//! Latency of the OpenVO network estimator on 2 cores against the geometric estimator, on the
-//! same 640×384 synthetic frames, p50/p99: the network's flow input (320×192, one direction),
-//! the view levelled alone, the direction-of-travel check alone, the network forward pass alone
-//! (batch 1, CPU configuration; by burn's operations as in training, and as the estimator runs
-//! it), the network's whole inference per frame (input flow and forward pass, in the
-//! estimator's order), the step's length measured on the road alone, the rotation refinement
-//! alone, and the whole estimator step of each estimator (the network's with and without the
-//! road-measured length, the rotation refinement and the levelled view, and with the frames
-//! arriving at 10 Hz); under the table, the flow input's fastest of five passes per pair (the
-//! least disturbed by the load).
+//! Latency of the OpenVO network and of the estimators on 2 cores, on the same 640×384
+//! synthetic frames, p50/p99: the network's flow input (320×192, one direction), the view
+//! levelled alone, the network forward pass alone (batch 1, CPU configuration; by burn's
+//! operations as in training, and as the estimators run it), the network's whole inference per
+//! frame (input flow and forward pass, in the estimators' order), and the whole step of each
+//! estimator (the window, the default, also with the frames arriving at 10 Hz; the geometric
+//! estimator; the network's own steps); under the table, the flow input's fastest of five
+//! passes per pair (the least disturbed by the load).
 //!
 //! Run: `cargo bench --bench network` (env OPENVO_BENCH_FRAMES, default 40).
 
@@ -15,17 +13,12 @@ use std::time::Instant;
 
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
-use openvo::estimators::epipolar::refine_rotation;
-use openvo::estimators::road_scale::{measure_step, RoadView};
-use openvo::estimators::travel::check_travel;
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{
-    batch, context_input, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, FLOW_HEIGHT, FLOW_WIDTH,
-    GRID_HEIGHT, GRID_WIDTH, NETWORK_FLOW,
+    batch, context_input, flow_input_pyramid, grid_flow, road_plane_depth, Crop, PairInput, GRID_HEIGHT, GRID_WIDTH,
 };
 use openvo::model::level_view::rotate_grid_flow;
 use openvo::model::OpenVoConfig;
-use openvo::priors::flow::dense_flow_between;
 use openvo::synth::{Sequence, SynthConfig};
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -63,7 +56,7 @@ fn main() {
         camera: grid_camera,
         dt_s: 0.1,
     };
-    let (mut flow_ms, mut level_ms, mut travel_ms) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut flow_ms, mut level_ms) = (Vec::new(), Vec::new());
     let (mut forward_ms, mut infer_ms) = (Vec::new(), Vec::new());
     // A camera rolled 3° and pitched 2° against the road.
     let levelling = nalgebra::Rotation3::from_euler_angles(2f64.to_radians(), 0.0, 3f64.to_radians());
@@ -77,11 +70,6 @@ fn main() {
         let t = Instant::now();
         std::hint::black_box(rotate_grid_flow(&flow, &grid_camera, &levelling));
         level_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        // The direction of travel checked on the road, from a step 1.5 m forward.
-        let (step, rotation) = (nalgebra::Vector3::new(0.0, 0.0, 1.5), nalgebra::Rotation3::identity());
-        let t = Instant::now();
-        std::hint::black_box(check_travel(&flow, &depth, &grid_camera, &rotation, &step, &-nalgebra::Vector3::y()));
-        travel_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let input = pair_input(flow);
         let t1 = Instant::now();
         std::hint::black_box(
@@ -118,38 +106,6 @@ fn main() {
         previous = current;
     }
 
-    // The road-measured length and direction alone, from a step 20 % short and 2° off in
-    // direction (the true rotation; the direction's prior 3°).
-    let flow_camera = crop.camera_on(&seq.camera, FLOW_WIDTH, FLOW_HEIGHT);
-    let view =
-        RoadView::new(&flow_camera, nalgebra::Vector3::new(0.0, -1.0, 0.0), base_from_camera.translation.vector.z);
-    let images: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop).swap_remove(0)).collect();
-    let prior = nalgebra::Vector2::repeat(0.05);
-    let mut road_ms = Vec::new();
-    for k in 1..images.len() {
-        let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
-        guess.translation.vector =
-            nalgebra::Rotation3::from_euler_angles(0.0, 0.035, 0.0) * guess.translation.vector * 0.8;
-        let t = Instant::now();
-        let _ = std::hint::black_box(measure_step(&images[k - 1], &images[k], &view, &guess, prior));
-        road_ms.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-
-    // The rotation refinement alone (the backward flow and the fit), from the true step with
-    // its rotation 0.5° off (the network's refinement runs only where it is unsure of its
-    // rotation: large turns between distant frames).
-    let pyramids: Vec<_> = frames.iter().map(|f| flow_input_pyramid(&f.image, &crop)).collect();
-    let mut rotation_ms = Vec::new();
-    for k in 1..pyramids.len() {
-        let mut guess = seq.world_from_camera[k - 1].inverse() * seq.world_from_camera[k];
-        guess.rotation = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0087, 0.0) * guess.rotation;
-        let forward = dense_flow_between(&pyramids[k - 1], &pyramids[k], &NETWORK_FLOW).unwrap();
-        let t = Instant::now();
-        let backward = dense_flow_between(&pyramids[k], &pyramids[k - 1], &NETWORK_FLOW).unwrap();
-        let _ = std::hint::black_box(refine_rotation(&forward, &backward, &flow_camera, &guess, 0.002));
-        rotation_ms.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-
     let step = |choice: EstimatorChoice| {
         let mut estimator = choice.build(&base_from_camera).expect("estimator");
         let mut ms = Vec::new();
@@ -160,8 +116,7 @@ fn main() {
         }
         ms
     };
-    // The same with the frames arriving at 10 Hz, as from a camera: the road tracker's worker
-    // measures a frame while the stream waits for the next one.
+    // The same with the frames arriving at 10 Hz, as from a camera.
     let paced_step = |choice: EstimatorChoice| {
         let mut estimator = choice.build(&base_from_camera).expect("estimator");
         let start = Instant::now();
@@ -175,13 +130,10 @@ fn main() {
         }
         ms
     };
-    let network_choice = EstimatorChoice::from_names("network", "").expect("the network");
-    let mut network = step(network_choice.clone());
-    let mut network_paced = paced_step(network_choice.clone());
-    let mut network_rotation_kept = step(network_choice.clone().with_rotation_refinement(false));
-    let mut network_own_view = step(network_choice.clone().with_level_view(false));
-    let mut network_own_length = step(network_choice.with_road_scale(false));
+    let mut window = step(EstimatorChoice::default());
+    let mut window_paced = paced_step(EstimatorChoice::default());
     let mut geometric = step(EstimatorChoice::Geometric);
+    let mut network_only = step(EstimatorChoice::from_names("network-only", "").expect("the network"));
     // The flow alone, as undisturbed as this machine allows: each pair's fastest of five passes
     // (the machine's load moves single runs by up to a third).
     let mut fastest = vec![f64::INFINITY; frames.len() - 1];
@@ -201,7 +153,6 @@ fn main() {
     for (name, v) in [
         ("network input: crop + 320×192 flow (one direction)", &mut flow_ms),
         ("the view levelled: grid flow re-expressed for the camera turned 3.6° (roll 3°, pitch 2°)", &mut level_ms),
-        ("direction of travel checked on the near road (both ways, 12 lengths each)", &mut travel_ms),
         (
             "network forward (CPU config, batch 1) by burn's operations, branches one after the other (training's)",
             &mut forward_ms,
@@ -214,20 +165,10 @@ fn main() {
             "network inference per frame: crop + pyramid + flow with the context tokens beside them, then the forward",
             &mut inference_ms,
         ),
-        (
-            "step length and direction on the road (warps, residual flows, fits; from a step 20 % short, 2° off)",
-            &mut road_ms,
-        ),
-        ("rotation refinement (backward flow, epipolar fit; only where the network is unsure)", &mut rotation_ms),
-        ("network estimator step (all of the above, and the step's length measured on the road)", &mut network),
-        ("network estimator step, the frames arriving at 10 Hz (as from a camera)", &mut network_paced),
-        (
-            "network estimator step with the network's rotation kept (--no-rotation-refinement)",
-            &mut network_rotation_kept,
-        ),
-        ("network estimator step with the camera's own view (--no-level-view)", &mut network_own_view),
-        ("network estimator step without the road-measured length (--no-road-scale)", &mut network_own_length),
-        ("geometric estimator step (640-wide flow fwd+bwd, essential matrix, road scale)", &mut geometric),
+        ("window step (the default: tracks, the network's step, the window solve)", &mut window),
+        ("window step, the frames arriving at 10 Hz (as from a camera)", &mut window_paced),
+        ("geometric step (the window without the network)", &mut geometric),
+        ("network's own step (network-only: crop, flow, forward)", &mut network_only),
     ] {
         println!("| {name} | {:.2} | {:.2} |", percentile(v, 0.5), percentile(v, 0.99));
     }

@@ -17,7 +17,7 @@ BIN=${1:-target/release/openvo}
 . benches/common.sh
 KITTI=../shared/data/kitti/06_f0000-0050
 SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
-ESTIMATORS=(network window)
+ESTIMATORS=(window geometric)
 
 cell() {
   python3 -c "import json,sys; d=json.load(sys.stdin); f=lambda v, s, p: 'n/a' if v is None else f'{s*v:.{p}f}'; print(f\"{f(d['within_3_sigma'], 100, 0)} % / {f(d['median_nees'], 1, 2)} / {f(d['ate_m'], 1, 2)} / {f(d['sim3_ate_m'], 1, 2)}\")"
@@ -26,7 +26,7 @@ row() {
   local input=$1 label=$2 cells="" est out
   shift 2
   for est in "${ESTIMATORS[@]}"; do
-    # n/a: the estimator does not take these inputs (the network reads no depth images).
+    # n/a: the estimator does not take these inputs.
     if out=$("$BIN" run "$input" --estimator "$est" "$@" 2>/dev/null); then
       cells="$cells $(echo "$out" | cell) |"
     else

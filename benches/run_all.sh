@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-SECTIONS=(accuracy keyframes conditions reversing rear_camera camera_yaw intrinsics scale_cues depth_prior flow
+SECTIONS=(accuracy conditions reversing rear_camera camera_yaw intrinsics scale_cues depth_prior flow
   stages network step_covariance pose_covariance backends message_path soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
@@ -58,8 +58,6 @@ DDS="unshare -n bash -c 'ip link set lo up && "
 
 section accuracy "Accuracy" "benches/accuracy.sh" \
   "KITTI/XVO protocol (first-frame alignment only, metric); each estimator's cell is t_err % / r_err deg/100m / ATE m / s_err. The KITTI clip is shorter than 100 m (no t_err, r_err). Synthetic drives: 30 s, 640x384, camera at 1.65 m. frames/s includes PNG decoding."
-section keyframes "Keyframes and the measured road plane" "benches/keyframes_road.sh" \
-  "The network three ways on held-out drives, some with the camera pitched more than it is told; cells t_err % / r_err deg/100m / ATE m / s_err."
 section conditions "Conditions the training never showed" "benches/conditions.sh" \
   "One held-out world and route (seed 121, 30 s at 10 Hz, 80 deg FoV given), one thing changed at a time."
 section reversing "A car reversing" "benches/reversing.sh" \
@@ -82,11 +80,11 @@ section flow "Optical flow against OpenCV DIS" \
 section stages "Per-stage latency" "cargo bench --bench stages" \
   "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS." \
   "$(bench_rows stages '^\||^throughput|^per-stage')"
-section network "Network estimator latency" "cargo bench --bench network" \
-  "The network estimator on 640x384 synthetic frames, stage by stage and whole (with its variants and the geometric estimator), p50/p99 ms." \
+section network "Network and estimator latency" "cargo bench --bench network" \
+  "The OpenVO network on 640x384 synthetic frames stage by stage, and each estimator's whole step (the window, the geometric estimator, the network's own steps), p50/p99 ms." \
   "$(bench_rows network '^\||^latency')"
 section step_covariance "Step covariance against the truth" "cargo bench --bench step_covariance" \
-  "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance the network estimator reports (share within 2 sigma: 95 % when calibrated; RMS: 1)." \
+  "Pairs 0.2 s apart of the KITTI clip (with its calibration) and held-out drives: the step's error against the truth normalised by the covariance reported with it, the network's own steps (network-only) beside the window's (share within 2 sigma: 95 % when calibrated; RMS: 1)." \
   "$(bench_rows step_covariance '^\||^step')"
 section pose_covariance "Pose covariance against the truth" "benches/pose_covariance.sh" \
   "Every frame's position error (first-frame alignment) against the position covariance published with it: the share of frames inside the 3-sigma ellipsoid (NEES <= 9; calibrated: 97.1 %) and the median NEES (calibrated: 2.37; larger: over-confident, smaller: under-confident), with the ATE (first-frame alignment, and after a Sim(3) fit: the only one for a hand-held camera without depth, whose scale is not observed). Run as a user would: camera-height sigma 5 cm, the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the default FoV 45 %); the estimators' shared biases were measured on development drives (synthetic seeds 201-203), none of the inputs here; the window's pitch bias also carries each run's road-plane tilt uncertainty, measured on the run itself (its road points' spread about their plane over their depth)."

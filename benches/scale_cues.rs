@@ -9,8 +9,9 @@
 //!
 //! and, the flow unchanged, the time between the frames it is given ×0.5 / ×1 / ×2 (what the
 //! time layers read): the flow and the road fix the step, the stamps only say how long it took,
-//! so an ideal estimate stays flat — the network's own, and the estimator's (each step's length
-//! measured on the road), whose steps a wrong clock or a dropped frame's stamp would reach.
+//! so an ideal estimate stays flat — the network's own, and the default estimator's (the window,
+//! the network's steps among its factors), whose steps a wrong clock or a dropped frame's stamp
+//! would reach.
 //!
 //! Pairs 0.2 s apart (the network's keyframe interval), the mount's road plane, true intrinsics;
 //! drives: the real KITTI 06 clip (when `../shared/data/kitti` is there) and held-out synthetic
@@ -29,7 +30,7 @@ use openvo::core::camera::PinholeCamera;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::{Frame, GrayImage};
 use openvo::core::geometry::{CameraMount, Pose3};
-use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
+use openvo::estimators::EstimatorChoice;
 use openvo::eval::read_trajectory;
 use openvo::io::calib::read_projection;
 use openvo::io::image_folder::ImageFolder;
@@ -133,8 +134,8 @@ fn measure(net: &OpenVoNet, drive: &Drive) -> [[f64; 3]; 3] {
     predicted.map(|row| row.map(|p| p / truth))
 }
 
-/// The network estimator's (shipped weights, each step measured on the road) predicted over
-/// true path length with the time between the frames given ×0.5 / ×1 / ×2.
+/// The default estimator's (the window with the shipped weights' steps as factors) predicted
+/// over true path length with the time between the frames given ×0.5 / ×1 / ×2.
 fn measure_estimator(drive: &Drive) -> [f64; 3] {
     let mount = CameraMount::forward_at_height(1.65).base_from_camera();
     let frame = |k: usize| Frame {
@@ -144,7 +145,7 @@ fn measure_estimator(drive: &Drive) -> [f64; 3] {
         depth: None,
     };
     SCALES.map(|scale| {
-        let mut estimator = NetworkEstimator::shipped(NetworkPriors::for_mount(&mount)).expect("shipped weights");
+        let mut estimator = EstimatorChoice::default().build(&mount).expect("shipped weights");
         let (mut predicted, mut truth) = (0.0, 0.0);
         for i in (0..drive.frames.len() - drive.stride).step_by(drive.stride) {
             let j = i + drive.stride;
@@ -176,7 +177,7 @@ fn main() {
         }
     }
     println!();
-    println!("The estimator (shipped weights, each step's length and direction measured on the road):");
+    println!("The default estimator (the window, the shipped weights' steps among its factors):");
     println!("| drive | Δt ×0.5 / ×1 / ×2 (ideal: flat) |");
     println!("|---|---|");
     for drive in &drives {

@@ -1,12 +1,12 @@
-//! Is the network estimator's step covariance honest? On pairs 0.2 s apart (its keyframe
-//! interval; 0.4 s on one drive, where the rotation refinement runs most) of held-out drives,
-//! the step's error against the truth, normalised by the covariance it reports: the translation
-//! along the direction of travel (what the road-measured length changes) and across it, with
-//! the share within 2σ (95 % for a calibrated Gaussian) and the RMS of the normalised error (1
-//! when calibrated); the rotation as its Mahalanobis distance (share within the 95 % ellipsoid,
-//! RMS per axis) and its RMS error in degrees. The default against `--no-road-scale` and
-//! `--no-rotation-refinement`, side by side. Drives: the real KITTI 06 clip with its
-//! calibration (when `../shared/data/kitti` is there) and held-out synthetic drives (FoV given).
+//! Is a step's covariance honest? On pairs 0.2 s apart (the network's keyframe interval; 0.4 s
+//! on one drive) of held-out drives, the step's error against the truth, normalised by the
+//! covariance reported with it: the translation along the direction of travel and across it,
+//! with the share within 2σ (95 % for a calibrated Gaussian) and the RMS of the normalised error
+//! (1 when calibrated); the rotation as its Mahalanobis distance (share within the 95 %
+//! ellipsoid, RMS per axis) and its RMS error in degrees. The network's own steps (its variance
+//! head and Fisher concentration: what the window's χ² gate weighs against the geometry) beside
+//! the window's (the default). Drives: the real KITTI 06 clip with its calibration (when
+//! `../shared/data/kitti` is there) and held-out synthetic drives (FoV given).
 //!
 //! Run: `cargo bench --bench step_covariance`.
 
@@ -20,7 +20,7 @@ use openvo::core::camera::PinholeCamera;
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::Frame;
 use openvo::core::geometry::{CameraMount, Pose3};
-use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
+use openvo::estimators::EstimatorChoice;
 use openvo::eval::read_trajectory;
 use openvo::io::calib::read_projection;
 use openvo::io::image_folder::ImageFolder;
@@ -78,8 +78,8 @@ struct Calibration {
     rotation_rms_deg: f64,
 }
 
-fn calibration(drive: &Drive, priors: NetworkPriors) -> Calibration {
-    let mut estimator = NetworkEstimator::shipped(priors).expect("shipped weights");
+fn calibration(drive: &Drive, choice: &EstimatorChoice, mount: &Pose3) -> Calibration {
+    let mut estimator = choice.build(mount).expect("shipped weights");
     let (mut along, mut across, mut rotation, mut angles) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in (0..drive.frames.len() - drive.stride).step_by(drive.stride) {
         let (a, b) = (&drive.frames[k], &drive.frames[k + drive.stride]);
@@ -128,19 +128,15 @@ fn main() {
     drives.push(synthetic_drive(102, 90.0, 2));
     drives.push(synthetic_drive(105, 90.0, 2));
     let mount = CameraMount::forward_at_height(1.65).base_from_camera();
-    let default = NetworkPriors::for_mount(&mount);
-    let estimators = [
-        ("default", default.clone()),
-        ("--no-road-scale", NetworkPriors { measure_road_scale: false, ..default.clone() }),
-        ("--no-rotation-refinement", NetworkPriors { refine_rotation: false, ..default.clone() }),
-    ];
+    let estimators =
+        ["network-only", "window"].map(|name| (name, EstimatorChoice::from_names(name, "").expect("known")));
     println!("step error / reported σ: translation share within 2σ (calibrated: 95 %) / RMS (calibrated: 1); rotation share within the 95 % ellipsoid / RMS per axis; rotation RMS error");
     println!("| drive | estimator | along travel | across travel | rotation | rotation error, RMS ° |");
     println!("|---|---|---|---|---|---|");
     let share = |(within, rms): (f64, f64)| format!("{:.0} % / {rms:.2}", 100.0 * within);
     for drive in &drives {
-        for (label, priors) in &estimators {
-            let c = calibration(drive, priors.clone());
+        for (label, choice) in &estimators {
+            let c = calibration(drive, choice, &mount);
             println!(
                 "| {} | {label} | {} | {} | {} | {:.3} |",
                 drive.name,

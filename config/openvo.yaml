@@ -10,16 +10,11 @@
     invert_tf: false
     publish_camera_tf: true
     input_qos: sensor_data      # sensor_data (live cameras) | reliable (bags, every frame)
-    estimator: window           # window (keyframe window + the network's steps) | geometric (the window, weight-free) | network (per-pair)
+    estimator: window           # window (keyframe window + the network's steps) | geometric (the window, weight-free) | network-only (ablation)
     platform: car               # car (70 m/s) | robot (3 m/s) | handheld (5 m/s): faster steps are limited to it and reported
     weights: ""                 # a burnpack from `openvo train` (its .json beside it); "": shipped
     use_depth: false
-    track_road_plane: true      # network: measure the road's tilt for the depth prior
-    road_scale: true            # network: measure each step's length and direction on the road
-    rotation_refinement: true   # network: refine unsure rotations (large turns) on the flow
-    measure_camera_yaw: true    # network: measure the camera's yaw from the direction of travel
-    level_view: true            # network: see each pair from a camera turned level with the road
-    keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (network 0.2, window 0)
+    keyframe_interval_s: -1.0   # seconds between keyframes; negative: the estimator's (window 0, network-only 0.2)
     max_gap_s: 1.0
     backward_reset_s: 1.0
     path_max_length: 10000
@@ -32,7 +27,7 @@
       y: 0.0
       roll_deg: 0.0
       pitch_deg: 0.0
-      yaw_deg: 0.0              # left positive; 50-130: sideways (geometric); 180: looking backwards
+      yaw_deg: 0.0              # left positive (the window measures it on a wheeled platform); 50-130: sideways, no network steps
       hfov_deg: 0.0             # 0: use CameraInfo or estimate
       fx: 0.0
       self_calibration_frames: 150  # frames to estimate the focal length over (0: default 80 deg FoV)

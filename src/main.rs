@@ -322,8 +322,8 @@ struct DemoArgs {
     #[command(flatten)]
     common: SynthCommon,
     /// Motion estimator: window (the keyframe window over flow tracks with the network's steps
-    /// as factors), geometric (the same window without the network) or network (the OpenVO
-    /// network pair by pair, each step measured on the road).
+    /// as factors), geometric (the same window without the network) or network-only (the
+    /// network's own steps alone, 0.2 s apart: an ablation).
     #[arg(long, default_value = "window")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
@@ -365,8 +365,8 @@ struct RunArgs {
     #[arg(long)]
     use_depth: bool,
     /// Motion estimator: window (the keyframe window over flow tracks with the network's steps
-    /// as factors), geometric (the same window without the network) or network (the OpenVO
-    /// network pair by pair, each step measured on the road).
+    /// as factors), geometric (the same window without the network) or network-only (the
+    /// network's own steps alone, 0.2 s apart: an ablation).
     #[arg(long, default_value = "window")]
     estimator: String,
     /// Network weights (burnpack, with its .json configuration beside it); default: shipped.
@@ -399,34 +399,12 @@ struct RunArgs {
     #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
     self_calibration_frames: usize,
     /// Time between keyframes, seconds: each frame is measured from the last keyframe (default:
-    /// the estimator's own: 0 = every frame for the window estimators, network 0.2 s).
+    /// the estimator's own: 0 = every frame for the window estimators, network-only 0.2 s).
     #[arg(long)]
     keyframe_interval: Option<f64>,
-    /// Network: take the depth prior's road plane from the mount as given (--camera-pitch-deg)
-    /// instead of measuring its tilt from the flow.
-    #[arg(long)]
-    fixed_road_plane: bool,
-    /// Network: keep the network's own steps instead of measuring each one's length and
-    /// direction on the road (the road correspondences fitted at the camera height, the
-    /// network's rotation kept and its direction as the prior) and weighing the two.
-    #[arg(long)]
-    no_road_scale: bool,
-    /// Network: keep the network's rotation everywhere instead of refining it on the flow of the
-    /// whole view (forward and backward flow agreeing, the epipolar constraint) where the
-    /// network is unsure of it: large turns between distant frames.
-    #[arg(long)]
-    no_rotation_refinement: bool,
-    /// Network: show the network the camera's own view instead of one turned level with the
-    /// road (a virtual camera at the same centre, its motion turned back).
-    #[arg(long)]
-    no_level_view: bool,
-    /// Network: take the camera's yaw as given (--camera-yaw-deg, a bag's TF, else 0) instead of
-    /// measuring it from the direction of travel on straight road (used once known within 0.25
-    /// deg and 1.5-30 deg from the given one, 0.5-30 deg after 200 m of straight steps).
-    #[arg(long)]
-    fixed_camera_yaw: bool,
-    /// Network: an ONNX monocular metric-depth model for the depth prior instead of the road
-    /// plane (needs the `onnx` feature and ORT_DYLIB_PATH; contract in src/priors/depth_model.rs).
+    /// An ONNX monocular metric-depth model for the network's depth prior instead of the road
+    /// plane (window, network-only; needs the `onnx` feature and ORT_DYLIB_PATH; contract in
+    /// src/priors/depth_model.rs).
     #[arg(long)]
     depth_model: Option<PathBuf>,
     /// Write the camera trajectory in TUM format.
@@ -765,11 +743,6 @@ fn run_offline(args: RunArgs) -> Result<()> {
         progress: true,
         estimator: openvo::estimators::EstimatorChoice::from_names(&args.estimator, &args.weights)
             .map_err(anyhow::Error::msg)?
-            .with_road_tracking(!args.fixed_road_plane)
-            .with_road_scale(!args.no_road_scale)
-            .with_rotation_refinement(!args.no_rotation_refinement)
-            .with_level_view(!args.no_level_view)
-            .with_yaw_measurement(!args.fixed_camera_yaw)
             .with_depth_model(args.depth_model.clone())
             .map_err(anyhow::Error::msg)?,
         self_calibration_frames: args.self_calibration_frames,
@@ -940,11 +913,6 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         calib: None,
         self_calibration_frames: openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES,
         keyframe_interval: None,
-        fixed_road_plane: false,
-        no_road_scale: false,
-        no_rotation_refinement: false,
-        no_level_view: false,
-        fixed_camera_yaw: false,
         depth_model: None,
         tum: Some(out.join("estimate_tum.txt")),
         kitti: Some(out.join("estimate_kitti.txt")),

@@ -503,9 +503,9 @@ fn camera_position_covariance(
 pub fn run_folder(dir: &Path, options: &RunOptions) -> Result<RunResult, RunError> {
     let folder = ImageFolder::open(dir, options.fps)?;
     let indices: Vec<usize> = (0..folder.files.len()).step_by(options.stride.max(1)).collect();
-    if options.use_depth && matches!(options.estimator, EstimatorChoice::Network { .. }) {
+    if options.use_depth && matches!(options.estimator, EstimatorChoice::NetworkOnly { .. }) {
         return Err(RunError::Option(
-            "--use-depth: the network estimator does not read depth images (--estimator window or geometric)".into(),
+            "--use-depth: the network's own steps do not read depth images (--estimator window or geometric)".into(),
         ));
     }
     if options.use_depth && !folder.has_depth() {

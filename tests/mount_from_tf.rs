@@ -204,7 +204,7 @@ fn a_camera_yaw_measured_from_the_direction_of_travel_turns_base_link_and_its_ca
         params.set("camera.mount_source", ParamValue::String(mount_source.into()), "test").unwrap();
         params.set("camera.hfov_deg", ParamValue::Double(seq.config.hfov_deg), "test").unwrap();
         let declared = CameraMount { yaw: 0.0, ..seq.config.mount }.base_from_camera();
-        let estimator = EstimatorChoice::from_names("network", "").unwrap().build(&declared).unwrap();
+        let estimator = EstimatorChoice::default().build(&declared).unwrap();
         let mut core = NodeCore::new(Arc::new(Mutex::new(params)), Some(estimator));
         if mount_source == "tf" {
             let tf = stamped("base_link", "camera_optical_frame", &declared);

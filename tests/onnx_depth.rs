@@ -1,4 +1,5 @@
-//! A user's ONNX depth model as the network's depth prior (cargo feature `onnx`): tiny models
+//! A user's ONNX depth model as the network's depth prior (cargo feature `onnx`), in the window
+//! and the network's own steps: tiny models
 //! written by `tests/peers/make_depth_model.py` (the `onnx` package from PyPI) and run by the
 //! ONNX Runtime library of the `onnxruntime` wheel (`ORT_DYLIB_PATH`), as `tests/run_all.sh`
 //! sets them up.
@@ -11,7 +12,6 @@ use std::process::Command;
 
 use openvo::core::estimator::MotionEstimator;
 use openvo::core::frame::{Frame, GrayImage};
-use openvo::estimators::network::{NetworkEstimator, NetworkPriors};
 use openvo::estimators::EstimatorChoice;
 use openvo::model::input::{Crop, GRID_HEIGHT, GRID_WIDTH};
 use openvo::priors::depth_model::OnnxDepthModel;
@@ -84,7 +84,7 @@ fn models_outside_the_contract_and_missing_files_are_clear_errors() {
     let err = OnnxDepthModel::load(&dir.path().join("garbage.onnx")).err().unwrap().to_string();
     assert!(err.contains("garbage.onnx"), "{err}");
     let geometric = EstimatorChoice::Geometric.with_depth_model(Some(bad)).err().unwrap();
-    assert!(geometric.contains("needs the network estimator"), "{geometric}");
+    assert!(geometric.contains("runs no network"), "{geometric}");
 }
 
 #[test]
@@ -110,7 +110,8 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let Some(scene) = make_model(dir.path(), "scene") else { return };
 
     let base_from_camera = seq.config.mount.base_from_camera();
-    let choice = EstimatorChoice::from_names("network", "").unwrap().with_depth_model(Some(scene.clone())).unwrap();
+    let network_only = || EstimatorChoice::from_names("network-only", "").unwrap();
+    let choice = network_only().with_depth_model(Some(scene.clone())).unwrap();
     let mut estimator = choice.build(&base_from_camera).unwrap();
     let frames: Vec<Frame> = (0..3)
         .map(|k| Frame {
@@ -131,13 +132,15 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let coverage: f64 = value("depth_prior_coverage").parse().unwrap();
     assert!(coverage > 0.5, "{diagnostics:?}");
 
-    // The same pair through the road plane (no model), the network's own length as with the
-    // model (the road-measured length is off when a model gives the depth).
-    let mut plain = NetworkEstimator::shipped(NetworkPriors {
-        measure_road_scale: false,
-        ..NetworkPriors::for_mount(&base_from_camera)
-    })
-    .unwrap();
+    // The window takes the model's depth for its network steps too.
+    let mut window =
+        EstimatorChoice::default().with_depth_model(Some(scene.clone())).unwrap().build(&base_from_camera).unwrap();
+    window.estimate(&frames[0], &frames[1], seq.stamps[1] - seq.stamps[0]).unwrap();
+    let diagnostics = window.prior_diagnostics();
+    assert!(diagnostics.iter().any(|(k, v)| k == "depth_prior" && v.contains("scene.onnx")), "{diagnostics:?}");
+
+    // The same pair through the road plane (no model).
+    let mut plain = network_only().build(&base_from_camera).unwrap();
     assert!(plain.prior_diagnostics().iter().any(|(k, v)| k == "depth_prior" && v.contains("road plane")));
     let own = plain.estimate(&frames[0], &frames[2], seq.stamps[2] - seq.stamps[0]).unwrap();
     let own = own.previous_from_current.translation.vector.norm();
@@ -145,7 +148,7 @@ fn the_network_takes_the_models_depth_and_reports_it() {
     let far_dir = tempfile::tempdir().unwrap();
     write_npy(&far_dir.path().join("scene.onnx.npy"), &exact.iter().map(|d| 2.0 * d).collect::<Vec<_>>());
     let far = make_model(far_dir.path(), "scene").unwrap();
-    let choice = EstimatorChoice::from_names("network", "").unwrap().with_depth_model(Some(far)).unwrap();
+    let choice = network_only().with_depth_model(Some(far)).unwrap();
     let doubled = choice
         .build(&base_from_camera)
         .unwrap()

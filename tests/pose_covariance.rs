@@ -1,8 +1,8 @@
 //! The published pose covariance against the truth on a held-out synthetic drive (seed 141, used
 //! by no other test, no tuning and no benchmark): the position's NEES over the run must be
 //! neither over-confident (at least 90 % of frames inside the 3σ ellipsoid) nor under-confident
-//! (median NEES at least 0.1, a covariance under five times too wide; calibrated: 2.37; see below
-//! for the network estimator's), for the window (the default) and the network estimator. The
+//! (median NEES at least 0.1, a covariance under five times too wide; calibrated: 2.37), for the
+//! window (the default) and the geometric estimator (the window without the network). The
 //! camera height is exact there (its standard deviation 0) and the intrinsics calibrated, so what is measured is the estimators' own covariance and
 //! shared biases. Then the same drive without intrinsics: the default field of view's wide
 //! focal prior must widen the covariance along the path, not leave it as confident as before.
@@ -42,14 +42,11 @@ fn run(dir: &std::path::Path, estimator: EstimatorChoice, calibrated: bool) -> (
 fn the_published_covariance_covers_the_error_without_being_vacuous() {
     let dir = tempfile::tempdir().unwrap();
     drive(dir.path());
-    // The network estimator's step covariance has floors set on the real KITTI clip, which are
-    // three to seven times its error on synthetic pairs (`cargo bench --bench step_covariance`):
-    // here it may be that much under-confident (a median NEES down to 0.02), no more.
-    for (name, least_median) in [("network", 0.02), ("window", 0.1)] {
+    for name in ["window", "geometric"] {
         let (_, c) = run(dir.path(), EstimatorChoice::from_names(name, "").unwrap(), true);
         eprintln!("{name}: {:.0} % inside 3 sigma, median NEES {:.2}", 100.0 * c.within_3_sigma, c.median_nees);
         assert!(c.within_3_sigma >= 0.9, "{name} over-confident: {:.2} inside 3 sigma", c.within_3_sigma);
-        assert!(c.median_nees >= least_median, "{name} under-confident: median NEES {:.3}", c.median_nees);
+        assert!(c.median_nees >= 0.1, "{name} under-confident: median NEES {:.3}", c.median_nees);
     }
 }
 

@@ -79,11 +79,6 @@ pub fn is_finite(pose: &Pose3) -> bool {
     pose.translation.vector.iter().all(|v| v.is_finite()) && pose.rotation.coords.iter().all(|v| v.is_finite())
 }
 
-/// Rotation angle of a transform, radians in `[0, π]`.
-pub fn rotation_angle(pose: &Pose3) -> f64 {
-    pose.rotation.angle()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

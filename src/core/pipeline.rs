@@ -212,11 +212,6 @@ impl<E: MotionEstimator> Pipeline<E> {
         &self.estimator
     }
 
-    /// The estimator, the pipeline given up.
-    pub fn into_estimator(self) -> E {
-        self.estimator
-    }
-
     /// Changes the clock policy at run time.
     pub fn set_clock_policy(&mut self, policy: ClockPolicy) {
         self.clock.set_policy(policy);

@@ -1,9 +1,10 @@
 //! The OpenVO network's own measurement of one pair: flow on the model window of each frame, the
-//! road-plane metric depth prior from the ground as the window solved it, the network shown the
-//! pair from a camera turned level with that ground, and its uncertainty — the matrix Fisher
-//! concentration for rotation, the variance head for translation — as the step's covariance.
-//! The window ([`super::windowed`]) takes it as a relative-pose factor; nothing else is done to
-//! it here.
+//! road-plane metric depth prior from the ground as the window solved it (or a user's depth
+//! model's), the network shown the pair from a camera turned level with that ground, and its
+//! uncertainty — the matrix Fisher concentration for rotation, the variance head for
+//! translation — as the step's covariance. The window ([`super::windowed`]) takes it as a
+//! relative-pose factor, `--estimator network-only` ([`super::network_only`]) as the step;
+//! nothing else is done to it here.
 
 use std::path::Path;
 
@@ -23,9 +24,16 @@ use crate::model::input::{
 use crate::model::level_view::{levelling_rotation, rotate_grid_flow};
 use crate::model::loss::matrices;
 use crate::model::{ContextTokens, OpenVoConfig, OpenVoNet};
+use crate::priors::depth_model::OnnxDepthModel;
 use crate::priors::flow::dense_flow_between;
 use crate::priors::pyramid::ImageF32;
 use crate::window::problem::{Ground, PoseState};
+
+/// A camera yawed further than this from the vehicle's axis (forward or backward), degrees,
+/// looks to the side: the network was trained on cameras along the axis, and the window goes
+/// without its steps (past 45° a camera sees more to the side than along the axis;
+/// `benches/camera_yaw.sh` measures the estimators across the yaws).
+pub const MAX_NETWORK_YAW_DEG: f64 = 50.0;
 
 /// The shipped weights, aligned for zero-copy loading.
 #[repr(C, align(256))]
@@ -89,29 +97,17 @@ pub fn load_network(weights: Option<&Path>) -> Result<(OpenVoNet, Device), Weigh
 /// The network's output for one pair: `previous_from_current` as the Fisher parameter of its
 /// rotation and its translation with the variance head's covariance.
 #[derive(Debug, Clone)]
-pub(super) struct NetworkStep {
-    pub(super) fisher: Matrix3<f64>,
-    pub(super) translation: Vector3<f64>,
-    pub(super) translation_covariance: Matrix3<f64>,
+struct NetworkStep {
+    fisher: Matrix3<f64>,
+    translation: Vector3<f64>,
+    translation_covariance: Matrix3<f64>,
 }
 
 impl NetworkStep {
-    /// The step the other way (`current_from_previous`): the rotation transposed (the Fisher
-    /// parameter with it), the translation `−Rᵀ t`, its covariance turned by `Rᵀ`.
-    pub(super) fn inverse(&self) -> Self {
-        let r = fisher::mode(&self.fisher);
-        let rt = r.matrix().transpose();
-        NetworkStep {
-            fisher: self.fisher.transpose(),
-            translation: -(rt * self.translation),
-            translation_covariance: rt * self.translation_covariance * r.matrix(),
-        }
-    }
-
     /// The step of a pair shown from a camera turned by `level` (virtual = q · real) back in the
     /// real camera: conjugated by q (real = qᵀ · virtual), the Fisher parameter with it
     /// (A_real = qᵀ A q), the variances turned.
-    pub(super) fn unlevelled(&self, level: &Rotation3<f64>) -> Self {
+    fn unlevelled(&self, level: &Rotation3<f64>) -> Self {
         let qm = level.matrix();
         NetworkStep {
             fisher: qm.transpose() * self.fisher * qm,
@@ -123,7 +119,7 @@ impl NetworkStep {
 
 /// `net` on one pair: its step in the frame of the flow it was given (`context`: its context
 /// tokens, when computed beforehand from the pair's first depth prior).
-pub(super) fn run_network(
+fn run_network(
     net: &OpenVoNet,
     device: &Device,
     input: &PairInput,
@@ -166,18 +162,65 @@ pub struct NetworkStepper {
     device: Device,
     /// (stamp, size, flow pyramid of the model window) of the last frames seen.
     cache: Vec<(i64, (u32, u32), Vec<ImageF32>)>,
+    /// A user's depth model as the depth prior instead of the road plane.
+    depth_model: Option<ModelDepth>,
+}
+
+/// A depth model, the depths it gave the last pair's frames (the next pair starts from one of
+/// them) and why it last failed (the road plane stood in).
+struct ModelDepth {
+    model: OnnxDepthModel,
+    recent: Vec<(i64, Vec<f32>)>,
+    last_error: Option<String>,
 }
 
 impl NetworkStepper {
     /// The network with weights `weights` (`None`: the shipped ones).
     pub fn new(weights: Option<&Path>) -> Result<Self, WeightsError> {
         let (net, device) = load_network(weights)?;
-        Ok(NetworkStepper { net, device, cache: Vec::new() })
+        Ok(NetworkStepper { net, device, cache: Vec::new(), depth_model: None })
     }
 
-    /// Forgets the cached pyramids.
+    /// Takes the depth prior from `model` instead of the road plane (where the model fails on a
+    /// frame, the road plane stands in and the diagnostics say why).
+    pub fn with_depth_model(mut self, model: OnnxDepthModel) -> Self {
+        self.depth_model = Some(ModelDepth { model, recent: Vec::new(), last_error: None });
+        self
+    }
+
+    /// Forgets the cached pyramids and depths.
     pub fn reset(&mut self) {
         self.cache.clear();
+        if let Some(m) = &mut self.depth_model {
+            m.recent.clear();
+        }
+    }
+
+    /// The depth model's diagnostics (its file, the share of the grid it gave a depth, its last
+    /// error); none without one.
+    pub fn depth_diagnostics(&self) -> Vec<(String, String)> {
+        let Some(ModelDepth { model, recent, last_error }) = &self.depth_model else { return Vec::new() };
+        let coverage = recent.last().map(|(_, d)| d.iter().filter(|v| **v > 0.0).count() as f64 / d.len() as f64);
+        vec![
+            ("depth_prior".into(), format!("depth model {}", model.describe())),
+            ("depth_prior_coverage".into(), coverage.map_or_else(|| "n/a".into(), |c| format!("{c:.3}"))),
+            ("depth_prior_last_error".into(), last_error.clone().unwrap_or_else(|| "none".into())),
+        ]
+    }
+
+    /// Both frames' depth on the grid from the depth model, where there is one and it ran.
+    fn model_depth(&mut self, previous: &Frame, current: &Frame, crop: &Crop) -> Option<(Vec<f32>, Vec<f32>)> {
+        let ModelDepth { model, recent, last_error } = self.depth_model.as_mut()?;
+        let mut depth_of = |frame: &Frame| -> Option<Vec<f32>> {
+            if let Some((_, d)) = recent.iter().find(|(stamp, _)| *stamp == frame.stamp_ns) {
+                return Some(d.clone());
+            }
+            model.depth_on_grid(&frame.image, crop).map_err(|e| *last_error = Some(e.to_string())).ok()
+        };
+        let depths = depth_of(previous).zip(depth_of(current))?;
+        *recent = vec![(previous.stamp_ns, depths.0.clone()), (current.stamp_ns, depths.1.clone())];
+        *last_error = None;
+        Some(depths)
     }
 
     fn pyramid(&mut self, frame: &Frame, crop: &Crop) -> Vec<ImageF32> {
@@ -189,7 +232,9 @@ impl NetworkStepper {
     }
 
     /// The network's step from `previous` to `current` (`dt_s` apart, same size), with intrinsics
-    /// `camera` and the road plane `ground` (camera frame) as the depth prior.
+    /// `camera` and the road plane `ground` (camera frame) as the depth prior, or the depth
+    /// model's depths where it has them (then shown the camera's own view: the model's maps are
+    /// of it).
     pub fn measure(
         &mut self,
         previous: &Frame,
@@ -202,10 +247,16 @@ impl NetworkStepper {
         let (w, h) = (current.image.width, current.image.height);
         let crop = Crop::centred(w, h);
         let grid_camera = crop.camera_on(camera, GRID_WIDTH, GRID_HEIGHT);
-        // Shown from a camera level with the road (virtual = q · real), as in training.
-        let level = levelling_rotation(&ground.up);
-        let up_seen = level.map_or(ground.up, |q| q * ground.up);
-        let depth = road_plane_depth(&grid_camera, &up_seen.cast::<f32>(), ground.height as f32);
+        let (level, depth_previous, depth_current) = match self.model_depth(previous, current, &crop) {
+            Some((d0, d1)) => (None, d0, d1),
+            None => {
+                // Shown from a camera level with the road (virtual = q · real), as in training.
+                let level = levelling_rotation(&ground.up);
+                let up_seen = level.map_or(ground.up, |q| q * ground.up);
+                let plane = road_plane_depth(&grid_camera, &up_seen.cast::<f32>(), ground.height as f32);
+                (level, plane.clone(), plane)
+            }
+        };
         let p0 = self.pyramid(previous, &crop);
         let (net, device) = (&self.net, &self.device);
         // The context tokens need only the depth prior: computed beside the flow.
@@ -216,7 +267,7 @@ impl NetworkStepper {
                 (p1, flow)
             },
             || {
-                let (depth, intrinsics) = context_input(&depth, &grid_camera, device);
+                let (depth, intrinsics) = context_input(&depth_previous, &grid_camera, device);
                 net.context_tokens(depth, intrinsics)
             },
         );
@@ -226,13 +277,7 @@ impl NetworkStepper {
             Some(q) => rotate_grid_flow(&flow, &grid_camera, q),
             None => flow,
         };
-        let input = PairInput {
-            flow,
-            depth_previous: depth.clone(),
-            depth_current: depth,
-            camera: grid_camera,
-            dt_s: dt_s as f32,
-        };
+        let input = PairInput { flow, depth_previous, depth_current, camera: grid_camera, dt_s: dt_s as f32 };
         let seen = run_network(&self.net, &self.device, &input, Some(context)).map_err(|e| match e {
             EstimateError::TrackingFailed(why) => failed(why),
             other => other,

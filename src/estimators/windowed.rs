@@ -31,7 +31,7 @@ use crate::window::{
 };
 use rayon::prelude::*;
 
-use super::network::MAX_NETWORK_YAW_DEG;
+use super::network_step::MAX_NETWORK_YAW_DEG;
 use super::network_step::{NetworkMeasurement, NetworkStepper};
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -133,6 +133,9 @@ pub struct WindowedEstimator {
     road_tilt_squares: (f64, usize),
     /// The newest keyframe's images, for the frames tracked from it after it.
     keyframe: Option<KeyframeImages>,
+    /// The camera's yaw on its mount from the one declared, degrees, left positive, as the last
+    /// window past its first keyframe solved its wheeled platform's forward direction (0 before).
+    mount_yaw_deg: f64,
 }
 
 /// A keyframe's flow pyramid and depth image: the frames after it are tracked from it.
@@ -157,6 +160,7 @@ impl WindowedEstimator {
             scale_assumed: false,
             road_tilt_squares: (0.0, 0),
             keyframe: None,
+            mount_yaw_deg: 0.0,
         }
     }
 
@@ -319,6 +323,14 @@ impl WindowedEstimator {
             pyramid: p1.to_vec(),
             depth: current_depth.map(|(d, s)| (d.clone(), s)),
         });
+        // The platform's forward direction, which its steps follow, as this window solved it: a
+        // camera turned on its mount sees it turned the other way.
+        if self.config.window.noise.travel_sigma_rad.is_some() && !window.initialising() {
+            let yaw = -window.ground().yaw_from(&self.config.forward_in_camera).to_degrees();
+            if yaw.is_finite() {
+                self.mount_yaw_deg = yaw;
+            }
+        }
         if let Some(tilt) = step.road_tilt_sigma_rad.filter(|t| t.is_finite()) {
             self.road_tilt_squares.0 += tilt * tilt;
             self.road_tilt_squares.1 += 1;
@@ -619,6 +631,18 @@ impl MotionEstimator for WindowedEstimator {
         };
         out.push(("road_tilt".into(), tilt));
         out.push(("scale_source".into(), self.scale_source().map_or("n/a", |s| s.describe()).into()));
+        if self.config.window.noise.travel_sigma_rad.is_some() {
+            out.push((
+                "camera_yaw".into(),
+                format!(
+                    "{:+.2} deg from the mount given, left positive: the platform's forward direction as the window solved it",
+                    self.mount_yaw_deg
+                ),
+            ));
+        }
+        if let Some(network) = &self.network {
+            out.extend(network.depth_diagnostics());
+        }
         if self.network.is_some() {
             let factors = match (&self.network_error, &self.last_step) {
                 (Some(e), _) => format!("none this pair: {e}"),
@@ -643,6 +667,16 @@ impl MotionEstimator for WindowedEstimator {
         self.config.ground_up_in_camera = mount.ground_up_in_camera;
         self.config.forward_in_camera = mount.forward_in_camera;
         self.window = None;
+        self.mount_yaw_deg = 0.0;
+    }
+
+    /// The yaw the window's solved forward direction says the camera is turned by on its mount
+    /// (a wheeled platform's steps follow its forward direction; the declared one is its prior,
+    /// σ [`crate::window::problem::Noise::forward_sigma_rad`], narrowed by each keyframe that
+    /// leaves the window): the pipeline turns the steps into base motion with the mount turned
+    /// so, and the node publishes the camera's transform again.
+    fn mount_yaw_correction_deg(&self) -> f64 {
+        self.mount_yaw_deg
     }
 
     fn set_platform(&mut self, platform: Platform) {

@@ -32,10 +32,6 @@ pub struct RansacParams {
     pub seed: u64,
 }
 
-fn skew(t: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -t.z, t.y, t.z, 0.0, -t.x, -t.y, t.x, 0.0)
-}
-
 /// Similarity that moves the points' centroid to the origin and their mean distance to √2.
 fn normalisation(points: &[Vector2<f64>]) -> Matrix3<f64> {
     let n = points.len().max(1) as f64;
@@ -236,11 +232,6 @@ pub fn rotation_between(b1: &[Vector3<f64>], b2: &[Vector3<f64>], scale_rad: f64
     residuals.sort_by(f64::total_cmp);
     let median_residual_rad = residuals[residuals.len() / 2];
     rotation.iter().all(|v| v.is_finite()).then_some(RotationFit { rotation, median_residual_rad })
-}
-
-/// `E = [t]ₓ R` of a known motion.
-pub fn essential_of(rotation: &Matrix3<f64>, translation: &Vector3<f64>) -> Matrix3<f64> {
-    skew(translation) * rotation
 }
 
 #[cfg(test)]

@@ -26,13 +26,6 @@ pub fn levelling_rotation(up: &Vector3<f64>) -> Option<Rotation3<f64>> {
     Rotation3::rotation_between(&up, &level_up())
 }
 
-/// The turn about the level view's up axis (its y) that makes a camera yawed by `yaw` (radians,
-/// to the left, about the road's up) look straight ahead: virtual coordinates are this rotation
-/// times level ones.
-pub fn yaw_turn(yaw: f64) -> Rotation3<f64> {
-    Rotation3::from_axis_angle(&Vector3::y_axis(), -yaw)
-}
-
 /// Bilinear sample of channel-major grid flow `[u…, v…]` at `(x, y)`, clamped to the grid.
 fn sample_flow(flow: &[f32], x: f32, y: f32) -> (f32, f32) {
     let n = GRID_WIDTH * GRID_HEIGHT;
@@ -105,16 +98,6 @@ mod tests {
             }
         }
         out
-    }
-
-    #[test]
-    fn the_yaw_turn_makes_a_yawed_camera_look_ahead() {
-        // A camera yawed 20° to the left sees the vehicle's forward direction to its right.
-        let yaw = 20f64.to_radians();
-        let ahead = Vector3::new(yaw.sin(), 0.0, yaw.cos());
-        assert!((yaw_turn(yaw) * ahead - Vector3::z()).norm() < 1e-12);
-        assert!((yaw_turn(yaw) * level_up() - level_up()).norm() < 1e-12, "the road's up stays");
-        assert_eq!(yaw_turn(0.0), Rotation3::identity());
     }
 
     #[test]

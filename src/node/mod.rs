@@ -82,11 +82,6 @@ fn configured_estimator(config: &NodeConfig) -> Result<Option<BoxedEstimator>, N
     let mount = core_state::mount_from_params(&config.params);
     let choice = EstimatorChoice::from_names(&config.params.string("estimator"), &config.params.string("weights"))
         .map_err(NodeError::Estimator)?
-        .with_road_tracking(config.params.bool("track_road_plane"))
-        .with_road_scale(config.params.bool("road_scale"))
-        .with_rotation_refinement(config.params.bool("rotation_refinement"))
-        .with_level_view(config.params.bool("level_view"))
-        .with_yaw_measurement(config.params.bool("measure_camera_yaw"))
         .with_depth_model(Some(std::path::PathBuf::from(config.params.string("depth_model"))))
         .map_err(NodeError::Estimator)?;
     let estimator = choice.build(&mount.base_from_camera()).map_err(|e| NodeError::Estimator(e.to_string()))?;

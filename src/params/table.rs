@@ -103,8 +103,8 @@ fn frame_name(v: &ParamValue) -> Result<(), String> {
 }
 fn estimator_choice(v: &ParamValue) -> Result<(), String> {
     match v {
-        ParamValue::String(s) if s == "network" || s == "window" || s == "geometric" => Ok(()),
-        _ => Err("must be 'network', 'window' or 'geometric'".into()),
+        ParamValue::String(s) if s == "window" || s == "geometric" || s == "network-only" => Ok(()),
+        _ => Err("must be 'window', 'geometric' or 'network-only'".into()),
     }
 }
 fn platform_choice(v: &ParamValue) -> Result<(), String> {
@@ -141,16 +141,11 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("invert_tf", ParamValue::Bool(false), true, any, "Publish base -> odom instead (when base already has a parent)."),
     spec!("publish_camera_tf", ParamValue::Bool(true), false, any, "Publish base -> camera on /tf_static from the camera.* mount (never with camera.mount_source 'tf': the robot publishes it)."),
     spec!("input_qos", ParamValue::String("sensor_data".into()), false, qos_choice, "QoS of the image subscriptions: 'sensor_data' (best effort, keep last 5) or 'reliable' (keep last 100; for bags)."),
-    spec!("estimator", ParamValue::String("window".into()), false, estimator_choice, "Motion estimator: 'window' (the keyframe window over flow tracks, the ground plane at the camera height giving the scale, with the network's step of every pair as a factor gated by its consistency), 'geometric' (the same window without the network) or 'network' (the OpenVO network pair by pair, each step's length and direction measured on the road); see BENCHMARKS.md for their accuracy side by side."),
+    spec!("estimator", ParamValue::String("window".into()), false, estimator_choice, "Motion estimator: 'window' (the keyframe window over flow tracks, the ground plane at the camera height giving the scale, with the network's step of every pair as a factor gated by its consistency), 'geometric' (the same window without the network) or 'network-only' (the network's own steps alone, 0.2 s apart: an ablation); see BENCHMARKS.md for their accuracy side by side."),
     spec!("weights", ParamValue::String(String::new()), false, any, "Network weights (burnpack, its .json configuration beside it); empty: the weights shipped in the binary."),
-    spec!("track_road_plane", ParamValue::Bool(true), false, any, "Network: measure the road's tilt in the camera from the flow (straight driving) and tilt the metric depth prior to it, instead of trusting camera.pitch_deg / camera.roll_deg."),
-    spec!("road_scale", ParamValue::Bool(true), false, any, "Network: measure each step's length and direction on the road in front of the car (its correspondences fitted at camera.height with the road's tilt, the network's rotation kept, its direction the prior) and weigh the length against the network's own; the median of the recent road factors stands in where the road is hidden."),
-    spec!("rotation_refinement", ParamValue::Bool(true), false, any, "Network: where the network is unsure of a step's rotation (large turns between distant frames), refine it on the flow of the whole view (the pixels whose forward and backward flow agree; the epipolar constraint, the network's rotation the prior)."),
-    spec!("measure_camera_yaw", ParamValue::Bool(true), false, any, "Network: measure the camera's yaw on its mount from the direction of travel on straight road (the median of the last 500 straight steps) and turn the network's view by it instead of camera.yaw_deg, once known within 0.25 deg and 1.5-30 deg from it (0.5-30 deg after 200 m of straight steps; an uncalibrated camera's principal point off centre is taken up with it)."),
-    spec!("level_view", ParamValue::Bool(true), false, any, "Network: show the network each pair from a virtual camera at the same centre turned level with the road (the tilt track_road_plane measures, else the mount's), and turn its motion back: a camera pitched or rolled beyond the training mounts is seen as level. Not with a depth model."),
-    spec!("depth_model", ParamValue::String(String::new()), false, any, "Network: an ONNX monocular metric-depth model (1 input [1, 1|3, H, W] grey in [0, 1], 1 output: depth in metres) for the depth prior instead of the road plane; needs openvo built with the `onnx` feature and ORT_DYLIB_PATH. Empty: the road plane."),
+    spec!("depth_model", ParamValue::String(String::new()), false, any, "An ONNX monocular metric-depth model (1 input [1, 1|3, H, W] grey in [0, 1], 1 output: depth in metres) as the network's depth prior instead of the road plane (window, network-only); needs openvo built with the `onnx` feature and ORT_DYLIB_PATH. Empty: the road plane."),
     spec!("use_depth", ParamValue::Bool(false), false, any, "Subscribe the 'depth' topic (16UC1 mm or 32FC1 m, registered to the image)."),
-    spec!("keyframe_interval_s", ParamValue::Double(-1.0), true, finite, "Time between keyframes, seconds: each frame is measured from the last keyframe, and a frame this long after it becomes the next one (at most max_gap_s / 2). Negative: the estimator's own (window and geometric 0: every frame; network 0.2 s, where it is most accurate)."),
+    spec!("keyframe_interval_s", ParamValue::Double(-1.0), true, finite, "Time between keyframes, seconds: each frame is measured from the last keyframe, and a frame this long after it becomes the next one (at most max_gap_s / 2). Negative: the estimator's own (window and geometric 0: every frame; network-only 0.2 s)."),
     spec!("max_gap_s", ParamValue::Double(1.0), true, positive, "A stamp gap longer than this is not bridged: pose held, covariance inflated, diagnostics WARN."),
     spec!("backward_reset_s", ParamValue::Double(1.0), true, positive, "A stamp jumping back by more than this restarts the trajectory (bag loop, clock reset)."),
     spec!("path_max_length", ParamValue::Integer(10_000), true, positive, "Most poses kept in the published path (oldest dropped first)."),
@@ -163,7 +158,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("camera.y", ParamValue::Double(0.0), false, finite, "Left offset of the camera from the base origin, metres."),
     spec!("camera.roll_deg", ParamValue::Double(0.0), false, finite, "Camera roll about its viewing direction, degrees."),
     spec!("camera.pitch_deg", ParamValue::Double(0.0), false, finite, "Camera pitch, positive looking down, degrees."),
-    spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees: the network is shown the view turned by it (or by the yaw measured from the direction of travel, measure_camera_yaw) to face the vehicle's axis; between ±50 and ±130 (looking sideways) the geometric estimator measures the motion; beyond ±90 a camera looking backwards, whose pairs the network is shown backwards in time."),
+    spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees: the prior of the platform's forward direction in the camera, which the window solves from the steps of a wheeled platform (the yaw it finds turns the base's motion and the published base -> camera); between ±50 and ±130 (looking sideways) the window goes without the network's steps."),
     spec!("camera.hfov_deg", ParamValue::Double(0.0), false, fov, "Horizontal field of view when no CameraInfo arrives, degrees (0: estimate)."),
     spec!("camera.fx", ParamValue::Double(0.0), false, non_negative, "Focal length in pixels when no CameraInfo arrives (0: use hfov_deg or estimate)."),
     spec!("camera.self_calibration_frames", ParamValue::Integer(150), false, non_negative, "With no CameraInfo, fx or hfov_deg: estimate the focal length over up to this many first frames (the road while the car turns) and use it once reliable; until then, and if it never is, the default 80 deg FoV (0: never estimate)."),

@@ -314,28 +314,6 @@ pub fn grid_samples(width: usize, height: usize, step: usize) -> usize {
     count(width) * count(height)
 }
 
-/// How well `flow` explains `current` from `previous`, a confidence in `[0, 1]`: the share of
-/// pixels (every second row and column) whose flowed position lies inside `current` with a grey
-/// level within `tolerance` of `previous`'s.
-pub fn photometric_consistency(previous: &ImageF32, current: &ImageF32, flow: &FlowField, tolerance: f32) -> f32 {
-    let (w, h) = (previous.width.min(flow.width), previous.height.min(flow.height));
-    let (mut good, mut total) = (0usize, 0usize);
-    for y in (0..h).step_by(2) {
-        for x in (0..w).step_by(2) {
-            total += 1;
-            let (u, v) = flow.at(x, y);
-            let (x1, y1) = (x as f32 + u, y as f32 + v);
-            if x1 < 0.0 || y1 < 0.0 || x1 > (current.width - 1) as f32 || y1 > (current.height - 1) as f32 {
-                continue;
-            }
-            if (current.sample(x1, y1) - previous.at(x as isize, y as isize)).abs() <= tolerance {
-                good += 1;
-            }
-        }
-    }
-    good as f32 / total.max(1) as f32
-}
-
 /// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
 pub fn consistent_matches(
     forward: &FlowField,
@@ -368,17 +346,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_confidences_tell_a_right_flow_from_a_wrong_one() {
+    fn a_zero_flow_both_ways_passes_every_forward_backward_check() {
         let (w, h) = (160, 96);
-        let i0 = texture(w, h, 0.0, 0.0);
-        let i1 = texture(w, h, 3.0, 2.0);
-        let right = FlowField { width: w, height: h, u: vec![3.0; w * h], v: vec![2.0; w * h] };
-        let wrong = FlowField::zeros(w, h);
-        let good = photometric_consistency(&i0, &i1, &right, 12.0);
-        let bad = photometric_consistency(&i0, &i1, &wrong, 12.0);
-        assert!(good > 0.9, "{good}");
-        assert!(bad < good - 0.2, "{bad} vs {good}");
-        // A zero flow both ways passes every forward-backward check: all grid samples.
         let zero = FlowField::zeros(w, h);
         assert_eq!(consistent_matches(&zero, &zero, 8, 1.0).len(), grid_samples(w, h, 8));
     }

@@ -278,7 +278,7 @@ impl WindowedEstimator {
         // development drives at 20 Hz worse: the window's mean t_err 0.61 -> 1.12 %.)
         let measured: Vec<MeasuredStep> = network
             .filter(|_| window.newest_stamp() == stamp0)
-            .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: n.covariance })
+            .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: with_length_error(n) })
             .into_iter()
             .collect();
         let depths = depths_at(depth, started.iter().map(|(from, _)| from));
@@ -384,6 +384,23 @@ fn lost_half(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> b
     let alive = tips.iter().filter(|t| t.is_some()).count();
     let kept = tips.iter().zip(moved).filter(|(tip, to)| tip.is_some() && to.is_some()).count();
     kept * 2 < alive
+}
+
+/// The network's length error per step, relative: on the development drives (synthetic seeds
+/// 201–203 at 2.5, 5 and 20 Hz, 60° FoV; the network's own steps between consecutive frames)
+/// the standard deviation of each step's log length ratio against the truth within a drive,
+/// 0.08–0.41, their mean. Its variance head does not carry it: added to it along the step, the
+/// window's mean t_err on those drives went from 0.50 to 0.47 %; adding the drives' own length
+/// biases too (their RMS 0.19, shared by the window's 8 steps), 0.49 %.
+const NETWORK_LENGTH_SIGMA: f64 = 0.186;
+
+/// The network's step covariance widened along its translation by [`NETWORK_LENGTH_SIGMA`].
+fn with_length_error(n: &super::network_step::NetworkMeasurement) -> Matrix6<f64> {
+    let t = n.step.translation;
+    let mut covariance = n.covariance;
+    let mut block = covariance.fixed_view_mut::<3, 3>(0, 0);
+    block += t * t.transpose() * NETWORK_LENGTH_SIGMA.powi(2);
+    covariance
 }
 
 /// The estimator's step out of the window's `relative` step and its `covariance`.

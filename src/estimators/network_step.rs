@@ -219,7 +219,6 @@ impl NetworkStepper {
         };
         let depths = depth_of(previous).zip(depth_of(current))?;
         *recent = vec![(previous.stamp_ns, depths.0.clone()), (current.stamp_ns, depths.1.clone())];
-        *last_error = None;
         Some(depths)
     }
 

@@ -31,8 +31,7 @@ use crate::window::{
 };
 use rayon::prelude::*;
 
-use super::network_step::MAX_NETWORK_YAW_DEG;
-use super::network_step::{NetworkMeasurement, NetworkStepper};
+use super::network_step::{NetworkMeasurement, NetworkStepper, MAX_NETWORK_YAW_DEG};
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
 /// FoV is known, degrees. (A dashcam-like default; a wrong FoV goes almost straight into the
@@ -395,7 +394,7 @@ fn lost_half(tips: &[Option<Vector2<f64>>], moved: &[Option<Vector2<f64>>]) -> b
 const NETWORK_LENGTH_SIGMA: f64 = 0.186;
 
 /// The network's step covariance widened along its translation by [`NETWORK_LENGTH_SIGMA`].
-fn with_length_error(n: &super::network_step::NetworkMeasurement) -> Matrix6<f64> {
+fn with_length_error(n: &NetworkMeasurement) -> Matrix6<f64> {
     let t = n.step.translation;
     let mut covariance = n.covariance;
     let mut block = covariance.fixed_view_mut::<3, 3>(0, 0);

@@ -4,15 +4,13 @@
 //! head). An ablation: it shows what the network measures alone, which the window
 //! ([`super::windowed`]) fuses with the flow tracks' geometry and the road.
 
-use nalgebra::{Rotation3, Translation3, UnitQuaternion, Vector3};
-
 use crate::core::estimator::{EstimateError, MotionEstimator, MotionStep, ScaleSource};
 use crate::core::frame::Frame;
 use crate::core::geometry::Pose3;
 use crate::window::problem::Ground;
 
 use super::network_step::NetworkStepper;
-use super::windowed::intrinsics;
+use super::windowed::{intrinsics, motion_step, WindowedConfig};
 
 /// The time between keyframes, seconds: the network is measured on pairs this far apart, within
 /// the 0.05–0.4 s it was trained on (see [`NetworkOnlyEstimator::preferred_keyframe_interval_s`]).
@@ -28,8 +26,7 @@ pub struct NetworkOnlyEstimator {
 
 /// The ground plane of a camera mounted at `base_from_camera` (the base's origin on the ground).
 fn mount_ground(base_from_camera: &Pose3) -> Ground {
-    let to_camera = base_from_camera.rotation.inverse();
-    Ground::new(to_camera * Vector3::z(), base_from_camera.translation.vector.z, to_camera * Vector3::x())
+    WindowedConfig::for_mount(base_from_camera).ground()
 }
 
 impl NetworkOnlyEstimator {
@@ -57,13 +54,8 @@ impl MotionEstimator for NetworkOnlyEstimator {
         let measured = self.stepper.measure(previous, current, &camera, &self.ground, dt_s);
         self.last_error = measured.as_ref().err().map(|e| e.to_string());
         let measured = measured?;
-        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(measured.step.rotation));
-        let previous_from_current = Pose3::from_parts(Translation3::from(measured.step.translation), rotation);
-        let t = measured.step.translation.norm();
-        let c = &measured.covariance;
-        let sigma_t = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).max(0.0).sqrt();
-        let scale_confidence = (1.0 / (1.0 + sigma_t / t.max(0.1))).clamp(0.0, 1.0);
-        Ok(MotionStep { previous_from_current, covariance: measured.covariance, scale_confidence })
+        // The network's learnt translation observes the scale.
+        Ok(motion_step(&measured.step, measured.covariance, true))
     }
 
     fn reset(&mut self) {

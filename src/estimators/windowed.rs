@@ -107,6 +107,11 @@ impl WindowedConfig {
         let Some(axis) = (Vector3::z() - up * up.z).try_normalize(1e-6) else { return false };
         axis.dot(&self.forward_in_camera).abs() < MAX_NETWORK_YAW_DEG.to_radians().cos()
     }
+
+    /// The ground plane as the mount declares it.
+    pub fn ground(&self) -> Ground {
+        Ground::new(self.ground_up_in_camera, self.camera_height, self.forward_in_camera)
+    }
 }
 
 /// The estimator.
@@ -178,7 +183,7 @@ impl WindowedEstimator {
 
     /// The ground as the mount declares it.
     fn ground_prior(&self) -> Ground {
-        Ground::new(self.config.ground_up_in_camera, self.config.camera_height, self.config.forward_in_camera)
+        self.config.ground()
     }
 
     /// The step between the frames of pyramids `p0` (at `stamp0`) and `p1` (at `stamp1`),
@@ -403,7 +408,7 @@ fn with_length_error(n: &NetworkMeasurement) -> Matrix6<f64> {
 }
 
 /// The estimator's step out of the window's `relative` step and its `covariance`.
-fn motion_step(relative: &PoseState, covariance: Matrix6<f64>, scale_observed: bool) -> MotionStep {
+pub(super) fn motion_step(relative: &PoseState, covariance: Matrix6<f64>, scale_observed: bool) -> MotionStep {
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(relative.rotation));
     let previous_from_current = Pose3::from_parts(Translation3::from(relative.translation), rotation);
     let t = relative.translation.norm();

@@ -19,6 +19,10 @@
 //! straight) leaves it unreliable ([`FocalEstimate::is_reliable`]), and callers keep the default
 //! field of view. `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
 
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
 use nalgebra::{Matrix3, Rotation3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::core::frame::GrayImage;
@@ -73,7 +77,7 @@ impl FocalEstimate {
 }
 
 /// Accumulates frame pairs and estimates the focal length from them (see the module docs).
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct FocalSearch {
     width: u32,
     height: u32,
@@ -86,7 +90,7 @@ pub struct FocalSearch {
 }
 
 /// One frame pair's road: its correspondences and the free fit at the nominal focal length.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 struct RoadPair {
     /// `(p_previous, p_current)`, pixels from the image centre.
     road: Vec<(Vector2<f64>, Vector2<f64>)>,
@@ -96,7 +100,14 @@ struct RoadPair {
     yaw: f64,
     /// The free fit's motion (rotation vector, forward and lateral motion), to start from.
     motion: Motion,
+    /// Its cost curve over the candidates ([`FocalSearch::cost_curve`]) and the horizon it was
+    /// fitted with: an estimate refits only the pairs whose horizon has changed since.
+    curve: Mutex<Option<FittedCurve>>,
 }
+
+/// A pair's cost at each candidate focal length, and the horizon `(slope, offset)` it was fitted
+/// with.
+type FittedCurve = ((f64, f64), Vec<f64>);
 
 /// Yaw a pair needs to inform the focal length, radians.
 const MIN_YAW: f64 = 0.003;
@@ -175,7 +186,13 @@ impl FocalSearch {
         let (down, f) = (fit.down, self.nominal_focal());
         // The horizon, where the road plane meets infinity: downᵀ (u/f, v/f, 1) = 0.
         let horizon = (-down.x / down.y, -down.z * f / down.y);
-        self.pairs.push(RoadPair { road: fit.road, horizon, yaw: fit.yaw, motion: fit.motion });
+        self.pairs.push(RoadPair {
+            road: fit.road,
+            horizon,
+            yaw: fit.yaw,
+            motion: fit.motion,
+            curve: Mutex::new(None),
+        });
         true
     }
 
@@ -197,7 +214,7 @@ impl FocalSearch {
         let offset = median(level.iter().map(|p| p.horizon.1).collect());
         let turning: Vec<&RoadPair> = self.pairs.iter().filter(|p| p.yaw.abs() >= MIN_YAW).collect();
         let n = turning.len();
-        let costs: Vec<Vec<f64>> = turning.iter().map(|p| self.cost_curve(p, slope, offset)).collect();
+        let costs: Vec<Vec<f64>> = turning.par_iter().map(|p| self.cached_cost_curve(p, slope, offset)).collect();
         let total: Vec<f64> = (0..GRID).map(|i| costs.iter().map(|c| c[i]).sum()).collect();
         let (log_f, interior) = if n == 0 { (self.nominal_focal().ln(), false) } else { self.minimum(&total) };
         // Block jackknife: the minimum with each block of consecutive pairs left out (pairs
@@ -228,6 +245,20 @@ impl FocalSearch {
         let fx = log_f.exp();
         let hfov_deg = 2.0 * (self.width as f64 / 2.0 / fx).atan().to_degrees();
         Some(FocalEstimate { fx, hfov_deg, relative_sigma, pairs: n })
+    }
+
+    /// [`Self::cost_curve`], fitted again only when the horizon differs from the one the pair's
+    /// stored curve was fitted with.
+    fn cached_cost_curve(&self, pair: &RoadPair, slope: f64, offset: f64) -> Vec<f64> {
+        let mut cached = pair.curve.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        match &*cached {
+            Some((horizon, curve)) if *horizon == (slope, offset) => curve.clone(),
+            _ => {
+                let curve = self.cost_curve(pair, slope, offset);
+                *cached = Some(((slope, offset), curve.clone()));
+                curve
+            }
+        }
     }
 
     /// A turning pair's fitted cost at every candidate focal length, with the road normal given
@@ -277,7 +308,7 @@ impl FocalSearch {
 /// Self-calibration over the first frames of a stream: feeds consecutive frames to a
 /// [`FocalSearch`] until its estimate is reliable (with at least `MIN_PAIRS` pairs) or
 /// `max_frames` frames have passed.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct FocalCalibration {
     search: FocalSearch,
     /// The previous frame's flow pyramid.
@@ -497,7 +528,7 @@ fn gauss_newton<const N: usize>(
     huber: f64,
 ) -> (SVector<f64, N>, f64) {
     let loss = |r: f64| if r <= huber { 0.5 * r * r } else { huber * (r - 0.5 * huber) };
-    let cost_of = |r: &[f64]| r.chunks(2).map(|c| loss(c[0].hypot(c[1]))).sum::<f64>();
+    let cost_of = |r: &[f64]| r.chunks(2).map(|c| loss((c[0] * c[0] + c[1] * c[1]).sqrt())).sum::<f64>();
     let mut p = start;
     let mut r = Vec::new();
     residuals(&p, &mut r);
@@ -520,7 +551,7 @@ fn gauss_newton<const N: usize>(
         let mut jtj = SMatrix::<f64, N, N>::zeros();
         let mut jtr = SVector::<f64, N>::zeros();
         for (i, pair) in r.chunks(2).enumerate() {
-            let norm = pair[0].hypot(pair[1]);
+            let norm = (pair[0] * pair[0] + pair[1] * pair[1]).sqrt();
             let w = if norm <= huber { 1.0 } else { huber / norm };
             for d in 0..2 {
                 let j = &jac[2 * i + d];

@@ -113,14 +113,25 @@ pub fn refine(
 ) -> Vector2<f64> {
     let half = half as isize;
     let (px, py) = (pixel.x as f32, pixel.y as f32);
-    let mut patch = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+    let side = (2 * half + 1) as usize;
+    let mut patch = Vec::with_capacity(side * side);
+    // The template around the patch, one pixel wider on each side for the gradients: a grid of
+    // samples where it lies inside the image, else each sample clamped at the border.
+    let wide = side + 2;
+    let around = template.grid(px - half as f32 - 1.0, py - half as f32 - 1.0, wide).unwrap_or_else(|| {
+        (0..wide * wide)
+            .map(|i| {
+                template.sample(px + (i % wide) as f32 - half as f32 - 1.0, py + (i / wide) as f32 - half as f32 - 1.0)
+            })
+            .collect()
+    });
     let (mut hxx, mut hxy, mut hyy) = (0.0f64, 0.0f64, 0.0f64);
-    for dy in -half..=half {
-        for dx in -half..=half {
-            let (x, y) = (px + dx as f32, py + dy as f32);
-            let gx = 0.5 * (template.sample(x + 1.0, y) - template.sample(x - 1.0, y));
-            let gy = 0.5 * (template.sample(x, y + 1.0) - template.sample(x, y - 1.0));
-            patch.push((dx as f32, dy as f32, template.sample(x, y), gx, gy));
+    for j in 1..=side {
+        for i in 1..=side {
+            let at = |di: usize, dj: usize| around[(j + dj - 1) * wide + i + di - 1];
+            let gx = 0.5 * (at(2, 1) - at(0, 1));
+            let gy = 0.5 * (at(1, 2) - at(1, 0));
+            patch.push((at(1, 1), gx, gy));
             hxx += (gx * gx) as f64;
             hxy += (gx * gy) as f64;
             hyy += (gy * gy) as f64;
@@ -137,9 +148,12 @@ pub fn refine(
     let mut at = *start;
     for _ in 0..REFINE_ITERATIONS {
         let (mut bx, mut by) = (0.0f64, 0.0f64);
-        let (ax, ay) = (at.x as f32, at.y as f32);
-        for &(dx, dy, t, gx, gy) in &patch {
-            let e = (image.sample(ax + dx, ay + dy) - t) as f64;
+        let (ax, ay) = (at.x as f32 - half as f32, at.y as f32 - half as f32);
+        let seen = image.grid(ax, ay, side).unwrap_or_else(|| {
+            (0..side * side).map(|i| image.sample(ax + (i % side) as f32, ay + (i / side) as f32)).collect()
+        });
+        for (&(t, gx, gy), &value) in patch.iter().zip(&seen) {
+            let e = (value - t) as f64;
             bx += gx as f64 * e;
             by += gy as f64 * e;
         }

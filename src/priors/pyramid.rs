@@ -49,6 +49,29 @@ impl ImageF32 {
         top * (1.0 - fy) + bottom * fy
     }
 
+    /// The `n` × `n` samples ([`Self::sample`]) at `(x + i, y + j)`, row by row, where they all
+    /// lie inside the image (`None` where one would be clamped at the border): every sample
+    /// shares the bilinear weights of `(x, y)`.
+    pub fn grid(&self, x: f32, y: f32, n: usize) -> Option<Vec<f32>> {
+        let inside = |c: f32, len: usize| c >= 0.0 && c + (n as f32) < len as f32;
+        if n == 0 || !inside(x, self.width) || !inside(y, self.height) {
+            return None;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let mut out = Vec::with_capacity(n * n);
+        for j in 0..n {
+            let row0 = &self.data[(y0 + j) * self.width + x0..][..n + 1];
+            let row1 = &self.data[(y0 + j + 1) * self.width + x0..][..n + 1];
+            out.extend((0..n).map(|i| {
+                let top = row0[i] * (1.0 - fx) + row0[i + 1] * fx;
+                let bottom = row1[i] * (1.0 - fx) + row1[i + 1] * fx;
+                top * (1.0 - fy) + bottom * fy
+            }));
+        }
+        Some(out)
+    }
+
     /// Half-size image after a separable [1 4 6 4 1]/16 blur.
     pub fn downsample(&self) -> Self {
         let (w, h) = (self.width, self.height);
@@ -134,4 +157,29 @@ pub fn pyramid(base: ImageF32, min_side: usize) -> Vec<ImageF32> {
         levels.push(next);
     }
     levels
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_grid_is_the_samples_it_stands_for_and_none_where_one_would_be_clamped() {
+        let (w, h) = (12, 9);
+        let image = ImageF32 { width: w, height: h, data: (0..w * h).map(|i| ((i * 37) % 101) as f32).collect() };
+        let (x, y) = (2.3f32, 1.6f32);
+        let grid = image.grid(x, y, 5).expect("inside");
+        for j in 0..5 {
+            for i in 0..5 {
+                let sample = image.sample(x + i as f32, y + j as f32);
+                assert!((grid[j * 5 + i] - sample).abs() < 1e-4, "{i} {j}: {} vs {sample}", grid[j * 5 + i]);
+            }
+        }
+        // The last column would need the pixel past the right border: clamped, so none.
+        assert!(image.grid(w as f32 - 4.5, 1.0, 5).is_none());
+        assert!(image.grid(w as f32 - 5.5, 1.0, 5).is_some());
+        assert!(image.grid(-0.5, 1.0, 5).is_none());
+        assert!(image.grid(1.0, h as f32 - 5.0, 5).is_none());
+        assert!(image.grid(1.0, 1.0, 0).is_none());
+    }
 }

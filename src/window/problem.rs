@@ -443,6 +443,26 @@ fn add_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], r
     }
 }
 
+/// [`add_block`] for a block at or above the diagonal (`ra <= rb`), only its entries on or above
+/// the diagonal: the points' part of the system is summed so and then mirrored.
+fn add_upper_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], rows: usize, w: f64) {
+    let (na, nb) = (a.len() / rows, b.len() / rows);
+    let n = h.nrows();
+    let data = h.as_mut_slice();
+    for j in 0..nb {
+        // Rows up to the diagonal: all of an off-diagonal block's.
+        let upto = if ra == rb { (j + 1).min(na) } else { na };
+        let column = &mut data[(rb + j) * n + ra..(rb + j) * n + ra + upto];
+        for (i, entry) in column.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for r in 0..rows {
+                sum += a[r * na + i] * b[r * nb + j];
+            }
+            *entry += w * sum;
+        }
+    }
+}
+
 /// Adds `w · aᵀ r` into `g` at `ra` (`a` row-major with `r.len()` rows).
 fn add_gradient(g: &mut DVector<f64>, ra: usize, a: &[f64], r: &[f64], w: f64) {
     let na = a.len() / r.len();
@@ -820,6 +840,14 @@ impl Problem {
             g += part.g;
             points.extend(part.points);
         }
+        // The points' factors summed only the blocks on and above the diagonal: the rest is
+        // their mirror.
+        let n = h.nrows();
+        for col in 0..n {
+            for row in col + 1..n {
+                h[(row, col)] = h[(col, row)];
+            }
+        }
         if let Some(offset) = layout.ground {
             // The ground's prior, by central differences on its four unknowns.
             const STEP: f64 = 1e-6;
@@ -1075,8 +1103,8 @@ fn accumulate(
 ) {
     let rows = r.len();
     for ja in jacobians {
-        for jb in jacobians {
-            add_block(h, ja.offset, jb.offset, ja.values(), jb.values(), rows, w);
+        for jb in jacobians.iter().filter(|jb| ja.offset <= jb.offset) {
+            add_upper_block(h, ja.offset, jb.offset, ja.values(), jb.values(), rows, w);
         }
         add_gradient(g, ja.offset, ja.values(), r, w);
         if layout.points_free {

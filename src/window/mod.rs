@@ -352,13 +352,19 @@ impl SlidingWindow {
     }
 
     fn problem(&self) -> Problem {
+        self.problem_with(self.points.clone())
+    }
+
+    /// The window's problem with `points` in place of its own: a motion-only solve needs only
+    /// the points the new pose sees (the others' cost does not move with it).
+    fn problem_with(&self, points: Vec<Point>) -> Problem {
         Problem {
             poses: self.poses.clone(),
             dt_s: self.dt_s.clone(),
             fixed: 1,
             ground: self.ground,
             ground_prior: self.ground_prior,
-            points: self.points.clone(),
+            points,
             intrinsics: self.intrinsics,
             noise: self.config.noise,
             motion_prior: true,
@@ -498,17 +504,22 @@ impl SlidingWindow {
     /// `moved[i]` is where tip `i` went. Returns the newest keyframe's view of the frame.
     pub fn locate_frame(&self, dt_s: f64, moved: &[Tip], prediction: &PoseState) -> Result<PoseState, WindowError> {
         let n = self.poses.len();
-        let mut problem = self.problem();
-        let mut tracked = 0;
-        for ((point, tip), to) in problem.points.iter_mut().zip(&self.tips).zip(moved) {
-            if let (Some(_), Some(to)) = (tip, to) {
+        let seen: Vec<Point> = self
+            .points
+            .iter()
+            .zip(&self.tips)
+            .zip(moved)
+            .filter_map(|((point, tip), to)| {
+                let (Some(_), Some(to)) = (tip, to) else { return None };
+                let mut point = point.clone();
                 point.sightings.push(Sighting { keyframe: n, pixel: *to });
-                tracked += 1;
-            }
+                Some(point)
+            })
+            .collect();
+        if seen.len() < MIN_TRACKS {
+            return Err(WindowError::TooFewTracks(seen.len()));
         }
-        if tracked < MIN_TRACKS {
-            return Err(WindowError::TooFewTracks(tracked));
-        }
+        let mut problem = self.problem_with(seen);
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);
         problem.solve(Freed::NewestPose, self.config.iterations);
@@ -771,9 +782,14 @@ impl SlidingWindow {
         }
         candidates.extend(measured);
         let mut best: Option<(f64, PoseState)> = None;
+        // The established points the new pose sees (its sighting is their last).
+        let seen: Vec<Point> = self.points[..established.min(self.points.len())]
+            .iter()
+            .filter(|p| p.sightings.last().is_some_and(|s| s.keyframe == n))
+            .cloned()
+            .collect();
         for candidate in candidates {
-            let mut problem = self.problem();
-            problem.points.truncate(established);
+            let mut problem = self.problem_with(seen.clone());
             problem.poses.push(self.poses[n - 1].compose(&candidate));
             let report = problem.solve(Freed::NewestPose, self.config.iterations);
             let step = self.poses[n - 1].between(&problem.poses[n]);

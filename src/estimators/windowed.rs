@@ -225,11 +225,14 @@ impl WindowedEstimator {
         let since_keyframe_s = dt_s + (stamp0 - window.newest_stamp()) as f64 * 1e-9;
         let prediction = window.predicted_frame(dt_s);
         let mut tracked = match prediction {
-            Some(prediction) => track(window, p0, p1, Some(&prediction), &self.config)?,
+            Some(prediction) => {
+                let config = &self.config;
+                network.beside(|| track(window, p0, p1, Some(&prediction), config))?
+            }
             None => {
                 // The network measured the pair from the previous frame: a warp to try where
                 // that is the keyframe.
-                let network = network.filter(|_| window.newest_stamp() == stamp0).map(|n| &n.step);
+                let network = network.get().filter(|_| window.newest_stamp() == stamp0).map(|n| &n.step);
                 track_first_pair(window, p0, p1, since_keyframe_s, network, &self.config)?
             }
         };
@@ -281,6 +284,7 @@ impl WindowedEstimator {
         // newest keyframe. (Chained through the frames between keyframes, its steps made the
         // development drives at 20 Hz worse: the window's mean t_err 0.61 -> 1.12 %.)
         let measured: Vec<MeasuredStep> = network
+            .get()
             .filter(|_| window.newest_stamp() == stamp0)
             .map(|n| MeasuredStep { keyframes_back: 1, step: n.step, covariance: with_length_error(n) })
             .into_iter()
@@ -356,13 +360,64 @@ impl WindowedEstimator {
 }
 
 /// What a pair is measured with besides its images' flow.
-struct PairCues<'a> {
+struct PairCues<'a, 'n> {
     /// The network's step.
-    network: Option<&'a NetworkMeasurement>,
+    network: &'a mut NetworkCue<'n>,
     /// The previous frame's depth image, and the tracked image's width over its width.
     depth: Option<(&'a DepthImage, f64)>,
     /// The current frame's, kept with it should it become a keyframe.
     current_depth: Option<(&'a DepthImage, f64)>,
+}
+
+/// The network's measurement of a pair: taken beside the pair's tracking, on the other core
+/// (the network runs on one, and needs nothing the tracking finds), or when first asked for.
+struct NetworkCue<'n> {
+    /// The measurement not taken yet.
+    pending: Option<PendingMeasurement<'n>>,
+    /// Its outcome once taken (none: no network).
+    outcome: Option<Result<NetworkMeasurement, String>>,
+}
+
+/// A network measurement to take.
+type PendingMeasurement<'n> = Box<dyn FnOnce() -> Result<NetworkMeasurement, String> + Send + 'n>;
+
+impl<'n> NetworkCue<'n> {
+    /// No network, or one that was not asked (`outcome`).
+    fn taken(outcome: Option<Result<NetworkMeasurement, String>>) -> Self {
+        NetworkCue { pending: None, outcome }
+    }
+
+    /// A measurement to take when asked.
+    fn pending(measure: PendingMeasurement<'n>) -> Self {
+        NetworkCue { pending: Some(measure), outcome: None }
+    }
+
+    /// `work`'s result, the measurement taken at the same time where it is still pending.
+    fn beside<T: Send>(&mut self, work: impl FnOnce() -> T + Send) -> T {
+        match self.pending.take() {
+            Some(measure) => {
+                let (outcome, result) = rayon::join(measure, work);
+                self.outcome = Some(outcome);
+                result
+            }
+            None => work(),
+        }
+    }
+
+    /// The measurement, taken now if it is still pending; `None` without one.
+    fn get(&mut self) -> Option<&NetworkMeasurement> {
+        if let Some(measure) = self.pending.take() {
+            self.outcome = Some(measure());
+        }
+        self.outcome.as_ref()?.as_ref().ok()
+    }
+
+    /// The outcome, the measurement taken where it is still pending (the network keeps each
+    /// frame's flow for the next pair, so every pair is measured).
+    fn into_outcome(mut self) -> Option<Result<NetworkMeasurement, String>> {
+        self.get();
+        self.outcome
+    }
 }
 
 /// A frame becomes a keyframe once the window's points have moved this far since the newest
@@ -743,23 +798,26 @@ impl MotionEstimator for WindowedEstimator {
         // A camera looking sideways shows the network motion it was never trained on (on a
         // synthetic drive looking 90° to the left, seed 131, its gated factors took the window
         // from 1.35 to 1.57 % t_err): the window goes without it.
-        let network = match self.network.as_mut() {
-            Some(_) if self.config.looks_sideways() => {
-                Some(Err("not used: the camera looks to the side, which the network was not trained on".to_string()))
-            }
-            Some(n) => Some(n.measure(previous, current, &camera, &ground, dt_s).map_err(|e| e.to_string())),
-            None => None,
+        let mut stepper = self.network.take();
+        let mut network = match stepper.as_mut() {
+            Some(_) if self.config.looks_sideways() => NetworkCue::taken(Some(Err(
+                "not used: the camera looks to the side, which the network was not trained on".to_string(),
+            ))),
+            Some(n) => NetworkCue::pending(Box::new(move || {
+                n.measure(previous, current, &camera, &ground, dt_s).map_err(|e| e.to_string())
+            })),
+            None => NetworkCue::taken(None),
         };
-        self.network_error = network.as_ref().and_then(|n| n.as_ref().err().cloned());
-        let network = network.and_then(Result::ok);
         let p0 = self.pyramid_of(previous);
         let p1 = flow_pyramid(resize_to_width(&current.image, self.config.max_width), &self.config.flow);
         let stamps = (previous.stamp_ns, current.stamp_ns);
         let depth = previous.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
         let intrinsics = scaled(&camera, p0[0].width, pw);
         let current_depth = current.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
-        let cues = PairCues { network: network.as_ref(), depth, current_depth };
+        let cues = PairCues { network: &mut network, depth, current_depth };
         let measured = self.measure(&p0, &p1, intrinsics, stamps, dt_s, cues);
+        self.network_error = network.into_outcome().and_then(Result::err);
+        self.network = stepper;
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));
         measured

@@ -1,7 +1,7 @@
 //! Per-stage latency of the pipeline on 640×384 synthetic frames, p50/p99, and throughput:
 //! decode (PNG CompressedImage → grey), flow (forward + backward, medium preset), the whole
-//! estimator step (flow + essential matrix + road scale), the pipeline's integration, and
-//! serialising the outputs (Odometry + a 1000-pose Path) to CDR. Single process, no DDS.
+//! step of the geometric estimator (the window without the network: its tracking flow, first
+//! guess and solve) with the pipeline's integration, and serialising the outputs (Odometry + a 1000-pose Path) to CDR. Single process, no DDS.
 //!
 //! Run: `cargo bench --bench stages` (env OPENVO_BENCH_FRAMES, default 60).
 
@@ -93,7 +93,7 @@ fn main() {
     for (name, v) in [
         ("decode (PNG → grey)", &mut decode),
         ("flow, forward + backward", &mut flow),
-        ("estimator step (flow + geometry + road scale)", &mut step),
+        ("geometric step (tracking flow + window solve) and integration", &mut step),
         ("serialise Odometry + 1000-pose Path", &mut publish),
         ("total per frame", &mut total),
     ] {

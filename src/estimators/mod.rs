@@ -1,5 +1,6 @@
 //! Motion estimators that plug into the core pipeline, and the choice between them.
 
+pub mod latency;
 pub mod network_only;
 pub mod network_step;
 pub mod windowed;

@@ -13,6 +13,8 @@
 //! plane, the network's step (its covariance its weight, gated by its consistency with the rest)
 //! — each weighted by its noise under a robust kernel.
 
+use std::time::Instant;
+
 use nalgebra::{Matrix6, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 use crate::core::camera::PinholeCamera;
@@ -31,6 +33,7 @@ use crate::window::{
 };
 use rayon::prelude::*;
 
+use super::latency::StageLatency;
 use super::network_step::{NetworkMeasurement, NetworkStepper, MAX_NETWORK_YAW_DEG};
 
 /// Horizontal field of view assumed when neither CameraInfo nor a configured focal length or
@@ -140,6 +143,8 @@ pub struct WindowedEstimator {
     /// The camera's yaw on its mount from the one declared, degrees, left positive, as the last
     /// window past its first keyframe solved its wheeled platform's forward direction (0 before).
     mount_yaw_deg: f64,
+    /// How long the steps' stages took.
+    latency: StageLatency,
 }
 
 /// A keyframe's flow pyramid and depth image: the frames after it are tracked from it.
@@ -165,6 +170,7 @@ impl WindowedEstimator {
             road_tilt_squares: (0.0, 0),
             keyframe: None,
             mount_yaw_deg: 0.0,
+            latency: StageLatency::default(),
         }
     }
 
@@ -224,18 +230,21 @@ impl WindowedEstimator {
         };
         let since_keyframe_s = dt_s + (stamp0 - window.newest_stamp()) as f64 * 1e-9;
         let prediction = window.predicted_frame(dt_s);
-        let mut tracked = match prediction {
+        // The tracking's own time (the network's may run beside it).
+        let (tracked, took) = match prediction {
             Some(prediction) => {
                 let config = &self.config;
-                network.beside(|| track(window, p0, p1, Some(&prediction), config))?
+                network.beside(|| timed(|| track(window, p0, p1, Some(&prediction), config)))
             }
             None => {
                 // The network measured the pair from the previous frame: a warp to try where
                 // that is the keyframe.
                 let network = network.get().filter(|_| window.newest_stamp() == stamp0).map(|n| &n.step);
-                track_first_pair(window, p0, p1, since_keyframe_s, network, &self.config)?
+                timed(|| track_first_pair(window, p0, p1, since_keyframe_s, network, &self.config))
             }
         };
+        self.latency.record("tracking", took);
+        let mut tracked = tracked?;
         if window.len() == 1 {
             if is_standing(window.tips(), &tracked.moved, &tracked.started) {
                 // Nothing moves yet: no baseline to start the window from. It starts again from
@@ -270,7 +279,10 @@ impl WindowedEstimator {
         let small_flow = || median_flow(window.tips(), &tracked.moved) < KEYFRAME_FLOW_PX;
         let candidate = window.len() >= 2 && !lost_half(window.tips(), &tracked.moved) && small_flow();
         if let Some(prediction) = prediction.filter(|_| candidate) {
-            if let Ok(seen) = window.locate_frame(since_keyframe_s, &tracked.moved, &prediction) {
+            let solving = Instant::now();
+            let seen = window.locate_frame(since_keyframe_s, &tracked.moved, &prediction);
+            self.latency.record("frame location", solving.elapsed());
+            if let Ok(seen) = seen {
                 if seen.translation.norm() / window.ground().height < KEYFRAME_BASELINE_HEIGHTS {
                     let frame = window.publish_frame(stamp1, since_keyframe_s, &seen);
                     let scale_observed = window.scale_observed();
@@ -291,6 +303,7 @@ impl WindowedEstimator {
             .collect();
         let depths = depths_at(depth, started.iter().map(|(from, _)| from));
         let first_pair = window.len() == 1;
+        let solving = Instant::now();
         let result = if first_pair {
             // Tried on a copy: where the pair has too little parallax, the window keeps its
             // first keyframe for the next frame.
@@ -303,6 +316,7 @@ impl WindowedEstimator {
         } else {
             window.add_keyframe(stamp1, since_keyframe_s, &moved, &started, &depths, &measured)
         };
+        self.latency.record("keyframe solve", solving.elapsed());
         let step = match result {
             Ok(step) => step,
             Err(e @ WindowError::NoInitialPose(_)) if first_pair => {
@@ -357,6 +371,13 @@ impl WindowedEstimator {
             _ => flow_pyramid(resize_to_width(&frame.image, self.config.max_width), &self.config.flow),
         }
     }
+}
+
+/// `work`'s result and how long it took.
+fn timed<T>(work: impl FnOnce() -> T) -> (T, std::time::Duration) {
+    let started = Instant::now();
+    let result = work();
+    (result, started.elapsed())
 }
 
 /// What a pair is measured with besides its images' flow.
@@ -706,6 +727,9 @@ impl MotionEstimator for WindowedEstimator {
             _ => "n/a: no road measured".into(),
         };
         out.push(("road_tilt".into(), tilt));
+        if let Some(latency) = self.latency.describe() {
+            out.push(("stage_latency".into(), latency));
+        }
         out.push(("scale_source".into(), self.scale_source().map_or("n/a", |s| s.describe()).into()));
         if self.config.window.noise.travel_sigma_rad.is_some() {
             out.push((
@@ -783,6 +807,7 @@ impl MotionEstimator for WindowedEstimator {
     }
 
     fn estimate(&mut self, previous: &Frame, current: &Frame, dt_s: f64) -> Result<MotionStep, EstimateError> {
+        let step_started = Instant::now();
         let (pw, ph) = (previous.image.width, previous.image.height);
         if (pw, ph) != (current.image.width, current.image.height) {
             return Err(EstimateError::SizeChanged {
@@ -799,12 +824,16 @@ impl MotionEstimator for WindowedEstimator {
         // synthetic drive looking 90° to the left, seed 131, its gated factors took the window
         // from 1.35 to 1.57 % t_err): the window goes without it.
         let mut stepper = self.network.take();
+        let mut network_took = None;
+        let network_took_slot = &mut network_took;
         let mut network = match stepper.as_mut() {
             Some(_) if self.config.looks_sideways() => NetworkCue::taken(Some(Err(
                 "not used: the camera looks to the side, which the network was not trained on".to_string(),
             ))),
             Some(n) => NetworkCue::pending(Box::new(move || {
-                n.measure(previous, current, &camera, &ground, dt_s).map_err(|e| e.to_string())
+                let (measured, took) = timed(|| n.measure(previous, current, &camera, &ground, dt_s));
+                *network_took_slot = Some(took);
+                measured.map_err(|e| e.to_string())
             })),
             None => NetworkCue::taken(None),
         };
@@ -818,6 +847,10 @@ impl MotionEstimator for WindowedEstimator {
         let measured = self.measure(&p0, &p1, intrinsics, stamps, dt_s, cues);
         self.network_error = network.into_outcome().and_then(Result::err);
         self.network = stepper;
+        if let Some(took) = network_took {
+            self.latency.record("network", took);
+        }
+        self.latency.record("whole step", step_started.elapsed());
         // The current frame's pyramid serves as the next step's previous one.
         self.cache = Some((current.stamp_ns, p1));
         measured

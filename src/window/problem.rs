@@ -426,26 +426,10 @@ impl Layout {
     }
 }
 
-/// Adds `w · aᵀ b` into `h` at (`ra`, `rb`), `a` and `b` row-major with `rows` rows.
+/// Adds `w · aᵀ b` into `h` at (`ra`, `rb`), `a` and `b` row-major with `rows` rows, for a block
+/// at or above the diagonal (`ra <= rb`) and only its entries on or above the diagonal: the
+/// system is summed so and mirrored once it is complete ([`Problem::linearise`]).
 fn add_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], rows: usize, w: f64) {
-    let (na, nb) = (a.len() / rows, b.len() / rows);
-    let n = h.nrows();
-    let data = h.as_mut_slice();
-    for j in 0..nb {
-        let column = &mut data[(rb + j) * n + ra..(rb + j) * n + ra + na];
-        for (i, entry) in column.iter_mut().enumerate() {
-            let mut sum = 0.0;
-            for r in 0..rows {
-                sum += a[r * na + i] * b[r * nb + j];
-            }
-            *entry += w * sum;
-        }
-    }
-}
-
-/// [`add_block`] for a block at or above the diagonal (`ra <= rb`), only its entries on or above
-/// the diagonal: the points' part of the system is summed so and then mirrored.
-fn add_upper_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], rows: usize, w: f64) {
     let (na, nb) = (a.len() / rows, b.len() / rows);
     let n = h.nrows();
     let data = h.as_mut_slice();
@@ -639,7 +623,7 @@ impl Problem {
                 blocks.push((offset, (0..GROUND_UNKNOWNS).map(column).collect()));
             }
             for (oa, ja) in &blocks {
-                for (ob, jb) in &blocks {
+                for (ob, jb) in blocks.iter().filter(|(ob, _)| oa <= ob) {
                     add_block(h, *oa, *ob, ja, jb, 1, w);
                 }
                 add_gradient(g, *oa, ja, &[r], w);
@@ -840,14 +824,6 @@ impl Problem {
             g += part.g;
             points.extend(part.points);
         }
-        // The points' factors summed only the blocks on and above the diagonal: the rest is
-        // their mirror.
-        let n = h.nrows();
-        for col in 0..n {
-            for row in col + 1..n {
-                h[(row, col)] = h[(col, row)];
-            }
-        }
         if let Some(offset) = layout.ground {
             // The ground's prior, by central differences on its four unknowns.
             const STEP: f64 = 1e-6;
@@ -879,6 +855,14 @@ impl Problem {
                 r
             };
             add_pose_factor(layout, &mut h, &mut g, &[0, to], &self.poses, residual);
+        }
+        // Every factor summed only the blocks on and above the diagonal: the rest is their
+        // mirror.
+        let n = h.nrows();
+        for col in 0..n {
+            for row in col + 1..n {
+                h[(row, col)] = h[(col, row)];
+            }
         }
         Linear { h, g, points }
     }
@@ -1104,7 +1088,7 @@ fn accumulate(
     let rows = r.len();
     for ja in jacobians {
         for jb in jacobians.iter().filter(|jb| ja.offset <= jb.offset) {
-            add_upper_block(h, ja.offset, jb.offset, ja.values(), jb.values(), rows, w);
+            add_block(h, ja.offset, jb.offset, ja.values(), jb.values(), rows, w);
         }
         add_gradient(g, ja.offset, ja.values(), r, w);
         if layout.points_free {
@@ -1155,7 +1139,7 @@ fn add_pose_factor(
         jacobians.push(BlockJacobian { offset, values });
     }
     for ja in &jacobians {
-        for jb in &jacobians {
+        for jb in jacobians.iter().filter(|jb| ja.offset <= jb.offset) {
             add_block(h, ja.offset, jb.offset, &ja.values, &jb.values, 6, 1.0);
         }
         add_gradient(g, ja.offset, &ja.values, r.as_slice(), 1.0);

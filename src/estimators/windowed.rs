@@ -397,6 +397,8 @@ struct NetworkCue<'n> {
     pending: Option<PendingMeasurement<'n>>,
     /// Its outcome once taken (none: no network).
     outcome: Option<Result<NetworkMeasurement, String>>,
+    /// How long taking it took.
+    took: Option<std::time::Duration>,
 }
 
 /// A network measurement to take.
@@ -405,20 +407,20 @@ type PendingMeasurement<'n> = Box<dyn FnOnce() -> Result<NetworkMeasurement, Str
 impl<'n> NetworkCue<'n> {
     /// No network, or one that was not asked (`outcome`).
     fn taken(outcome: Option<Result<NetworkMeasurement, String>>) -> Self {
-        NetworkCue { pending: None, outcome }
+        NetworkCue { pending: None, outcome, took: None }
     }
 
     /// A measurement to take when asked.
     fn pending(measure: PendingMeasurement<'n>) -> Self {
-        NetworkCue { pending: Some(measure), outcome: None }
+        NetworkCue { pending: Some(measure), outcome: None, took: None }
     }
 
     /// `work`'s result, the measurement taken at the same time where it is still pending.
     fn beside<T: Send>(&mut self, work: impl FnOnce() -> T + Send) -> T {
         match self.pending.take() {
             Some(measure) => {
-                let (outcome, result) = rayon::join(measure, work);
-                self.outcome = Some(outcome);
+                let ((outcome, took), result) = rayon::join(|| timed(measure), work);
+                (self.outcome, self.took) = (Some(outcome), Some(took));
                 result
             }
             None => work(),
@@ -428,16 +430,17 @@ impl<'n> NetworkCue<'n> {
     /// The measurement, taken now if it is still pending; `None` without one.
     fn get(&mut self) -> Option<&NetworkMeasurement> {
         if let Some(measure) = self.pending.take() {
-            self.outcome = Some(measure());
+            let (outcome, took) = timed(measure);
+            (self.outcome, self.took) = (Some(outcome), Some(took));
         }
         self.outcome.as_ref()?.as_ref().ok()
     }
 
-    /// The outcome, the measurement taken where it is still pending (the network keeps each
-    /// frame's flow for the next pair, so every pair is measured).
-    fn into_outcome(mut self) -> Option<Result<NetworkMeasurement, String>> {
+    /// The outcome and how long the measurement took, taken where it is still pending (the
+    /// network keeps each frame's flow for the next pair, so every pair is measured).
+    fn into_outcome(mut self) -> (Option<Result<NetworkMeasurement, String>>, Option<std::time::Duration>) {
         self.get();
-        self.outcome
+        (self.outcome, self.took)
     }
 }
 
@@ -824,16 +827,12 @@ impl MotionEstimator for WindowedEstimator {
         // synthetic drive looking 90° to the left, seed 131, its gated factors took the window
         // from 1.35 to 1.57 % t_err): the window goes without it.
         let mut stepper = self.network.take();
-        let mut network_took = None;
-        let network_took_slot = &mut network_took;
         let mut network = match stepper.as_mut() {
             Some(_) if self.config.looks_sideways() => NetworkCue::taken(Some(Err(
                 "not used: the camera looks to the side, which the network was not trained on".to_string(),
             ))),
             Some(n) => NetworkCue::pending(Box::new(move || {
-                let (measured, took) = timed(|| n.measure(previous, current, &camera, &ground, dt_s));
-                *network_took_slot = Some(took);
-                measured.map_err(|e| e.to_string())
+                n.measure(previous, current, &camera, &ground, dt_s).map_err(|e| e.to_string())
             })),
             None => NetworkCue::taken(None),
         };
@@ -845,7 +844,8 @@ impl MotionEstimator for WindowedEstimator {
         let current_depth = current.depth.as_ref().map(|d| (d, p0[0].width as f64 / pw as f64));
         let cues = PairCues { network: &mut network, depth, current_depth };
         let measured = self.measure(&p0, &p1, intrinsics, stamps, dt_s, cues);
-        self.network_error = network.into_outcome().and_then(Result::err);
+        let (outcome, network_took) = network.into_outcome();
+        self.network_error = outcome.and_then(Result::err);
         self.network = stepper;
         if let Some(took) = network_took {
             self.latency.record("network", took);

@@ -60,9 +60,6 @@ pub struct NodeCounters {
     pub malformed: u64,
     /// Images received while no estimator is available.
     pub images_without_estimator: u64,
-    /// Live images skipped because a newer one was waiting too when the estimator was free (a
-    /// camera faster than the estimator).
-    pub images_skipped_behind: u64,
     /// Outputs not published because they were not finite (never expected).
     pub non_finite_refused: u64,
     /// Camera infos refused.
@@ -331,46 +328,18 @@ impl NodeCore {
 
     /// Handles an uncompressed image.
     pub fn on_image(&mut self, msg: &Image) -> Option<Outgoing> {
-        self.on_newest_image(std::slice::from_ref(msg))
+        self.counters.images_in += 1;
+        self.note_image_frame(&msg.header.frame_id);
+        let decoded = decode_image(msg);
+        self.on_decoded(msg.header.stamp, decoded)
     }
 
     /// Handles a compressed image.
     pub fn on_compressed(&mut self, msg: &CompressedImage) -> Option<Outgoing> {
-        self.on_newest_compressed(std::slice::from_ref(msg))
-    }
-
-    /// Handles the uncompressed images waiting when the estimator is free, oldest first: the
-    /// newest that decodes is processed, the newer ones that do not are counted undecodable,
-    /// and the older ones are skipped (a camera faster than the estimator: odometry stays
-    /// current, and the time layer gets the Δt of the frames used).
-    pub fn on_newest_image(&mut self, waiting: &[Image]) -> Option<Outgoing> {
-        self.on_newest(waiting, |m| (m.header.stamp, m.header.frame_id.clone(), decode_image(m)))
-    }
-
-    /// [`Self::on_newest_image`] for compressed images.
-    pub fn on_newest_compressed(&mut self, waiting: &[CompressedImage]) -> Option<Outgoing> {
-        self.on_newest(waiting, |m| (m.header.stamp, m.header.frame_id.clone(), decode_compressed(m)))
-    }
-
-    /// See [`Self::on_newest_image`]; `decode` gives a message's stamp, frame and image.
-    fn on_newest<M>(
-        &mut self,
-        waiting: &[M],
-        decode: impl Fn(&M) -> (Time, String, Result<GrayImage, ImageError>),
-    ) -> Option<Outgoing> {
-        for (older, msg) in waiting.iter().enumerate().rev() {
-            self.counters.images_in += 1;
-            let (stamp, frame_id, decoded) = decode(msg);
-            self.note_image_frame(&frame_id);
-            if decoded.is_ok() || older == 0 {
-                let skipped = older as u64;
-                self.counters.images_in += skipped;
-                self.counters.images_skipped_behind += skipped;
-                return self.on_decoded(stamp, decoded);
-            }
-            self.on_decoded(stamp, decoded);
-        }
-        None
+        self.counters.images_in += 1;
+        self.note_image_frame(&msg.header.frame_id);
+        let decoded = decode_compressed(msg);
+        self.on_decoded(msg.header.stamp, decoded)
     }
 
     /// Handles a camera calibration.
@@ -703,7 +672,6 @@ impl NodeCore {
             kv("frames_dropped_non_monotonic", pipeline.dropped.to_string()),
             kv("frames_undecodable", c.images_undecodable.to_string()),
             kv("frames_without_estimator", c.images_without_estimator.to_string()),
-            kv("frames_skipped_behind", c.images_skipped_behind.to_string()),
             kv("messages_malformed", c.malformed.to_string()),
             kv("gaps", pipeline.gaps.to_string()),
             kv("resets", pipeline.resets.to_string()),

@@ -95,7 +95,7 @@ section message_path "Message path over DDS" "OPENVO_ROS_PYTHON=.venv/ros/bin/py
   "An rclpy peer (ROS 2 Jazzy, Fast DDS with launch_scripts/fastdds_large_buffers.xml) publishes 300 raw 640x480 rgb8 images at 20 Hz on loopback; the node runs with a trivial estimator; in a private loopback namespace." \
   "${DDS}OPENVO_ROS_PYTHON=.venv/ros/bin/python cargo bench --bench message_path 2>/dev/null' | grep -E '^message path|^node counters'"
 section live_rate "Live rate over DDS" "benches/live_rate.sh" \
-  "Real frames published by an rclpy peer as a camera driver does (best effort, keep last 5, mono8) at 10 and 30 Hz through the binary node (default estimator) over DDS on loopback: the frames that got odometry and the publish-to-odometry latency the peer measured." \
+  "Real frames published by an rclpy peer as a camera driver does (best effort, keep last 5, mono8) at 10 and 30 Hz through the binary node (default estimator) over DDS on loopback: the frames that got odometry (the node measures the newest frame waiting and skips older ones) and the publish-to-odometry latency the peer measured." \
   "${DDS}benches/live_rate.sh' | grep '^|'"
 section soak "Soak" "benches/soak.sh 20000" \
   "20 000 synthetic 64x48 rgb8 images from an rclpy peer (as fast as it publishes) through the binary node (default estimator) over DDS on loopback; the node's RSS sampled every second." \

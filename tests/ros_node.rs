@@ -220,7 +220,8 @@ fn check_accounting(report: &Value) {
     let accounted = diag_count(report, "frames_processed")
         + diag_count(report, "frames_dropped_non_monotonic")
         + diag_count(report, "frames_undecodable")
-        + diag_count(report, "frames_without_estimator");
+        + diag_count(report, "frames_without_estimator")
+        + diag_count(report, "frames_skipped_behind");
     assert_eq!(frames_in, accounted, "frames in {frames_in} != processed + dropped {accounted}");
 }
 

@@ -212,6 +212,14 @@ impl<E: MotionEstimator> Pipeline<E> {
         &self.estimator
     }
 
+    /// Whether every one of `stamps`, taken in this order after the frames so far, would be an
+    /// ordinary step of the clock: none dropped, no gap, no reset, no start. The live-rate policy
+    /// skips frames only then, so that every other frame keeps its own outcome.
+    pub fn steps_in_order(&self, stamps: impl IntoIterator<Item = i64>) -> bool {
+        let mut clock = self.clock.clone();
+        stamps.into_iter().all(|stamp| matches!(clock.observe(stamp), ClockEvent::Step { .. }))
+    }
+
     /// Changes the clock policy at run time.
     pub fn set_clock_policy(&mut self, policy: ClockPolicy) {
         self.clock.set_policy(policy);

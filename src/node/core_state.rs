@@ -60,6 +60,9 @@ pub struct NodeCounters {
     pub malformed: u64,
     /// Images received while no estimator is available.
     pub images_without_estimator: u64,
+    /// Live images skipped because a newer one was waiting too when the estimator was free (a
+    /// camera faster than the estimator).
+    pub images_skipped_behind: u64,
     /// Outputs not published because they were not finite (never expected).
     pub non_finite_refused: u64,
     /// Camera infos refused.
@@ -328,18 +331,58 @@ impl NodeCore {
 
     /// Handles an uncompressed image.
     pub fn on_image(&mut self, msg: &Image) -> Option<Outgoing> {
-        self.counters.images_in += 1;
-        self.note_image_frame(&msg.header.frame_id);
-        let decoded = decode_image(msg);
-        self.on_decoded(msg.header.stamp, decoded)
+        self.on_newest_image(std::slice::from_ref(msg)).pop()
     }
 
     /// Handles a compressed image.
     pub fn on_compressed(&mut self, msg: &CompressedImage) -> Option<Outgoing> {
-        self.counters.images_in += 1;
-        self.note_image_frame(&msg.header.frame_id);
-        let decoded = decode_compressed(msg);
-        self.on_decoded(msg.header.stamp, decoded)
+        self.on_newest_compressed(std::slice::from_ref(msg)).pop()
+    }
+
+    /// Handles the uncompressed images waiting when the estimator is free, in arrival order, and
+    /// gives what to publish, oldest first. When they are consecutive ordinary steps (a camera
+    /// faster than the estimator), the newest that decodes is processed, newer ones that do not
+    /// are counted undecodable and the older ones are skipped: odometry stays current, and the
+    /// time layer gets the Δt of the frames used. Otherwise (a stamp that repeats or jumps back,
+    /// a gap, the first frame) each is handled in turn and keeps its own outcome.
+    pub fn on_newest_image(&mut self, waiting: &[Image]) -> Vec<Outgoing> {
+        self.on_newest(waiting, |m| (m.header.stamp, m.header.frame_id.as_str()), decode_image)
+    }
+
+    /// [`Self::on_newest_image`] for compressed images.
+    pub fn on_newest_compressed(&mut self, waiting: &[CompressedImage]) -> Vec<Outgoing> {
+        self.on_newest(waiting, |m| (m.header.stamp, m.header.frame_id.as_str()), decode_compressed)
+    }
+
+    /// See [`Self::on_newest_image`]; `header` gives a message's stamp and frame.
+    fn on_newest<M>(
+        &mut self,
+        waiting: &[M],
+        header: impl Fn(&M) -> (Time, &str),
+        decode: impl Fn(&M) -> Result<GrayImage, ImageError>,
+    ) -> Vec<Outgoing> {
+        let stamps = waiting.iter().map(|m| header(m).0.as_nanos());
+        let skippable =
+            waiting.len() > 1 && self.pipeline.as_ref().is_some_and(|pipeline| pipeline.steps_in_order(stamps));
+        let mut outgoing = Vec::new();
+        // The newest first where older frames may be skipped, else every frame in turn.
+        let order: Vec<usize> =
+            if skippable { (0..waiting.len()).rev().collect() } else { (0..waiting.len()).collect() };
+        for k in order {
+            let (stamp, frame_id) = header(&waiting[k]);
+            self.counters.images_in += 1;
+            self.note_image_frame(frame_id);
+            let decoded = decode(&waiting[k]);
+            let used = decoded.is_ok();
+            outgoing.extend(self.on_decoded(stamp, decoded));
+            if skippable && (used || k == 0) {
+                let skipped = k as u64;
+                self.counters.images_in += skipped;
+                self.counters.images_skipped_behind += skipped;
+                break;
+            }
+        }
+        outgoing
     }
 
     /// Handles a camera calibration.
@@ -672,6 +715,7 @@ impl NodeCore {
             kv("frames_dropped_non_monotonic", pipeline.dropped.to_string()),
             kv("frames_undecodable", c.images_undecodable.to_string()),
             kv("frames_without_estimator", c.images_without_estimator.to_string()),
+            kv("frames_skipped_behind", c.images_skipped_behind.to_string()),
             kv("messages_malformed", c.malformed.to_string()),
             kv("gaps", pipeline.gaps.to_string()),
             kv("resets", pipeline.resets.to_string()),

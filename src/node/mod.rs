@@ -15,7 +15,7 @@ use std::future::Future;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use futures::StreamExt;
+use futures::{FutureExt, Stream, StreamExt};
 use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, ParameterValue, ServiceTypeName};
 use tracing::{info, warn};
 
@@ -224,6 +224,9 @@ pub async fn run(
     let reset_service = names.resolve_topic("~/reset")?;
 
     let input_qos = qos::input(&initial.string("input_qos"));
+    // Live (best-effort) input takes the newest frame waiting when the estimator falls behind;
+    // reliable input (a bag) is processed frame by frame.
+    let keep_newest = initial.string("input_qos") != "reliable";
     macro_rules! topic {
         ($name:expr, $ty:ty, $qos:expr) => {
             node.create_topic(&ros_name(&$name)?, MessageTypeName::new(<$ty>::PACKAGE, <$ty>::NAME), &$qos)
@@ -334,8 +337,7 @@ pub async fn run(
     let mut diag_timer = tokio::time::interval(Duration::from_secs_f64(initial.double("diagnostics_period_s")));
     let mut shutdown = std::pin::pin!(shutdown);
 
-    let publish = |core: &mut NodeCore, out: Option<Outgoing>, received: Instant| {
-        let Some(out) = out else { return };
+    let publish = |core: &mut NodeCore, out: Outgoing, received: Instant| {
         if let Err(e) = odom_pub.publish(out.odom) {
             warn!("publishing odometry failed: {e:?}");
         }
@@ -360,17 +362,15 @@ pub async fn run(
             _ = &mut shutdown => break,
             Some(msg) = images.next() => {
                 let received = Instant::now();
-                match msg {
-                    Ok((image, _)) => { let out = core.on_image(&image); publish(&mut core, out, received); }
-                    Err(e) => core.on_malformed(&image_topic, &format!("{e:?}")),
-                }
+                let (waiting, malformed) = waiting_messages(msg, &mut images, keep_newest);
+                for e in malformed { core.on_malformed(&image_topic, &e); }
+                if !waiting.is_empty() { for out in core.on_newest_image(&waiting) { publish(&mut core, out, received); } }
             }
             Some(msg) = compressed.next() => {
                 let received = Instant::now();
-                match msg {
-                    Ok((image, _)) => { let out = core.on_compressed(&image); publish(&mut core, out, received); }
-                    Err(e) => core.on_malformed(&compressed_topic, &format!("{e:?}")),
-                }
+                let (waiting, malformed) = waiting_messages(msg, &mut compressed, keep_newest);
+                for e in malformed { core.on_malformed(&compressed_topic, &e); }
+                if !waiting.is_empty() { for out in core.on_newest_compressed(&waiting) { publish(&mut core, out, received); } }
             }
             Some(msg) = infos.next() => match msg {
                 Ok((info, _)) => core.on_camera_info(info),
@@ -416,6 +416,28 @@ pub async fn run(
     Ok(NodeSummary { counters })
 }
 
+/// The well-formed messages of `first` and, where `keep_newest`, of those already waiting on
+/// `stream`, oldest first (the node then takes the newest: [`NodeCore::on_newest_image`]), and
+/// the errors of the malformed ones.
+fn waiting_messages<M, I, E: std::fmt::Debug, S: Stream<Item = Result<(M, I), E>> + Unpin>(
+    first: Result<(M, I), E>,
+    stream: &mut S,
+    keep_newest: bool,
+) -> (Vec<M>, Vec<String>) {
+    let (mut waiting, mut malformed) = (Vec::new(), Vec::new());
+    let mut take = |msg: Result<(M, I), E>| match msg {
+        Ok((m, _)) => waiting.push(m),
+        Err(e) => malformed.push(format!("{e:?}")),
+    };
+    take(first);
+    if keep_newest {
+        while let Some(Some(msg)) = stream.next().now_or_never() {
+            take(msg);
+        }
+    }
+    (waiting, malformed)
+}
+
 /// The parameter services' validator: name, type and range as at start, and no change to a
 /// parameter that needs a restart.
 fn validate_change(initial: &NodeParams, name: &str, value: &ParameterValue) -> Result<(), String> {
@@ -431,4 +453,22 @@ fn validate_change(initial: &NodeParams, name: &str, value: &ParameterValue) -> 
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::waiting_messages;
+
+    #[test]
+    fn live_input_gathers_every_message_waiting_and_reliable_input_takes_one() {
+        let waiting = || futures::stream::iter(vec![Ok((2, ())), Err("bad bytes"), Ok((3, ()))]);
+        let (messages, malformed) = waiting_messages(Ok::<_, &str>((1, ())), &mut waiting(), true);
+        assert_eq!((messages, malformed), (vec![1, 2, 3], vec!["\"bad bytes\"".to_string()]));
+        // Reliable input: one at a time, the rest left for the next turn.
+        let mut stream = waiting();
+        assert_eq!(waiting_messages(Ok((1, ())), &mut stream, false), (vec![1], Vec::new()));
+        let (messages, malformed) =
+            waiting_messages(Err::<(i32, ()), _>("bad"), &mut futures::stream::iter(vec![]), true);
+        assert_eq!((messages.len(), malformed.len()), (0, 1));
+    }
 }

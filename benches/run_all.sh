@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-SECTIONS=(accuracy conditions reversing rear_camera camera_yaw intrinsics scale_cues depth_prior flow
+SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics scale_cues depth_prior flow
   stages network step_covariance pose_covariance backends message_path live_rate soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
@@ -66,6 +66,8 @@ section rear_camera "A camera looking backwards" "benches/rear_camera.sh" \
   "Held-out drives seen by a front and a rear camera on the same route."
 section camera_yaw "A camera yawed on its mount" "benches/camera_yaw.sh" \
   "One held-out drive (world 131, 30 s at 10 Hz, 80 deg FoV) seen by the camera turned by each yaw; declared first, then not."
+section robot_floor "A ground robot's camera" "benches/robot_floor.sh" \
+  "Held-out synthetic halls (synth --platform robot, 20 s at 10 Hz, 640x384, 80 deg FoV given; the camera 0.3 m above a tiled floor among block walls and crates, drives up to 0.6 m/s, turns on the spot), run as a robot with its camera height."
 section intrinsics "Focal-length self-calibration" "benches/intrinsics.sh 11" \
   "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
 section scale_cues "Where the network takes its scale from" "cargo bench --bench scale_cues" \

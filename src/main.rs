@@ -176,15 +176,19 @@ struct SynthCommon {
     /// Horizontal field of view, degrees.
     #[arg(long, default_value_t = 80.0)]
     hfov: f64,
-    /// Camera height, metres.
-    #[arg(long, default_value_t = 1.65)]
-    camera_height: f64,
+    /// What carries the camera: car (a street, the vehicle model) or robot (a hall with a tiled
+    /// floor, slow drives and turns on the spot).
+    #[arg(long, default_value = "car")]
+    platform: openvo::core::platform::Platform,
+    /// Camera height, metres (default: 1.65 on a car, 0.3 on a robot).
+    #[arg(long)]
+    camera_height: Option<f64>,
     /// Camera pitch, degrees (positive down).
     #[arg(long, default_value_t = 0.0)]
     camera_pitch_deg: f64,
-    /// Top speed of the vehicle model, m/s.
-    #[arg(long, default_value_t = 20.0)]
-    max_speed: f64,
+    /// Top speed of the vehicle or robot model, m/s (default: 20 for a car, 0.6 for a robot).
+    #[arg(long)]
+    max_speed: Option<f64>,
     /// Drive along a recorded trajectory instead (KITTI poses file; 10 Hz stamps unless --route-times).
     #[arg(long)]
     route: Option<PathBuf>,
@@ -227,9 +231,19 @@ struct SynthCommon {
 }
 
 impl SynthCommon {
+    /// The camera's height above the ground, metres.
+    fn camera_height_m(&self) -> f64 {
+        use openvo::core::platform::Platform;
+        self.camera_height.unwrap_or(if self.platform == Platform::Robot { 0.3 } else { 1.65 })
+    }
+
     /// The drive of world and route `seed`, `frames` long, with these options.
     fn config(&self, seed: u64, frames: usize) -> Result<openvo::synth::SynthConfig> {
-        use openvo::synth::{trajectory::VehicleModel, RouteSource, SynthConfig};
+        use openvo::core::platform::Platform;
+        use openvo::synth::{
+            trajectory::{RobotModel, VehicleModel},
+            RouteSource, SynthConfig,
+        };
         let mut c = SynthConfig::default_with_seed(seed);
         c.frames = frames;
         c.fps = self.fps;
@@ -262,13 +276,22 @@ impl SynthCommon {
             [k1, k2] if k1.is_finite() && k2.is_finite() => Some((*k1, *k2)),
             other => bail!("--radial-distortion takes two finite numbers K1,K2, got {other:?}"),
         };
-        c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height);
+        c.mount = openvo::core::geometry::CameraMount::forward_at_height(self.camera_height_m());
         c.mount.pitch = self.camera_pitch_deg.to_radians();
         c.mount.roll = self.camera_roll_deg.to_radians();
         c.mount.yaw = self.camera_yaw_deg.to_radians();
-        c.route = match &self.route {
-            None => RouteSource::Model(VehicleModel { max_speed: self.max_speed, ..Default::default() }),
-            Some(path) => {
+        c.route = match (&self.route, self.platform) {
+            (None, Platform::Car) => RouteSource::Model(VehicleModel {
+                max_speed: self.max_speed.unwrap_or(VehicleModel::default().max_speed),
+                ..Default::default()
+            }),
+            (None, Platform::Robot) => RouteSource::Robot(RobotModel {
+                max_speed: self.max_speed.unwrap_or(RobotModel::default().max_speed),
+                ..Default::default()
+            }),
+            (_, Platform::Handheld) => bail!("synth renders a car's street or a robot's hall, not a hand-held camera"),
+            (Some(_), Platform::Robot) => bail!("--route drives a car's street; a robot's route comes from its model"),
+            (Some(path), Platform::Car) => {
                 let poses = eval::read_trajectory(&path.to_string_lossy(), Some(TrajectoryFormat::Kitti))?.poses;
                 let stamps = match &self.route_times {
                     Some(t) => std::fs::read_to_string(t)
@@ -899,9 +922,9 @@ fn run_demo(args: DemoArgs) -> Result<()> {
         mcap: None,
         fps: None,
         stride: 1,
-        camera_height: Some(args.common.camera_height),
+        camera_height: Some(args.common.camera_height_m()),
         camera_height_sigma: openvo::runner::DEFAULT_CAMERA_HEIGHT_SIGMA_M,
-        platform: openvo::core::platform::Platform::Car,
+        platform: args.common.platform,
         use_depth: false,
         estimator: args.estimator,
         weights: args.weights,
@@ -921,7 +944,7 @@ fn run_demo(args: DemoArgs) -> Result<()> {
     };
     eprintln!(
         "running the pipeline (no intrinsics given: estimated from the first frames; camera height {} m) ...",
-        args.common.camera_height
+        args.common.camera_height_m()
     );
     run_offline(run)
 }

@@ -1,6 +1,7 @@
 //! Synthetic driving sequences with exact ground truth (`openvo synth`): a procedural street
-//! ([`world`]) along a vehicle route ([`trajectory`]), ray cast ([`render`]) through any pinhole
-//! camera at any frame rate. Deterministic for a given configuration and seed.
+//! along a vehicle route, or a hall along a ground robot's ([`world`], [`trajectory`]), ray cast
+//! ([`render`]) through any pinhole camera at any frame rate. Deterministic for a given
+//! configuration and seed.
 
 pub mod noise;
 pub mod render;
@@ -18,14 +19,17 @@ use crate::core::geometry::{CameraMount, Pose3};
 use crate::geometry::rng::SplitMix64;
 use crate::priors::flow::FlowField;
 use render::{project, render, Exposure, View};
-use trajectory::{Route, VehicleModel};
+use trajectory::{RobotModel, Route, VehicleModel};
 use world::{Material, SceneBox, World};
 
 /// Where the vehicle drives.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RouteSource {
-    /// The vehicle model.
+    /// The vehicle model, through a street.
     Model(VehicleModel),
+    /// A ground robot's model, through a hall (see [`world::Scene::Hall`]; mount the camera
+    /// low, e.g. 0.3 m).
+    Robot(RobotModel),
     /// A real drive: camera poses (KITTI format) and their stamps (seconds).
     Recorded {
         /// `world_from_camera` poses.
@@ -167,10 +171,17 @@ impl Sequence {
         let duration = config.frames as f64 / config.fps + 1.0 + ahead;
         let route = match &config.route {
             RouteSource::Model(model) => Route::from_model(model, duration, config.seed),
+            RouteSource::Robot(model) => Route::from_robot_model(model, duration, config.seed),
             RouteSource::Recorded { poses, stamps } => Route::from_camera_poses(poses, stamps)
                 .ok_or_else(|| SynthError::Config("recorded route needs 2+ poses with stamps".into()))?,
         };
-        let world = World::generate_with(&route, config.seed, config.intersections);
+        let world = match config.route {
+            RouteSource::Robot(_) if config.moving_vehicles > 0 || config.intersections => {
+                return Err(SynthError::Config("a robot's hall has no moving vehicles or cross roads".into()));
+            }
+            RouteSource::Robot(_) => World::generate_hall(&route, config.seed),
+            _ => World::generate_with(&route, config.seed, config.intersections),
+        };
         let base_from_camera = config.mount.base_from_camera();
         let mut rng = SplitMix64::new(config.seed ^ 0x73_7461_6d70);
         let (mut stamps, mut poses, mut exposures) = (Vec::new(), Vec::new(), Vec::new());

@@ -219,3 +219,41 @@ fn intersections_cut_across_the_route_and_leave_the_rest_of_the_world_alone() {
         a.len()
     );
 }
+
+#[test]
+fn a_robot_hall_is_clear_of_the_route_and_renders_exactly() {
+    let mut config = SynthConfig::default_with_seed(17);
+    config.frames = 6;
+    config.width = 320;
+    config.height = 192;
+    config.noise_sigma = 0.0;
+    config.exposure_jitter = 0.0;
+    config.mount = CameraMount::forward_at_height(0.3);
+    config.route = RouteSource::Robot(trajectory::RobotModel::default());
+    let seq = Sequence::new(config.clone()).unwrap();
+    assert_eq!(seq.world.scene, world::Scene::Hall);
+    let walls = seq.world.boxes.iter().filter(|b| b.material == Material::Wall).count();
+    let crates = seq.world.boxes.iter().filter(|b| b.material == Material::Crate).count();
+    assert!(walls >= 5 && crates >= 10, "{walls} walls, {crates} crates");
+    // Nothing stands where the camera goes: every frame's centre is outside every footprint.
+    for pose in &seq.world_from_camera {
+        let c = pose.translation.vector;
+        for b in &seq.world.boxes {
+            let (dx, dy) = (c.x - b.centre.x, c.y - b.centre.y);
+            let (along, across) = (dx * b.yaw.cos() + dy * b.yaw.sin(), -dx * b.yaw.sin() + dy * b.yaw.cos());
+            assert!(along.abs() > b.half.x || across.abs() > b.half.y, "the camera inside a {:?}", b.material);
+        }
+        assert!((c.z - 0.3).abs() < 1e-9, "camera at {} m", c.z);
+    }
+    // The floor, walls and crates are as consistent between views as the street is.
+    let errors = warp_errors(&seq, 2);
+    let median = {
+        let mut e = errors.clone();
+        e.sort_by(f32::total_cmp);
+        e[e.len() / 2]
+    };
+    assert!(errors.len() > 1000 && median < 2.0, "{} pixels, median error {median}", errors.len());
+    // A robot's hall has no traffic.
+    config.moving_vehicles = 2;
+    assert!(Sequence::new(config).is_err());
+}

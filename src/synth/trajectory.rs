@@ -1,5 +1,6 @@
 //! Vehicle trajectories on the ground plane: from a vehicle model (speed profile with stops,
-//! curvature changes) or from a real drive (KITTI ground-truth poses).
+//! curvature changes), from a ground robot's model (slow, with turns on the spot) or from a real
+//! drive (KITTI ground-truth poses).
 
 use crate::geometry::rng::SplitMix64;
 
@@ -51,6 +52,31 @@ impl Default for VehicleModel {
     }
 }
 
+/// Settings of a ground robot's model: slow drives along straights and arcs, and turns on the
+/// spot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotModel {
+    /// Drive speeds are drawn up to this, m/s.
+    pub max_speed: f64,
+    /// Largest curvature of an arc, 1/m.
+    pub max_curvature: f64,
+    /// Fastest turn on the spot, rad/s.
+    pub max_turn_rate: f64,
+    /// Probability per segment of stopping and turning on the spot (by 45–180°).
+    pub turn_probability: f64,
+}
+
+impl Default for RobotModel {
+    fn default() -> Self {
+        RobotModel { max_speed: 0.6, max_curvature: 1.0 / 1.5, max_turn_rate: 0.8, turn_probability: 0.35 }
+    }
+}
+
+/// A robot's linear acceleration bound, m/s².
+const ROBOT_ACCELERATION: f64 = 0.5;
+/// A robot's angular acceleration bound, rad/s².
+const ROBOT_ANGULAR_ACCELERATION: f64 = 1.5;
+
 const DT: f64 = 0.01;
 
 impl Route {
@@ -83,6 +109,57 @@ impl Route {
             let k_goal = target_k.clamp(-k_limit, k_limit);
             kappa += (k_goal - kappa).clamp(-model.curvature_rate * DT, model.curvature_rate * DT);
             s.yaw += kappa * s.speed * DT;
+            s.x += s.speed * s.yaw.cos() * DT;
+            s.y += s.speed * s.yaw.sin() * DT;
+            s.t += DT;
+            states.push(s);
+        }
+        Route { states }
+    }
+
+    /// A ground robot's route of `duration` seconds ([`RobotModel`]): segments of 2–5 s, each a
+    /// drive at a target speed along a straight or an arc, or a stop and a turn on the spot by
+    /// 45–180° either way, with bounded linear and angular accelerations.
+    pub fn from_robot_model(model: &RobotModel, duration: f64, seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed ^ 0x0072_6f62_6f74);
+        let mut s = VehicleState { t: 0.0, x: 0.0, y: 0.0, yaw: 0.0, speed: 0.0 };
+        let mut states = vec![s];
+        let (mut target_v, mut target_k, mut seg_end) = (0.0, 0.0, 0.0);
+        let (mut kappa, mut turn_rate) = (0.0f64, 0.0f64);
+        // The angle left to turn on the spot (signed), while turning.
+        let mut turn_left: Option<f64> = None;
+        while s.t < duration {
+            if turn_left.is_none() && s.t >= seg_end {
+                seg_end = s.t + 2.0 + 3.0 * rng.unit();
+                if rng.unit() < model.turn_probability {
+                    let sign = if rng.unit() < 0.5 { 1.0 } else { -1.0 };
+                    turn_left = Some(sign * std::f64::consts::PI * (0.25 + 0.75 * rng.unit()));
+                } else {
+                    target_v = model.max_speed * (0.4 + 0.6 * rng.unit());
+                    target_k = if rng.unit() < 0.5 { 0.0 } else { model.max_curvature * (2.0 * rng.unit() - 1.0) };
+                }
+            }
+            let goal_v = if turn_left.is_some() { 0.0 } else { target_v };
+            s.speed = (s.speed + (goal_v - s.speed).clamp(-ROBOT_ACCELERATION * DT, ROBOT_ACCELERATION * DT)).max(0.0);
+            kappa += (target_k - kappa).clamp(-DT, DT);
+            // On the spot: the turn rate that still stops at the angle left, once standing.
+            let goal_rate = match turn_left {
+                Some(left) if s.speed == 0.0 => {
+                    left.signum() * model.max_turn_rate.min((2.0 * ROBOT_ANGULAR_ACCELERATION * left.abs()).sqrt())
+                }
+                _ => 0.0,
+            };
+            let step = ROBOT_ANGULAR_ACCELERATION * DT;
+            turn_rate += (goal_rate - turn_rate).clamp(-step, step);
+            if let Some(left) = turn_left.as_mut() {
+                *left -= turn_rate * DT;
+                if s.speed == 0.0 && left.abs() < 0.01 && turn_rate.abs() <= step {
+                    turn_left = None;
+                    turn_rate = 0.0;
+                    seg_end = s.t;
+                }
+            }
+            s.yaw += (kappa * s.speed + turn_rate) * DT;
             s.x += s.speed * s.yaw.cos() * DT;
             s.y += s.speed * s.yaw.sin() * DT;
             s.t += DT;
@@ -170,5 +247,25 @@ mod tests {
         assert!(a.length() > 100.0);
         let mid = a.at(30.005);
         assert!(mid.t == 30.005 && mid.x.is_finite());
+    }
+
+    #[test]
+    fn a_robot_drives_slowly_and_turns_on_the_spot() {
+        let model = RobotModel::default();
+        let route = Route::from_robot_model(&model, 60.0, 7);
+        assert_eq!(route, Route::from_robot_model(&model, 60.0, 7));
+        let states = route.states();
+        assert!(states.iter().all(|s| s.speed >= 0.0 && s.speed <= model.max_speed + 1e-9));
+        // Turning while standing: yaw changes where the robot does not move.
+        let on_the_spot: f64 = states
+            .windows(2)
+            .filter(|w| w[0].speed == 0.0 && w[1].speed == 0.0)
+            .map(|w| (w[1].yaw - w[0].yaw).abs())
+            .sum();
+        assert!(on_the_spot > std::f64::consts::PI, "turned {on_the_spot} rad on the spot");
+        let fastest_turn = states.windows(2).map(|w| (w[1].yaw - w[0].yaw).abs() / DT).fold(0.0, f64::max);
+        assert!(fastest_turn <= model.max_turn_rate + model.max_speed * model.max_curvature + 1e-6);
+        // It drives too, at most at its top speed.
+        assert!(route.length() > 5.0 && route.length() < 36.0, "{} m", route.length());
     }
 }

@@ -1,6 +1,8 @@
-//! A procedural street along a route: asphalt with lane markings, kerbs and sidewalks, building
-//! blocks with windowed facades, parked cars, poles and trees. Everything is a function of world
-//! coordinates, so any view of it is consistent (the ground truth of flow and depth is exact).
+//! A procedural world along a route: a street (asphalt with lane markings, kerbs and sidewalks,
+//! building blocks with windowed facades, parked cars, poles and trees) or a hall for a ground
+//! robot (a tiled floor, block walls, crates and shelves). Everything is a
+//! function of world coordinates, so any view of it is consistent (the ground truth of flow and
+//! depth is exact).
 
 use nalgebra::{Point3, Vector3};
 
@@ -23,6 +25,20 @@ pub enum Material {
     Foliage,
     /// Traffic sign board.
     Sign,
+    /// A hall's block wall.
+    Wall,
+    /// A crate or shelf in a hall.
+    Crate,
+}
+
+/// What the world is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Scene {
+    /// A street for a car.
+    #[default]
+    Street,
+    /// A hall for a ground robot: a tiled floor, block walls, crates and shelves.
+    Hall,
 }
 
 /// An oriented box standing on (or above) the ground.
@@ -68,6 +84,8 @@ pub struct World {
     pub sun: Vector3<f64>,
     /// Cross roads: where they meet the route and the route's direction there.
     pub crossings: Vec<Crossing>,
+    /// Street or hall.
+    pub scene: Scene,
     field: RoadField,
 }
 
@@ -86,6 +104,32 @@ pub struct Crossing {
 const CROSS_ROAD_LENGTH: f64 = 80.0;
 
 const FIELD_RADIUS: f64 = 40.0;
+
+/// How far a hall's walls and crates stand from the robot's route at least, metres.
+pub const HALL_CLEARANCE: f64 = 0.6;
+/// How far a hall's walls stand from the robot's route at least, metres.
+pub const HALL_WALL_CLEARANCE: f64 = 1.0;
+
+/// Whether two boxes' footprints (rectangles on the ground) meet, 10 cm apart or closer: a
+/// sample of each one's outline and inside falls in the other's.
+fn footprints_meet(a: &SceneBox, b: &SceneBox) -> bool {
+    let inside = |o: &SceneBox, x: f64, y: f64| {
+        let (c, s) = (o.yaw.cos(), o.yaw.sin());
+        let (dx, dy) = (x - o.centre.x, y - o.centre.y);
+        (dx * c + dy * s).abs() < o.half.x + 0.1 && (-dx * s + dy * c).abs() < o.half.y + 0.1
+    };
+    let samples = |o: &SceneBox| {
+        let (c, s) = (o.yaw.cos(), o.yaw.sin());
+        let o = *o;
+        (0..5).flat_map(move |i| {
+            (0..5).map(move |j| {
+                let (lx, ly) = ((i as f64 / 2.0 - 1.0) * o.half.x, (j as f64 / 2.0 - 1.0) * o.half.y);
+                (o.centre.x + c * lx - s * ly, o.centre.y + s * lx + c * ly)
+            })
+        })
+    };
+    samples(b).any(|(x, y)| inside(a, x, y)) || samples(a).any(|(x, y)| inside(b, x, y))
+}
 
 impl RoadField {
     fn build(route: &Route) -> Self {
@@ -181,10 +225,77 @@ impl World {
         let sun_el = 0.3 + 0.8 * rng.unit();
         let sun = Vector3::new(sun_el.cos() * sun_az.cos(), sun_el.cos() * sun_az.sin(), sun_el.sin());
         let crossings = if intersections { crossings_along(route, seed) } else { Vec::new() };
-        let mut world = World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, crossings, field };
+        let scene = Scene::Street;
+        let mut world =
+            World { seed, road_half_width, sidewalk_width, boxes: Vec::new(), sun, crossings, scene, field };
         world.place_objects(route, &mut rng);
         world.place_signs();
         world
+    }
+
+    /// A hall around a ground robot's `route`: a tiled floor, with block walls (2–6 m long,
+    /// 2.5–3.5 m high) and crates and shelves scattered over it on the hall's grid, clear of the
+    /// route ([`HALL_WALL_CLEARANCE`], [`HALL_CLEARANCE`]), lit from high above.
+    pub fn generate_hall(route: &Route, seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed ^ 0x0000_6861_6c6c);
+        let field = RoadField::build(route);
+        let sun_az = rng.unit() * std::f64::consts::TAU;
+        let sun_el = 1.2 + 0.3 * rng.unit();
+        let sun = Vector3::new(sun_el.cos() * sun_az.cos(), sun_el.cos() * sun_az.sin(), sun_el.sin());
+        let mut world = World {
+            seed,
+            road_half_width: 0.0,
+            sidewalk_width: 0.0,
+            boxes: Vec::new(),
+            sun,
+            crossings: Vec::new(),
+            scene: Scene::Hall,
+            field,
+        };
+        world.place_hall_objects(route, &mut rng);
+        world
+    }
+
+    /// Walls (one per 12 m² of the route's surroundings) and crates and shelves (one per 4 m²)
+    /// at random places, each kept where it leaves the route clear and overlaps nothing placed.
+    fn place_hall_objects(&mut self, route: &Route, rng: &mut SplitMix64) {
+        let (mut lo, mut hi) = ((f64::INFINITY, f64::INFINITY), (f64::NEG_INFINITY, f64::NEG_INFINITY));
+        for s in route.states() {
+            lo = (lo.0.min(s.x), lo.1.min(s.y));
+            hi = (hi.0.max(s.x), hi.1.max(s.y));
+        }
+        let margin = 8.0;
+        let (w, h) = (hi.0 - lo.0 + 2.0 * margin, hi.1 - lo.1 + 2.0 * margin);
+        let grid = rng.unit() * std::f64::consts::FRAC_PI_2;
+        for (count, wall) in [((w * h / 12.0) as usize, true), ((w * h / 4.0) as usize, false)] {
+            for _ in 0..count {
+                let (x, y) = (lo.0 - margin + w * rng.unit(), lo.1 - margin + h * rng.unit());
+                let yaw = grid + if rng.unit() < 0.5 { 0.0 } else { std::f64::consts::FRAC_PI_2 };
+                let b = if wall {
+                    SceneBox {
+                        centre: Point3::new(x, y, 0.0),
+                        half: Vector3::new(1.0 + 2.0 * rng.unit(), 0.1, 1.25 + 0.5 * rng.unit()),
+                        yaw,
+                        material: Material::Wall,
+                        tint: rng.unit() as f32,
+                    }
+                } else {
+                    let size = 0.15 + 0.25 * rng.unit();
+                    let tall = rng.unit() < 0.3;
+                    SceneBox {
+                        centre: Point3::new(x, y, 0.0),
+                        half: Vector3::new(size, size, if tall { 0.6 + 0.4 * rng.unit() } else { size }),
+                        yaw: yaw + 0.3 * (rng.unit() - 0.5),
+                        material: Material::Crate,
+                        tint: rng.unit() as f32,
+                    }
+                };
+                let clearance = if wall { HALL_WALL_CLEARANCE } else { HALL_CLEARANCE };
+                if self.footprint_clear(&b, clearance) && !self.boxes.iter().any(|o| footprints_meet(o, &b)) {
+                    self.boxes.push(b);
+                }
+            }
+        }
     }
 
     /// A traffic sign on a pole at each side of the route, 3 m before each cross road, facing
@@ -323,6 +434,17 @@ impl World {
     /// Brightness (0–255 before exposure) of the ground at a world point.
     pub fn ground_albedo(&self, x: f64, y: f64) -> f32 {
         let seed = self.seed;
+        if self.scene == Scene::Hall {
+            // Floor tiles (0.5 m, each its own shade, with grout joints) under scuffs and grain.
+            let fine = fbm2(x, y, 0.15, 4, seed ^ 1);
+            let scuffs = fbm2(x, y, 1.5, 3, seed ^ 2);
+            let (u, w) = (x.rem_euclid(0.5), y.rem_euclid(0.5));
+            if u < 0.015 || w < 0.015 {
+                return 70.0 + 30.0 * fine;
+            }
+            let tile = hash3((x / 0.5).floor() as i64, (y / 0.5).floor() as i64, 4, seed) * 50.0;
+            return 110.0 + tile + 50.0 * fine + 30.0 * scuffs;
+        }
         let (d, arc, _) = self.field.at(x, y);
         let fine = fbm2(x, y, 0.6, 5, seed ^ 1);
         if let Some((across, along)) = self.cross_road(x, y, self.road_half_width) {
@@ -403,6 +525,27 @@ impl World {
                 }
             }
             Material::Foliage => 30.0 + 110.0 * fbm2(u * 3.0, v * 3.0, 0.5, 4, seed),
+            // Concrete blocks (0.4 x 0.2 m, each its own shade, stretcher bond) with mortar joints.
+            Material::Wall => {
+                let row = (v / 0.2).floor();
+                let shifted = u + if row.rem_euclid(2.0) == 0.0 { 0.0 } else { 0.2 };
+                let (bu, bv) = (shifted.rem_euclid(0.4), v.rem_euclid(0.2));
+                if bu < 0.012 || bv < 0.012 {
+                    return 60.0 + 25.0 * fine;
+                }
+                let block = hash3((shifted / 0.4).floor() as i64, row as i64, face as i64, seed) * 60.0;
+                80.0 + 80.0 * b.tint + block + 40.0 * fbm2(u, v, 0.1, 4, seed ^ 3)
+            }
+            // Planks with dark gaps.
+            Material::Crate => {
+                let plank = v.rem_euclid(0.15) < 0.015 || u.rem_euclid(0.6) < 0.02;
+                let wood = 90.0 + 100.0 * b.tint + 50.0 * fbm2(u * 4.0, v * 0.5, 0.4, 4, seed);
+                if plank {
+                    35.0 + 20.0 * fine
+                } else {
+                    wood
+                }
+            }
             Material::Ground => self.ground_albedo(u, v),
         }
     }

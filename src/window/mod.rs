@@ -6,8 +6,9 @@
 //! point in the window, not from one pair; a hand-held camera has no ground, and its scale is
 //! its depth images').
 //!
-//! A new keyframe is first tracked against the window's points (motion only, from a
-//! constant-velocity prediction and from the essential matrix of its matches), its new points
+//! A new keyframe is first tracked against the window's points (its pose and their depths free,
+//! the older keyframes held; from a constant-velocity prediction and from the essential matrix
+//! of its matches), its new points
 //! triangulated, then the whole window solved. When the window is full its oldest keyframe
 //! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
 //! gauge. The newest step and its covariance (the solver's, the points marginalised) go out;
@@ -355,8 +356,8 @@ impl SlidingWindow {
         self.problem_with(self.points.clone())
     }
 
-    /// The window's problem with `points` in place of its own: a motion-only solve needs only
-    /// the points the new pose sees (the others' cost does not move with it).
+    /// The window's problem with `points` in place of its own: a solve of the new pose against
+    /// the window needs only the points the new pose sees (the others' cost does not move).
     fn problem_with(&self, points: Vec<Point>) -> Problem {
         Problem {
             poses: self.poses.clone(),
@@ -499,8 +500,8 @@ impl SlidingWindow {
         })
     }
 
-    /// Locates a frame `dt_s` after the newest keyframe against the window's points (motion
-    /// only, from `prediction`, the newest keyframe's view of it; the window is unchanged):
+    /// Locates a frame `dt_s` after the newest keyframe against the window's points (the older
+    /// keyframes held, from `prediction`, the newest keyframe's view of it; the window is unchanged):
     /// `moved[i]` is where tip `i` went. Returns the newest keyframe's view of the frame.
     pub fn locate_frame(&self, dt_s: f64, moved: &[Tip], prediction: &PoseState) -> Result<PoseState, WindowError> {
         let n = self.poses.len();
@@ -522,7 +523,7 @@ impl SlidingWindow {
         let mut problem = self.problem_with(seen);
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);
-        problem.solve(Freed::NewestPose, self.config.iterations);
+        problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
         let pose = problem.poses[n];
         if !pose.translation.iter().chain(pose.rotation.iter()).all(|v| v.is_finite()) {
             return Err(WindowError::Diverged);
@@ -740,7 +741,7 @@ impl SlidingWindow {
             problem.poses.push(
                 self.poses[0].compose(&PoseState { rotation: unit.rotation, translation: unit.translation * length }),
             );
-            let report = problem.solve(Freed::NewestPose, self.config.iterations);
+            let report = problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
             let seen = problem
                 .points
                 .iter()
@@ -791,7 +792,7 @@ impl SlidingWindow {
         for candidate in candidates {
             let mut problem = self.problem_with(seen.clone());
             problem.poses.push(self.poses[n - 1].compose(&candidate));
-            let report = problem.solve(Freed::NewestPose, self.config.iterations);
+            let report = problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
             let step = self.poses[n - 1].between(&problem.poses[n]);
             if best.as_ref().is_none_or(|(cost, _)| report.final_cost < *cost) {
                 best = Some((report.final_cost, step));

@@ -327,8 +327,12 @@ const POINTS_PER_TASK: usize = 128;
 pub enum Freed {
     /// Every pose but the held ones, the ground and the points.
     All,
-    /// Only the newest pose (motion-only: tracking against the window's points).
-    NewestPose,
+    /// The newest pose and the points, the older poses and the ground held: tracking a frame
+    /// against the window, each point's depth free within what its other sightings, the road
+    /// and its measured depth say of it. (With the points held, a point first seen while the
+    /// camera turned on the spot, whose depth nothing had measured yet, held a robot still for
+    /// 5 s after it drove off.)
+    NewestPoseAndPoints,
 }
 
 /// What a solve did.
@@ -414,7 +418,7 @@ impl Layout {
         let n = problem.poses.len();
         let (first_free, ground, points_free) = match freed {
             Freed::All => (problem.fixed.min(n), problem.solve_ground, true),
-            Freed::NewestPose => (n.saturating_sub(1).max(problem.fixed.min(n)), false, false),
+            Freed::NewestPoseAndPoints => (n.saturating_sub(1).max(problem.fixed.min(n)), false, true),
         };
         let poses = n - first_free;
         let size = 6 * poses + if ground { GROUND_UNKNOWNS } else { 0 };
@@ -1516,15 +1520,39 @@ mod tests {
     }
 
     #[test]
-    fn motion_only_tracking_recovers_the_newest_pose() {
+    fn tracking_against_the_window_recovers_the_newest_pose() {
         let (mut problem, truth, _) = drive(5);
         let last = truth.len() - 1;
         problem.poses[last] = problem.poses[last].retract(&Vector6::new(0.4, 0.1, -0.5, 0.02, 0.03, -0.01));
-        problem.solve(Freed::NewestPose, 20);
+        problem.solve(Freed::NewestPoseAndPoints, 20);
         assert!((problem.poses[last].translation - truth[last].translation).norm() < 1e-4);
         for (solved, true_pose) in problem.poses.iter().zip(&truth).take(last) {
             assert_eq!(solved, true_pose);
         }
+    }
+
+    #[test]
+    fn tracking_a_frame_frees_the_depths_nothing_had_measured() {
+        // The walls' points at 20 m, as where they were first seen while the camera turned on
+        // the spot (no parallax yet); the road's at their plane depths. The frame's pose comes
+        // out right, and the walls' depths with it, from their sightings across the window.
+        let (mut problem, truth, depths) = drive(5);
+        for point in problem.points.iter_mut().filter(|p| !p.may_be_road) {
+            point.inverse_depth = 0.05;
+        }
+        let last = truth.len() - 1;
+        problem.poses[last] = problem.poses[last].retract(&Vector6::new(0.3, 0.1, -0.4, 0.02, 0.03, -0.01));
+        problem.solve(Freed::NewestPoseAndPoints, 20);
+        let error = (problem.poses[last].translation - truth[last].translation).norm();
+        assert!(error < 0.01, "the frame {error} m off");
+        let worst_wall = problem
+            .points
+            .iter()
+            .zip(&depths)
+            .filter(|(p, _)| !p.may_be_road)
+            .map(|(p, d)| (p.inverse_depth / d - 1.0).abs())
+            .fold(0.0, f64::max);
+        assert!(worst_wall < 0.01, "a wall's inverse depth {worst_wall} off");
     }
 
     #[test]

@@ -364,13 +364,13 @@ pub async fn run(
                 let received = Instant::now();
                 let (waiting, malformed) = waiting_messages(msg, &mut images, keep_newest);
                 for e in malformed { core.on_malformed(&image_topic, &e); }
-                if !waiting.is_empty() { for out in core.on_newest_image(&waiting) { publish(&mut core, out, received); } }
+                for out in core.on_newest_image(&waiting) { publish(&mut core, out, received); }
             }
             Some(msg) = compressed.next() => {
                 let received = Instant::now();
                 let (waiting, malformed) = waiting_messages(msg, &mut compressed, keep_newest);
                 for e in malformed { core.on_malformed(&compressed_topic, &e); }
-                if !waiting.is_empty() { for out in core.on_newest_compressed(&waiting) { publish(&mut core, out, received); } }
+                for out in core.on_newest_compressed(&waiting) { publish(&mut core, out, received); }
             }
             Some(msg) = infos.next() => match msg {
                 Ok((info, _)) => core.on_camera_info(info),

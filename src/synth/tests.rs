@@ -2,15 +2,19 @@
 
 use super::*;
 
-fn clean_sequence(seed: u64, fps: f64) -> Sequence {
+/// Six 320×192 frames of `seed`'s drive without sensor noise or exposure changes.
+fn clean_config(seed: u64) -> SynthConfig {
     let mut config = SynthConfig::default_with_seed(seed);
     config.frames = 6;
-    config.fps = fps;
     config.width = 320;
     config.height = 192;
     config.noise_sigma = 0.0;
     config.exposure_jitter = 0.0;
-    Sequence::new(config).unwrap()
+    config
+}
+
+fn clean_sequence(seed: u64, fps: f64) -> Sequence {
+    Sequence::new(SynthConfig { fps, ..clean_config(seed) }).unwrap()
 }
 
 /// Warps frame k+1 into frame k with frame k's depth, the poses and K; returns the absolute
@@ -222,12 +226,7 @@ fn intersections_cut_across_the_route_and_leave_the_rest_of_the_world_alone() {
 
 #[test]
 fn a_robot_hall_is_clear_of_the_route_and_renders_exactly() {
-    let mut config = SynthConfig::default_with_seed(17);
-    config.frames = 6;
-    config.width = 320;
-    config.height = 192;
-    config.noise_sigma = 0.0;
-    config.exposure_jitter = 0.0;
+    let mut config = clean_config(17);
     config.mount = CameraMount::forward_at_height(0.3);
     config.route = RouteSource::Robot(trajectory::RobotModel::default());
     let seq = Sequence::new(config.clone()).unwrap();

@@ -8,7 +8,7 @@
 //!
 //! A new keyframe is first tracked against the window's points (its pose and their depths free,
 //! the older keyframes held; from a constant-velocity prediction and from the essential matrix
-//! of its matches), its new points
+//! of its matches, at the last speed and at the length its points measure), its new points
 //! triangulated, then the whole window solved. When the window is full its oldest keyframe
 //! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
 //! gauge. The newest step and its covariance (the solver's, the points marginalised) go out;
@@ -406,11 +406,14 @@ impl SlidingWindow {
         let new = previous + 1;
         // The matches between the two newest keyframes, for the essential matrix.
         let mut matches: Vec<(Vector2<f64>, Vector2<f64>)> = Vec::new();
+        // The established points tracked into the new keyframe: index, pixel in the previous.
+        let mut tracked_from: Vec<(usize, Vector2<f64>)> = Vec::new();
         let mut tracked = 0;
-        for ((point, tip), to) in self.points.iter_mut().zip(self.tips.iter_mut()).zip(moved) {
+        for (i, ((point, tip), to)) in self.points.iter_mut().zip(self.tips.iter_mut()).zip(moved).enumerate() {
             match (tip.as_ref(), to) {
                 (Some(from), Some(to)) => {
                     matches.push((*from, *to));
+                    tracked_from.push((i, *from));
                     point.sightings.push(Sighting { keyframe: new, pixel: *to });
                     *tip = Some(*to);
                     tracked += 1;
@@ -437,7 +440,14 @@ impl SlidingWindow {
         let guess = match (new, essential) {
             (1, None) => return Err(WindowError::NoInitialPose(matches.len())),
             (1, Some(unit)) => self.first_step(unit, established)?,
-            (_, essential) => self.tracked_step(essential, last_measured, dt_s, established),
+            (_, essential) => {
+                let tracks = tracked_from.iter().filter_map(|&(i, from)| {
+                    let point = &self.points[i];
+                    point.sightings.last().filter(|s| s.keyframe == new).map(|to| (point, from, to.pixel))
+                });
+                let measured_length = essential.and_then(|unit| self.measured_length(&unit, previous, tracks));
+                self.tracked_step(essential, measured_length, last_measured, dt_s, established)
+            }
         };
         // Where the window's lengths are assumed, a measured step's metric length has nothing to
         // agree with: it is not taken.
@@ -523,7 +533,32 @@ impl SlidingWindow {
         let mut problem = self.problem_with(seen);
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);
-        problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
+        let report = problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
+        // Most tracks left outside the robust kernel: the solve took the tracks that moved for
+        // outliers (a camera starting off after standing or turning on the spot, whose
+        // prediction is to stay). It is solved again from the essential matrix's direction at the
+        // length the points measure, the better kept.
+        if problem.share_outside_kernel(n) > 0.5 {
+            let tracks: Vec<(&Point, Vector2<f64>, Vector2<f64>)> = self
+                .points
+                .iter()
+                .zip(&self.tips)
+                .zip(moved)
+                .filter_map(|((point, tip), to)| Some((point, (*tip)?, (*to)?)))
+                .collect();
+            let matches: Vec<_> = tracks.iter().map(|(_, from, to)| (*from, *to)).collect();
+            let scaled = self.essential_step(&matches).and_then(|unit| {
+                let length = self.measured_length(&unit, n - 1, tracks.iter().copied())?;
+                Some(PoseState { rotation: unit.rotation, translation: unit.translation * length })
+            });
+            if let Some(step) = scaled {
+                let mut retried = problem.clone();
+                retried.poses[n] = self.poses[n - 1].compose(&step);
+                if retried.solve(Freed::NewestPoseAndPoints, self.config.iterations).final_cost < report.final_cost {
+                    problem = retried;
+                }
+            }
+        }
         let pose = problem.poses[n];
         if !pose.translation.iter().chain(pose.rotation.iter()).all(|v| v.is_finite()) {
             return Err(WindowError::Diverged);
@@ -758,12 +793,50 @@ impl SlidingWindow {
             .map(|(_, _, step)| step)
     }
 
+    /// The length of the `unit` step from keyframe `previous` to a new pose that the `tracks`
+    /// (a point, its pixel in `previous` and in the new pose) measure when triangulated: the
+    /// median over the road points of the camera height over their depth below it, or where too
+    /// few are seen, over the points with a measured depth of their depth (as the window holds
+    /// it) over the triangulated one. `None` where too few points measure it.
+    fn measured_length<'p>(
+        &self,
+        unit: &PoseState,
+        previous: usize,
+        tracks: impl IntoIterator<Item = (&'p Point, Vector2<f64>, Vector2<f64>)>,
+    ) -> Option<f64> {
+        let (up, height) = (self.ground.up, self.ground.height);
+        let (mut road, mut depth): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+        for (point, from, to) in tracks {
+            let bearing = self.intrinsics.bearing(&from);
+            let Some(triangulated) = self.triangulated_depth(&bearing, &to, unit) else { continue };
+            let below = -up.dot(&bearing);
+            if self.config.road && below > 0.0 && height / below < self.config.road_depth_heights * height {
+                road.push(height / (below * triangulated));
+            }
+            if point.measured_depth.is_some() {
+                let held = self.poses[previous].to_camera(&self.poses[point.host].to_world(&point.in_host())).z;
+                if held > 0.0 {
+                    depth.push(held / triangulated);
+                }
+            }
+        }
+        let ratios = if road.len() >= MIN_ROAD_POINTS { road } else { depth };
+        (ratios.len() >= MIN_ROAD_POINTS).then(|| {
+            let mut ratios = ratios;
+            ratios.sort_by(f64::total_cmp);
+            ratios[ratios.len() / 2]
+        })
+    }
+
     /// A later step: tracked against the window's points from a constant-velocity prediction,
-    /// from the essential matrix's direction at the last speed and from the `measured` step,
-    /// the best kept.
+    /// from the essential matrix's direction at the last speed and at the length the points
+    /// triangulated with it measure (`measured_length`: a camera that starts off after standing
+    /// or turning on the spot has no last speed, and from a standing start the robust kernel
+    /// takes the tracks that moved for outliers) and from the `measured` step, the best kept.
     fn tracked_step(
         &self,
         essential: Option<PoseState>,
+        measured_length: Option<f64>,
         measured: Option<PoseState>,
         dt_s: f64,
         established: usize,
@@ -780,6 +853,8 @@ impl SlidingWindow {
         let mut candidates = vec![constant_velocity];
         if let Some(e) = essential {
             candidates.push(PoseState { rotation: e.rotation, translation: e.translation * speed_step });
+            candidates
+                .extend(measured_length.map(|l| PoseState { rotation: e.rotation, translation: e.translation * l }));
         }
         candidates.extend(measured);
         let mut best: Option<(f64, PoseState)> = None;
@@ -1208,6 +1283,49 @@ mod tests {
         assert!((published.translation - frame.translation).norm() < 0.05, "{published:?}");
         let trace = |c: &Matrix6<f64>| (0..6).map(|i| c[(i, i)]).sum::<f64>();
         assert!((trace(&step.covariance) / trace(&window.keyframe_step.0) - 0.4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_essential_direction_takes_its_length_from_the_road_and_the_measured_depths() {
+        // Where the camera started off after standing, no last speed gives the step its
+        // length: the points triangulated along the essential matrix's direction do, the road's
+        // by the camera height and, with no road, those with a measured depth by it.
+        let (window, _) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
+        let world = World::new();
+        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
+        let newest = World::pose(5);
+        let seen: std::collections::HashMap<(i64, i64), usize> =
+            (0..world.points.len()).filter_map(|i| world.pixel(i, &newest).map(|p| (key(&p), i))).collect();
+        let frame = newest.compose(&PoseState { rotation: Matrix3::identity(), translation: Vector3::z() * 2.5 });
+        let tracks: Vec<(&Point, Vector2<f64>, Vector2<f64>)> = window
+            .points
+            .iter()
+            .zip(window.tips())
+            .filter_map(|(point, tip)| {
+                let tip = (*tip)?;
+                Some((point, tip, world.pixel(*seen.get(&key(&tip))?, &frame)?))
+            })
+            .collect();
+        let matches: Vec<_> = tracks.iter().map(|(_, from, to)| (*from, *to)).collect();
+        let unit = window.essential_step(&matches).unwrap();
+        let n = window.len() - 1;
+        let length = window.measured_length(&unit, n, tracks.iter().copied()).unwrap();
+        assert!((length - 2.5).abs() < 0.05, "{length}");
+        // No road, and the points' depths as measured: the same length.
+        let mut no_road = window.clone();
+        no_road.config.road = false;
+        let measured: Vec<Point> = tracks
+            .iter()
+            .map(|(p, _, _)| {
+                let depth = window.poses[n].to_camera(&window.poses[p.host].to_world(&p.in_host())).z;
+                Point { measured_depth: Some(depth), ..(*p).clone() }
+            })
+            .collect();
+        let with_depths = measured.iter().zip(&tracks).map(|(p, (_, from, to))| (p, *from, *to));
+        let length = no_road.measured_length(&unit, n, with_depths).unwrap();
+        assert!((length - 2.5).abs() < 0.05, "{length}");
+        // Nothing measures it: no length.
+        assert!(no_road.measured_length(&unit, n, tracks.iter().copied()).is_none());
     }
 
     #[test]

@@ -653,6 +653,19 @@ impl Problem {
             .count()
     }
 
+    /// The share of the sightings in keyframe `keyframe` whose reprojection residual lies
+    /// outside the kernel's scale (0 with none).
+    pub fn share_outside_kernel(&self, keyframe: usize) -> f64 {
+        let residuals: Vec<f64> = self
+            .points
+            .iter()
+            .flat_map(|p| p.sightings.iter().filter(|s| s.keyframe == keyframe).map(move |s| (p, s)))
+            .filter_map(|(p, s)| self.reprojection(p, s).map(|r| r.norm()))
+            .collect();
+        let outside = residuals.iter().filter(|r| **r > self.noise.kernel).count();
+        outside as f64 / residuals.len().max(1) as f64
+    }
+
     /// The relative poses whose translation and rotation both lie within the χ² gate at the
     /// current state.
     pub fn relative_within_gate(&self) -> usize {

@@ -233,8 +233,7 @@ struct SynthCommon {
 impl SynthCommon {
     /// The camera's height above the ground, metres.
     fn camera_height_m(&self) -> f64 {
-        use openvo::core::platform::Platform;
-        self.camera_height.unwrap_or(if self.platform == Platform::Robot { 0.3 } else { 1.65 })
+        self.camera_height.unwrap_or(self.platform.default_camera_height_m())
     }
 
     /// The drive of world and route `seed`, `frames` long, with these options.
@@ -372,7 +371,8 @@ struct RunArgs {
     /// Use every k-th frame (a lower frame rate).
     #[arg(long, default_value_t = 1)]
     stride: usize,
-    /// Camera height above the ground, metres (default: a bag's TF, else 1.65).
+    /// Camera height above the ground, metres (default: a bag's TF, else the platform's: 1.65
+    /// for a car, 0.3 for a robot).
     #[arg(long)]
     camera_height: Option<f64>,
     /// Standard deviation of the camera height, metres: with the focal length's, the
@@ -754,7 +754,9 @@ fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
 fn run_offline(args: RunArgs) -> Result<()> {
     use openvo::runner::{run_input, CameraPriors, RunOptions};
     let mount_given = args.camera_height.is_some() || args.camera_pitch_deg.is_some() || args.camera_yaw_deg.is_some();
-    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(args.camera_height.unwrap_or(1.65));
+    let mut mount = openvo::core::geometry::CameraMount::forward_at_height(
+        args.camera_height.unwrap_or(args.platform.default_camera_height_m()),
+    );
     mount.pitch = args.camera_pitch_deg.unwrap_or(0.0).to_radians();
     mount.yaw = args.camera_yaw_deg.unwrap_or(0.0).to_radians();
     let options = RunOptions {

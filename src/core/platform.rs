@@ -97,6 +97,16 @@ impl Platform {
         }
     }
 
+    /// The camera's height above its ground where none is given, metres: a car's roof-line
+    /// mount as KITTI's (1.65 m), a small ground robot's camera (0.3 m; they are mounted at
+    /// 0.2–0.5 m). A hand-held camera has no ground; its value is the car's and goes unused.
+    pub fn default_camera_height_m(&self) -> f64 {
+        match self {
+            Platform::Car | Platform::Handheld => 1.65,
+            Platform::Robot => 0.3,
+        }
+    }
+
     /// Its name as the parameter spells it.
     pub fn name(&self) -> &'static str {
         match self {

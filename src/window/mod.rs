@@ -704,38 +704,18 @@ impl SlidingWindow {
         })
     }
 
-    /// The first step: the essential matrix's, its length from the road points it triangulates
-    /// (the camera height over their depth below it), or where too few are seen, from the points
-    /// with a measured depth (the measured over the triangulated depth, or where the pair is too
-    /// slow to triangulate, tracked against them); where nothing measures it, at the assumed
+    /// The first step: the essential matrix's, its length as the first keyframe's points
+    /// triangulated along it measure it ([`Self::measured_length`]: the road points, or the points
+    /// with a measured depth), or where the pair is too slow to triangulate, tracked against the
+    /// points at their measured depths; where nothing measures it, at the assumed
     /// speed ([`WindowConfig::assumed_speed_m_s`]), the scale then unobserved. A window does not
     /// start on the network's metric alone: its covariance does not cover its error where it
     /// does not know the scene (a kitchen taken for a road: 0 % of frames inside 3σ).
     fn first_step(&mut self, unit: PoseState, established: usize) -> Result<PoseState, WindowError> {
-        let mut ratios: Vec<f64> = Vec::new();
-        let mut depth_ratios: Vec<f64> = Vec::new();
-        let up = self.ground.up;
-        for i in 0..established {
-            let point = &self.points[i];
-            let Some(sighting) = point.sightings.last() else { continue };
-            let Some(depth) = self.triangulated_depth(&point.bearing, &sighting.pixel, &unit) else { continue };
-            if point.may_be_road {
-                let below = -up.dot(&(point.bearing * depth));
-                if below > 0.0 {
-                    ratios.push(self.ground.height / below);
-                }
-            }
-            if let Some(measured) = point.measured_depth {
-                depth_ratios.push(measured / depth);
-            }
-        }
-        if ratios.len() < MIN_ROAD_POINTS {
-            ratios = depth_ratios;
-        }
-        let step = if ratios.len() >= MIN_ROAD_POINTS {
-            ratios.sort_by(f64::total_cmp);
-            let scale = ratios[ratios.len() / 2];
-            PoseState { rotation: unit.rotation, translation: unit.translation * scale }
+        let tracks =
+            self.points[..established].iter().filter_map(|p| p.sightings.last().map(|s| (p, p.host_pixel, s.pixel)));
+        let step = if let Some(length) = self.measured_length(&unit, 0, tracks) {
+            PoseState { rotation: unit.rotation, translation: unit.translation * length }
         } else if let Some(step) = self.step_on_measured_depths(&unit, established) {
             step
         } else {
@@ -1255,21 +1235,22 @@ mod tests {
         assert!(!window.initialising());
     }
 
+    /// Where the window's tips (tracked up to the `newest` keyframe's pose) are seen from `frame`.
+    fn tips_moved_to(window: &SlidingWindow, newest: &PoseState, frame: &PoseState) -> Vec<Tip> {
+        let world = World::new();
+        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
+        let seen: std::collections::HashMap<(i64, i64), usize> =
+            (0..world.points.len()).filter_map(|i| world.pixel(i, newest).map(|p| (key(&p), i))).collect();
+        window.tips().iter().map(|t| t.and_then(|t| seen.get(&key(&t))).and_then(|i| world.pixel(*i, frame))).collect()
+    }
+
     #[test]
     fn a_frame_between_keyframes_is_located_against_the_window_and_published_from_the_last() {
         let (mut window, odometry) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
-        let world = World::new();
-        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
-        let newest = World::pose(5);
-        let seen: std::collections::HashMap<(i64, i64), usize> =
-            (0..world.points.len()).filter_map(|i| world.pixel(i, &newest).map(|p| (key(&p), i))).collect();
         // A frame 0.4 m on from the newest keyframe, 40 ms later.
+        let newest = World::pose(5);
         let frame = newest.compose(&PoseState { rotation: Matrix3::identity(), translation: Vector3::z() * 0.4 });
-        let moved: Vec<Tip> = window
-            .tips()
-            .iter()
-            .map(|t| t.and_then(|t| seen.get(&key(&t))).and_then(|i| world.pixel(*i, &frame)))
-            .collect();
+        let moved = tips_moved_to(&window, &newest, &frame);
         let prediction = window.predicted_frame(0.04).unwrap();
         let located = window.locate_frame(0.04, &moved, &prediction).unwrap();
         let truth = newest.between(&frame);
@@ -1291,20 +1272,14 @@ mod tests {
         // length: the points triangulated along the essential matrix's direction do, the road's
         // by the camera height and, with no road, those with a measured depth by it.
         let (window, _) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
-        let world = World::new();
-        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
         let newest = World::pose(5);
-        let seen: std::collections::HashMap<(i64, i64), usize> =
-            (0..world.points.len()).filter_map(|i| world.pixel(i, &newest).map(|p| (key(&p), i))).collect();
         let frame = newest.compose(&PoseState { rotation: Matrix3::identity(), translation: Vector3::z() * 2.5 });
+        let moved = tips_moved_to(&window, &newest, &frame);
         let tracks: Vec<(&Point, Vector2<f64>, Vector2<f64>)> = window
             .points
             .iter()
-            .zip(window.tips())
-            .filter_map(|(point, tip)| {
-                let tip = (*tip)?;
-                Some((point, tip, world.pixel(*seen.get(&key(&tip))?, &frame)?))
-            })
+            .zip(window.tips().iter().zip(&moved))
+            .filter_map(|(point, (tip, to))| Some((point, (*tip)?, (*to)?)))
             .collect();
         let matches: Vec<_> = tracks.iter().map(|(_, from, to)| (*from, *to)).collect();
         let unit = window.essential_step(&matches).unwrap();

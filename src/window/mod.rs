@@ -369,10 +369,45 @@ impl SlidingWindow {
             intrinsics: self.intrinsics,
             noise: self.config.noise,
             motion_prior: true,
-            solve_ground: self.config.road,
+            solve_ground: self.config.road && self.baseline_observes_ground(),
             relative: self.relative.clone(),
             length_anchor: (!self.scale_observed).then(|| self.length_anchor()).flatten(),
         }
+    }
+
+    /// Whether the keyframes stand far enough apart for the road to tell where the ground is:
+    /// the widest baseline between two of them moves the road more than its tracks' noise
+    /// ([`Self::moves_the_road`]). Turning on the spot, the road points' depths are not
+    /// observed: solved free, they fit the tracks' noise with sub-millimetre steps, and the
+    /// plane chases them (a robot's 6 s spin left it 50° from the mount, and the drive after it
+    /// was published at a tenth of its speed). The ground is then held where it was.
+    fn baseline_observes_ground(&self) -> bool {
+        let baseline = self
+            .poses
+            .iter()
+            .enumerate()
+            .flat_map(|(i, a)| self.poses[i + 1..].iter().map(move |b| (a.translation - b.translation).norm()))
+            .fold(0.0, f64::max);
+        self.moves_the_road(baseline).unwrap_or(true)
+    }
+
+    /// Whether a move of `length` metres shifts the median road point (at its depth on the
+    /// ground plane) by more than three times the tracks' pixel noise: less, and the tracks
+    /// cannot tell it from standing. `None` with no road points.
+    fn moves_the_road(&self, length: f64) -> Option<bool> {
+        let mut depths: Vec<f64> = self
+            .points
+            .iter()
+            .filter(|p| p.may_be_road)
+            .map(|p| self.ground.height / -self.ground.up.dot(&p.bearing))
+            .filter(|d| d.is_finite() && *d > 0.0)
+            .collect();
+        if depths.is_empty() {
+            return None;
+        }
+        let mid = depths.len() / 2;
+        let depth = *depths.select_nth_unstable_by(mid, f64::total_cmp).1;
+        Some(self.intrinsics.fx * length / depth > 3.0 * self.config.noise.pixel_sigma)
     }
 
     /// The gauge of a window whose scale is not observed: the distance from its oldest pose to
@@ -462,6 +497,7 @@ impl SlidingWindow {
             self.triangulate(i);
         }
         let mut problem = self.problem();
+        let solved_ground = problem.solve_ground;
         let report = problem.solve(Freed::All, self.config.iterations);
         if problem.poses.iter().any(|p| !p.translation.iter().chain(p.rotation.iter()).all(|v| v.is_finite())) {
             return Err(WindowError::Diverged);
@@ -494,7 +530,9 @@ impl SlidingWindow {
         self.keyframe_step = (covariance, dt_s);
         self.drop_outliers(&keep);
         let dropping = self.poses.len().saturating_sub(self.config.keyframes.max(2));
-        self.keep_forward_information(report.covariance.as_ref(), dropping);
+        if solved_ground {
+            self.keep_forward_information(report.covariance.as_ref(), dropping);
+        }
         while self.poses.len() > self.config.keyframes.max(2) {
             self.drop_oldest();
         }
@@ -534,11 +572,13 @@ impl SlidingWindow {
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);
         let report = problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
-        // Most tracks left outside the robust kernel: the solve took the tracks that moved for
-        // outliers (a camera starting off after standing or turning on the spot, whose
-        // prediction is to stay). It is solved again from the essential matrix's direction at the
-        // length the points measure, the better kept.
-        if problem.share_outside_kernel(n) > 0.5 {
+        // A prediction to stay (after standing or turning on the spot), or most tracks left
+        // outside the robust kernel: a camera starting off from a standing prediction has the
+        // tracks that moved taken for outliers (a robot driving off after a spin was published
+        // standing for 1.3 s with 27–46 % of them outside). It is solved again from the
+        // essential matrix's direction at the length the points measure, the better kept.
+        let standing = self.moves_the_road(prediction.translation.norm()) == Some(false);
+        if standing || problem.share_outside_kernel(n) > 0.5 {
             let tracks: Vec<(&Point, Vector2<f64>, Vector2<f64>)> = self
                 .points
                 .iter()
@@ -1301,6 +1341,22 @@ mod tests {
         assert!((length - 2.5).abs() < 0.05, "{length}");
         // Nothing measures it: no length.
         assert!(no_road.measured_length(&unit, n, tracks.iter().copied()).is_none());
+    }
+
+    #[test]
+    fn a_window_turning_on_the_spot_holds_the_ground() {
+        // Driving 1 m a keyframe, the road's parallax is hundreds of pixels: the ground is solved.
+        let (window, _) = drive(WindowConfig::new(), 6, |_, _, _| ()).unwrap();
+        assert!(window.baseline_observes_ground());
+        assert!(window.problem().solve_ground);
+        // The same keyframes a millimetre apart (a camera turning on the spot, its steps its
+        // tracks' noise): the road's parallax is below the pixel noise, and the ground is held.
+        let mut spinning = window.clone();
+        for (k, pose) in spinning.poses.iter_mut().enumerate() {
+            pose.translation = Vector3::x() * 0.001 * k as f64 / 5.0;
+        }
+        assert!(!spinning.baseline_observes_ground());
+        assert!(!spinning.problem().solve_ground);
     }
 
     #[test]

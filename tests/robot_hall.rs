@@ -1,0 +1,45 @@
+//! A ground robot in a hall, as `openvo synth --platform robot` renders it: a turn on the spot
+//! gives the window no baseline, so nothing but its prior observes where the floor is; the
+//! floor must come out of the spin where the mount puts it, or the drive that follows is
+//! published at a fraction of its speed.
+
+use openvo::core::geometry::CameraMount;
+use openvo::core::platform::Platform;
+use openvo::estimators::EstimatorChoice;
+use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
+use openvo::runner::{run_folder, CameraPriors, RunOptions};
+use openvo::synth::{trajectory::RobotModel, RouteSource, Sequence, SynthConfig};
+
+#[test]
+fn a_robot_that_turns_on_the_spot_before_it_drives_off_keeps_its_scale() {
+    // Seed 308: the robot turns on the spot for its first 4 s, then drives off, 2.9 m in all.
+    let mount = CameraMount::forward_at_height(Platform::Robot.default_camera_height_m());
+    let mut config = SynthConfig::default_with_seed(308);
+    config.frames = 120;
+    config.mount = mount;
+    config.route = RouteSource::Robot(RobotModel::default());
+    let dir = tempfile::tempdir().unwrap();
+    Sequence::new(config.clone()).unwrap().write_kitti(dir.path(), false, false).unwrap();
+    let options = RunOptions {
+        estimator: EstimatorChoice::from_names("geometric", "").unwrap(),
+        camera: CameraPriors { hfov_deg: Some(config.hfov_deg), ..CameraPriors::default() },
+        mount,
+        platform: Platform::Robot,
+        ..RunOptions::default()
+    };
+    let result = run_folder(dir.path(), &options).unwrap();
+    let gt = read_trajectory(dir.path().join("poses.txt").to_str().unwrap(), None).unwrap();
+    let report =
+        evaluate(&gt, &Trajectory { poses: result.camera_poses.clone(), stamps: None }, EvalOptions::default())
+            .unwrap();
+    eprintln!(
+        "robot hall 308: ATE {:.3} m over {:.2} m, s_err {:.3}",
+        report.ate_m, report.path_length_m, report.s_err
+    );
+    // Measured: ATE 0.12 m, s_err 0.10. With the ground solved through the spin, where the
+    // points' free depths fitting the tracks' noise turned it (50° from the mount on another
+    // hall), ATE 1.21 m and s_err 0.95: the drive was published at a tenth of its speed.
+    assert!(report.path_length_m > 2.5, "the robot must drive");
+    assert!(report.s_err < 0.3, "scale error {:.3}", report.s_err);
+    assert!(report.ate_m < 0.1 * report.path_length_m, "ATE {:.3} m over {:.2} m", report.ate_m, report.path_length_m);
+}

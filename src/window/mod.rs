@@ -335,11 +335,23 @@ impl SlidingWindow {
         &self.tips
     }
 
+    /// The depth along `bearing` (z = 1) at which its ray meets the ground plane, where the road
+    /// is used and the ray meets it below the horizon.
+    fn ground_depth(&self, bearing: &Vector3<f64>) -> Option<f64> {
+        let along_up = self.ground.up.dot(bearing);
+        (self.config.road && along_up < 0.0).then(|| self.ground.height / -along_up)
+    }
+
+    /// [`Self::ground_depth`] where it is near enough for the ray to be taken for the road's
+    /// (within [`WindowConfig::road_depth_heights`] camera heights).
+    fn road_depth(&self, bearing: &Vector3<f64>) -> Option<f64> {
+        self.ground_depth(bearing).filter(|d| *d < self.config.road_depth_heights * self.ground.height)
+    }
+
     fn new_point(&self, host: usize, pixel: &Vector2<f64>, measured_depth: Option<f64>) -> Point {
         let bearing = self.intrinsics.bearing(pixel);
-        let along_up = self.ground.up.dot(&bearing);
-        let plane_depth = (self.config.road && along_up < 0.0).then(|| self.ground.height / -along_up);
-        let may_be_road = plane_depth.is_some_and(|d| d < self.config.road_depth_heights * self.ground.height);
+        let plane_depth = self.ground_depth(&bearing);
+        let may_be_road = self.road_depth(&bearing).is_some();
         let measured_depth = measured_depth.filter(|d| d.is_finite() && *d > 0.0);
         Point {
             host,
@@ -399,8 +411,8 @@ impl SlidingWindow {
             .points
             .iter()
             .filter(|p| p.may_be_road)
-            .map(|p| self.ground.height / -self.ground.up.dot(&p.bearing))
-            .filter(|d| d.is_finite() && *d > 0.0)
+            .filter_map(|p| self.ground_depth(&p.bearing))
+            .filter(|d| d.is_finite())
             .collect();
         if depths.is_empty() {
             return None;
@@ -824,14 +836,12 @@ impl SlidingWindow {
         previous: usize,
         tracks: impl IntoIterator<Item = (&'p Point, Vector2<f64>, Vector2<f64>)>,
     ) -> Option<f64> {
-        let (up, height) = (self.ground.up, self.ground.height);
         let (mut road, mut depth): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
         for (point, from, to) in tracks {
             let bearing = self.intrinsics.bearing(&from);
             let Some(triangulated) = self.triangulated_depth(&bearing, &to, unit) else { continue };
-            let below = -up.dot(&bearing);
-            if self.config.road && below > 0.0 && height / below < self.config.road_depth_heights * height {
-                road.push(height / (below * triangulated));
+            if self.road_depth(&bearing).is_some() {
+                road.push(self.ground.height / (-self.ground.up.dot(&bearing) * triangulated));
             }
             if point.measured_depth.is_some() {
                 let held = self.poses[previous].to_camera(&self.poses[point.host].to_world(&point.in_host())).z;

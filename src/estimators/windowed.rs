@@ -228,6 +228,11 @@ impl WindowedEstimator {
                 return Err(EstimateError::TrackingFailed("the newest keyframe's images are gone".into()));
             }
         };
+        // The network's step is a factor only from the newest keyframe: after a frame located
+        // between keyframes it is not taken (its core tracks instead).
+        if window.newest_stamp() != stamp0 {
+            network.skip();
+        }
         let since_keyframe_s = dt_s + (stamp0 - window.newest_stamp()) as f64 * 1e-9;
         let prediction = window.predicted_frame(dt_s);
         // The tracking's own time (the network's may run beside it).
@@ -415,6 +420,11 @@ impl<'n> NetworkCue<'n> {
         NetworkCue { pending: Some(measure), outcome: None, took: None }
     }
 
+    /// The measurement is not needed: it is not taken.
+    fn skip(&mut self) {
+        self.pending = None;
+    }
+
     /// `work`'s result, the measurement taken at the same time where it is still pending.
     fn beside<T: Send>(&mut self, work: impl FnOnce() -> T + Send) -> T {
         match self.pending.take() {
@@ -436,8 +446,8 @@ impl<'n> NetworkCue<'n> {
         self.outcome.as_ref()?.as_ref().ok()
     }
 
-    /// The outcome and how long the measurement took, taken where it is still pending (the
-    /// network keeps each frame's flow for the next pair, so every pair is measured).
+    /// The outcome and how long the measurement took, taken where it is still pending and
+    /// was not skipped.
     fn into_outcome(mut self) -> (Option<Result<NetworkMeasurement, String>>, Option<std::time::Duration>) {
         self.get();
         (self.outcome, self.took)

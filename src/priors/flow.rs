@@ -296,15 +296,31 @@ pub fn resize_to_width(img: &GrayImage, max_width: u32) -> ImageF32 {
     if f.width > max_width as usize {
         let scale = f.width as f32 / max_width as f32;
         let (w, h) = (max_width as usize, ((f.height as f32 / scale).round() as usize).max(1));
-        let mut data = Vec::with_capacity(w * h);
-        for y in 0..h {
-            for x in 0..w {
-                data.push(f.sample((x as f32 + 0.5) * scale - 0.5, (y as f32 + 0.5) * scale - 0.5));
+        // Bilinear samples ([`ImageF32::sample`]) at the pixel centres, its weights taken once
+        // a column and once a row, the rows side by side.
+        let columns: Vec<(usize, usize, f32)> =
+            (0..w).map(|x| bilinear_tap((x as f32 + 0.5) * scale - 0.5, f.width)).collect();
+        let mut data = vec![0.0; w * h];
+        crate::priors::pyramid::for_rows_of(&mut data, w, w * h, |y, row| {
+            let (y0, y1, fy) = bilinear_tap((y as f32 + 0.5) * scale - 0.5, f.height);
+            let (top, bottom) = (&f.data[y0 * f.width..][..f.width], &f.data[y1 * f.width..][..f.width]);
+            for (out, &(x0, x1, fx)) in row.iter_mut().zip(&columns) {
+                let upper = top[x0] * (1.0 - fx) + top[x1] * fx;
+                let lower = bottom[x0] * (1.0 - fx) + bottom[x1] * fx;
+                *out = upper * (1.0 - fy) + lower * fy;
             }
-        }
+        });
         f = ImageF32 { width: w, height: h, data };
     }
     f
+}
+
+/// The two neighbours and the weight of the second of a bilinear sample at `c` along an axis
+/// of `len` pixels, clamped to it as [`ImageF32::sample`] clamps.
+fn bilinear_tap(c: f32, len: usize) -> (usize, usize, f32) {
+    let c = c.clamp(0.0, (len - 1) as f32);
+    let c0 = c as usize;
+    (c0, (c0 + 1).min(len - 1), c - c0 as f32)
 }
 
 /// Grid samples [`consistent_matches`] checks: the denominator of its pass rate.
@@ -444,6 +460,29 @@ mod tests {
         // Low frame rate: twice the motion.
         let slow = rendered_epe(&FlowParams::MEDIUM, 302, 5.0);
         assert!(slow < 6.5, "medium preset at 5 Hz (measures 5.3 px): mean end-point error {slow:.2} px");
+    }
+
+    #[test]
+    fn a_resized_image_is_the_bilinear_sample_at_each_pixel_centre() {
+        // 960 wide: resampled straight to 640; 1500: halved, then resampled.
+        for (w, h) in [(960u32, 540u32), (1500, 301)] {
+            let pixels = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
+            let image = GrayImage::new(w, h, pixels).unwrap();
+            let resized = resize_to_width(&image, 640);
+            let mut source = ImageF32::from_gray(&image);
+            while source.width > 960 {
+                source = source.downsample();
+            }
+            let scale = source.width as f32 / 640.0;
+            assert_eq!(resized.width, 640);
+            assert_eq!(resized.height, ((source.height as f32 / scale).round() as usize).max(1));
+            for y in 0..resized.height {
+                for x in 0..resized.width {
+                    let expected = source.sample((x as f32 + 0.5) * scale - 0.5, (y as f32 + 0.5) * scale - 0.5);
+                    assert_eq!(resized.data[y * resized.width + x], expected, "({x}, {y}) of {w}x{h}");
+                }
+            }
+        }
     }
 
     #[test]

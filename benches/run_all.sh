@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics scale_cues depth_prior flow
-  stages network step_covariance pose_covariance backends message_path live_rate soak synth_render)
+  stages realtime network step_covariance pose_covariance backends message_path live_rate soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
   exit 0
@@ -82,6 +82,8 @@ section flow "Optical flow against OpenCV DIS" \
 section stages "Per-stage latency" "cargo bench --bench stages" \
   "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS." \
   "$(bench_rows stages '^\||^throughput|^per-stage')"
+section realtime "Real time as a user runs it" "benches/realtime.sh" \
+  "\`openvo run\` with the default estimator, wall time from start to exit (start-up, decoding and self-calibration included), on real clips and a 960x540 H.264 video a dashcam would write; the whole step's p50/p99 from the run summary, CPU (100 % a core) and peak resident memory; then the video's H.264 decoding alone on one thread."
 section network "Network and estimator latency" "cargo bench --bench network" \
   "The OpenVO network on 640x384 synthetic frames stage by stage, and each estimator's whole step (the window, the geometric estimator, the network's own steps), p50/p99 ms." \
   "$(bench_rows network '^\||^latency')"

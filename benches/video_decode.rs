@@ -21,19 +21,11 @@ fn encoded_drive(dir: &std::path::Path) -> PathBuf {
     let mut config = SynthConfig::default_with_seed(301);
     (config.width, config.height, config.fps, config.frames) = (960, 540, 25.0, 250);
     let seq = Sequence::new(config).expect("synthetic sequence");
-    let frames = dir.join("frames");
-    std::fs::create_dir_all(&frames).expect("frames folder");
-    for k in 0..seq.len() {
-        let view = seq.render(k);
-        image::GrayImage::from_raw(view.image.width, view.image.height, view.image.pixels)
-            .expect("picture")
-            .save(frames.join(format!("{k:06}.png")))
-            .expect("png");
-    }
+    seq.write_kitti(dir, false, false).expect("the drive's frames");
     let video = dir.join("drive.mp4");
     let status = std::process::Command::new("ffmpeg")
         .args(["-y", "-loglevel", "error", "-framerate", "25", "-i"])
-        .arg(frames.join("%06d.png"))
+        .arg(dir.join("image_0").join("%06d.png"))
         .args(["-c:v", "libx264", "-preset", "medium", "-crf", "20", "-pix_fmt", "yuv420p"])
         .arg(&video)
         .status()

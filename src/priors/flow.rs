@@ -204,9 +204,56 @@ pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<F
     dense_flow_between(&flow_pyramid(i0.clone(), params), &flow_pyramid(i1.clone(), params), params)
 }
 
+/// Dense flow computed down to a pyramid level of its images and read at their full-size
+/// pixels ([`LevelFlow::sample`]): a flow whose finest level is coarser than its images
+/// ([`FlowParams::finest_level`]) holds no more than that level's field, so a caller that reads
+/// it at a few thousand points does not upsample it (and allocate it) at every pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LevelFlow {
+    /// The flow at the finest level computed, in that level's pixels.
+    field: FlowField,
+    /// The size of each finer level, the full-size image's first.
+    finer_sizes: Vec<(usize, usize)>,
+}
+
+impl LevelFlow {
+    /// A flow field at its images' own size.
+    pub fn full_size(field: FlowField) -> Self {
+        LevelFlow { field, finer_sizes: Vec::new() }
+    }
+
+    /// The full-size image's columns and rows.
+    pub fn size(&self) -> (usize, usize) {
+        self.finer_sizes.first().copied().unwrap_or((self.field.width, self.field.height))
+    }
+
+    /// The flow at full-size pixel `(x, y)`, full-size pixels: the level's field sampled
+    /// bilinearly where the pixel's centre falls in it (clamped to its border, as
+    /// [`FlowField::sample`]), times the level's scale.
+    pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
+        let scale = (1usize << self.finer_sizes.len()) as f32;
+        let (u, v) = self.field.sample((x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5);
+        (u * scale, v * scale)
+    }
+
+    /// The flow at every full-size pixel: the level's field upsampled level by level.
+    pub fn into_full_size(self) -> FlowField {
+        let mut flow = self.field;
+        for &(width, height) in self.finer_sizes.iter().rev() {
+            flow = flow.upsample(width, height);
+        }
+        flow
+    }
+}
+
 /// Dense flow from the image of pyramid `p0` to that of `p1` (both from [`flow_pyramid`] with the
 /// same `params`).
 pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<FlowField, FlowError> {
+    level_flow_between(p0, p1, params).map(LevelFlow::into_full_size)
+}
+
+/// [`dense_flow_between`] at the finest level it computes.
+pub fn level_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<LevelFlow, FlowError> {
     let (Some(i0), Some(i1)) = (p0.first(), p1.first()) else { return Err(FlowError::TooSmall(0, 0)) };
     if (i0.width, i0.height) != (i1.width, i1.height) || p0.len() != p1.len() {
         return Err(FlowError::SizeMismatch((i0.width, i0.height), (i1.width, i1.height)));
@@ -224,20 +271,18 @@ pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
         flow = search_level(&p0[level], &p1[level], &flow, params, level == coarsest);
         refine(&p0[level], &p1[level], &mut flow, &params.variational);
     }
-    for level in (0..finest).rev() {
-        flow = flow.upsample(p0[level].width, p0[level].height);
-    }
-    Ok(flow)
+    let finer_sizes = p0[..finest].iter().map(|image| (image.width, image.height)).collect();
+    Ok(LevelFlow { field: flow, finer_sizes })
 }
 
-/// The flow from `p0` to `p1` and back ([`dense_flow_between`] each way), the two side by side
+/// The flow from `p0` to `p1` and back ([`level_flow_between`] each way), the two side by side
 /// on the thread pool: much of a flow's work is in stages too small to spread over cores.
 pub fn flow_both_ways(
     p0: &[ImageF32],
     p1: &[ImageF32],
     params: &FlowParams,
-) -> (Result<FlowField, FlowError>, Result<FlowField, FlowError>) {
-    rayon::join(|| dense_flow_between(p0, p1, params), || dense_flow_between(p1, p0, params))
+) -> (Result<LevelFlow, FlowError>, Result<LevelFlow, FlowError>) {
+    rayon::join(|| level_flow_between(p0, p1, params), || level_flow_between(p1, p0, params))
 }
 
 /// Mean end-point error between two flows over pixels where `mask` is true (all when `None`).
@@ -332,17 +377,17 @@ pub fn grid_samples(width: usize, height: usize, step: usize) -> usize {
 
 /// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
 pub fn consistent_matches(
-    forward: &FlowField,
-    backward: &FlowField,
+    forward: &LevelFlow,
+    backward: &LevelFlow,
     step: usize,
     fb: f32,
 ) -> Vec<(Vector2<f64>, Vector2<f64>)> {
-    let (w, h) = (forward.width, forward.height);
+    let (w, h) = forward.size();
     let mut out = Vec::new();
     let margin = step / 2;
     for y in (margin..h.saturating_sub(margin)).step_by(step) {
         for x in (margin..w.saturating_sub(margin)).step_by(step) {
-            let (u, v) = forward.at(x, y);
+            let (u, v) = forward.sample(x as f32, y as f32);
             let (x1, y1) = (x as f32 + u, y as f32 + v);
             if x1 < 0.0 || y1 < 0.0 || x1 > (w - 1) as f32 || y1 > (h - 1) as f32 {
                 continue;
@@ -364,8 +409,29 @@ mod tests {
     #[test]
     fn a_zero_flow_both_ways_passes_every_forward_backward_check() {
         let (w, h) = (160, 96);
-        let zero = FlowField::zeros(w, h);
+        let zero = LevelFlow::full_size(FlowField::zeros(w, h));
         assert_eq!(consistent_matches(&zero, &zero, 8, 1.0).len(), grid_samples(w, h, 8));
+    }
+
+    #[test]
+    fn a_level_flow_read_at_full_size_pixels_is_its_upsampled_field() {
+        // An affine field at level 2 of a 640 x 480 image: bilinear reads of it are exact away
+        // from the border, read directly or after upsampling level by level.
+        let (w, h) = (160, 120);
+        let mut field = FlowField::zeros(w, h);
+        for i in 0..w * h {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            field.u[i] = 0.05 * x - 0.02 * y + 1.0;
+            field.v[i] = 0.01 * x + 0.03 * y - 2.0;
+        }
+        let flow = LevelFlow { field, finer_sizes: vec![(640, 480), (320, 240)] };
+        assert_eq!(flow.size(), (640, 480));
+        let full = flow.clone().into_full_size();
+        assert_eq!((full.width, full.height), (640, 480));
+        for (x, y) in [(8, 8), (100, 37), (333, 250), (630, 470)] {
+            let (a, b) = (flow.sample(x as f32, y as f32), full.at(x, y));
+            assert!((a.0 - b.0).abs() < 1e-3 && (a.1 - b.1).abs() < 1e-3, "{x},{y}: {a:?} vs {b:?}");
+        }
     }
 
     /// Multi-scale value noise (a stand-in for real texture), shifted by `(dx, dy)`.

@@ -233,6 +233,13 @@ impl WindowedEstimator {
         if window.newest_stamp() != stamp0 {
             network.skip();
         }
+        // A window whose lengths are assumed takes no metric step ([`SlidingWindow::add_keyframe`]):
+        // past its first pair, the network is not run.
+        if continues && window.len() >= 2 && !window.scale_observed() {
+            network.not_used(
+                "not used: the window's metric scale is unobserved, so its steps' lengths have nothing to agree with",
+            );
+        }
         let since_keyframe_s = dt_s + (stamp0 - window.newest_stamp()) as f64 * 1e-9;
         let prediction = window.predicted_frame(dt_s);
         // The tracking's own time (the network's may run beside it).
@@ -423,6 +430,13 @@ impl<'n> NetworkCue<'n> {
     /// The measurement is not needed: it is not taken.
     fn skip(&mut self) {
         self.pending = None;
+    }
+
+    /// The measurement is not taken, for the reason `why` (its outcome).
+    fn not_used(&mut self, why: &str) {
+        if self.pending.take().is_some() {
+            self.outcome = Some(Err(why.to_string()));
+        }
     }
 
     /// `work`'s result, the measurement taken at the same time where it is still pending.

@@ -57,17 +57,8 @@ impl FlowField {
     /// Twice the size, flow doubled (for the next finer level), cropped to `width × height`.
     fn upsample(&self, width: usize, height: usize) -> Self {
         let mut out = FlowField::zeros(width, height);
-        // Output pixel x sits at x / 2 − 1/4 in the source: the two source columns and the weight
-        // of the second, per column.
-        let taps = |n: usize, len: usize| -> Vec<(usize, usize, f32)> {
-            (0..n)
-                .map(|x| {
-                    let f = ((x as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (len - 1) as f32);
-                    let i = f as usize;
-                    (i, (i + 1).min(len - 1), f - i as f32)
-                })
-                .collect()
-        };
+        let taps =
+            |n: usize, len: usize| -> Vec<(usize, usize, f32)> { (0..n).map(|x| upsample_tap(x, len)).collect() };
         let (cols, rows) = (taps(width, self.width), taps(height, self.height));
         let sw = self.width;
         for_rows2(&mut out.u, &mut out.v, width, width, |y, ru, rv| {
@@ -119,6 +110,14 @@ impl FlowField {
         }
         Ok(out)
     }
+}
+
+/// Where output pixel `x` of a doubling ([`FlowField::upsample`]) sits in a source of `len`
+/// pixels, at x / 2 − 1/4: the two source pixels and the weight of the second.
+fn upsample_tap(x: usize, len: usize) -> (usize, usize, f32) {
+    let f = ((x as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (len - 1) as f32);
+    let i = f as usize;
+    (i, (i + 1).min(len - 1), f - i as f32)
 }
 
 /// Revision of the flow algorithm; bumped whenever its output changes for the same settings (so
@@ -207,7 +206,8 @@ pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<F
 /// Dense flow computed down to a pyramid level of its images and read at their full-size
 /// pixels ([`LevelFlow::sample`]): a flow whose finest level is coarser than its images
 /// ([`FlowParams::finest_level`]) holds no more than that level's field, so a caller that reads
-/// it at a few thousand points does not upsample it (and allocate it) at every pixel.
+/// it at a few thousand points does not upsample it (and allocate it) at every pixel. A read is
+/// the one the field upsampled level by level ([`LevelFlow::into_full_size`]) gives, to the bit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LevelFlow {
     /// The flow at the finest level computed, in that level's pixels.
@@ -227,13 +227,49 @@ impl LevelFlow {
         self.finer_sizes.first().copied().unwrap_or((self.field.width, self.field.height))
     }
 
-    /// The flow at full-size pixel `(x, y)`, full-size pixels: the level's field sampled
-    /// bilinearly where the pixel's centre falls in it (clamped to its border, as
-    /// [`FlowField::sample`]), times the level's scale.
+    /// The flow at full-size pixel `(x, y)`: [`FlowField::sample`] of the upsampled field.
     pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
-        let scale = (1usize << self.finer_sizes.len()) as f32;
-        let (u, v) = self.field.sample((x + 0.5) / scale - 0.5, (y + 0.5) / scale - 0.5);
-        (u * scale, v * scale)
+        let (width, height) = self.size();
+        let x = x.clamp(0.0, (width - 1) as f32);
+        let y = y.clamp(0.0, (height - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let corners = [self.at(x0, y0), self.at(x1, y0), self.at(x0, y1), self.at(x1, y1)];
+        let lerp = |c: [f32; 4]| {
+            let top = c[0] * (1.0 - fx) + c[1] * fx;
+            let bottom = c[2] * (1.0 - fx) + c[3] * fx;
+            top * (1.0 - fy) + bottom * fy
+        };
+        (lerp(corners.map(|c| c.0)), lerp(corners.map(|c| c.1)))
+    }
+
+    /// The flow at integer full-size pixel `(x, y)`: [`FlowField::at`] of the upsampled field.
+    pub fn at(&self, x: usize, y: usize) -> (f32, f32) {
+        self.at_level(0, x, y)
+    }
+
+    /// The flow at integer pixel `(x, y)` of finer level `level` (0: full size), as
+    /// [`FlowField::upsample`] computes it from the level above.
+    fn at_level(&self, level: usize, x: usize, y: usize) -> (f32, f32) {
+        if level == self.finer_sizes.len() {
+            return self.field.at(x, y);
+        }
+        let (sw, sh) = self.finer_sizes.get(level + 1).copied().unwrap_or((self.field.width, self.field.height));
+        let (x0, x1, fx) = upsample_tap(x, sw);
+        let (y0, y1, fy) = upsample_tap(y, sh);
+        let corners = [
+            self.at_level(level + 1, x0, y0),
+            self.at_level(level + 1, x1, y0),
+            self.at_level(level + 1, x0, y1),
+            self.at_level(level + 1, x1, y1),
+        ];
+        let lerp = |c: [f32; 4]| {
+            let top = c[0] + (c[1] - c[0]) * fx;
+            let bottom = c[2] + (c[3] - c[2]) * fx;
+            2.0 * (top + (bottom - top) * fy)
+        };
+        (lerp(corners.map(|c| c.0)), lerp(corners.map(|c| c.1)))
     }
 
     /// The flow at every full-size pixel: the level's field upsampled level by level.
@@ -387,7 +423,7 @@ pub fn consistent_matches(
     let margin = step / 2;
     for y in (margin..h.saturating_sub(margin)).step_by(step) {
         for x in (margin..w.saturating_sub(margin)).step_by(step) {
-            let (u, v) = forward.sample(x as f32, y as f32);
+            let (u, v) = forward.at(x, y);
             let (x1, y1) = (x as f32 + u, y as f32 + v);
             if x1 < 0.0 || y1 < 0.0 || x1 > (w - 1) as f32 || y1 > (h - 1) as f32 {
                 continue;
@@ -414,23 +450,25 @@ mod tests {
     }
 
     #[test]
-    fn a_level_flow_read_at_full_size_pixels_is_its_upsampled_field() {
-        // An affine field at level 2 of a 640 x 480 image: bilinear reads of it are exact away
-        // from the border, read directly or after upsampling level by level.
+    fn a_level_flow_reads_as_its_field_upsampled_to_the_bit() {
+        // A field of no particular shape at level 2 of a 637 x 479 image (odd sizes: the levels
+        // round up).
         let (w, h) = (160, 120);
         let mut field = FlowField::zeros(w, h);
         for i in 0..w * h {
             let (x, y) = ((i % w) as f32, (i / w) as f32);
-            field.u[i] = 0.05 * x - 0.02 * y + 1.0;
-            field.v[i] = 0.01 * x + 0.03 * y - 2.0;
+            field.u[i] = (0.37 * x).sin() * 3.0 + 0.01 * y * y;
+            field.v[i] = (0.23 * y + 0.1 * x).cos() * 2.0 - 0.02 * x;
         }
-        let flow = LevelFlow { field, finer_sizes: vec![(640, 480), (320, 240)] };
-        assert_eq!(flow.size(), (640, 480));
+        let flow = LevelFlow { field, finer_sizes: vec![(637, 479), (319, 240)] };
+        assert_eq!(flow.size(), (637, 479));
         let full = flow.clone().into_full_size();
-        assert_eq!((full.width, full.height), (640, 480));
-        for (x, y) in [(8, 8), (100, 37), (333, 250), (630, 470)] {
-            let (a, b) = (flow.sample(x as f32, y as f32), full.at(x, y));
-            assert!((a.0 - b.0).abs() < 1e-3 && (a.1 - b.1).abs() < 1e-3, "{x},{y}: {a:?} vs {b:?}");
+        assert_eq!((full.width, full.height), (637, 479));
+        for (x, y) in [(0, 0), (8, 8), (100, 37), (333, 250), (636, 478), (635, 1)] {
+            assert_eq!(flow.at(x, y), full.at(x, y), "{x},{y}");
+        }
+        for (x, y) in [(0.3, 0.0), (100.25, 37.75), (333.5, 250.1), (636.9, 478.9), (-3.0, 500.0)] {
+            assert_eq!(flow.sample(x, y), full.sample(x, y), "{x},{y}");
         }
     }
 

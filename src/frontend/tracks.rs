@@ -5,7 +5,7 @@
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-use crate::priors::flow::{FlowField, LevelFlow};
+use crate::priors::flow::FlowField;
 use crate::priors::pyramid::ImageF32;
 
 /// Settings of the tracker.
@@ -43,14 +43,13 @@ impl Default for TrackerConfig {
 /// forward flow goes into): the residual move is refined on the pixel's own patch ([`refine`]).
 pub fn follow(
     pixel: &Vector2<f64>,
-    forward: &LevelFlow,
-    backward: &LevelFlow,
+    forward: &FlowField,
+    backward: &FlowField,
     predicted: Option<&FlowField>,
     images: Option<(&ImageF32, &ImageF32)>,
     config: &TrackerConfig,
 ) -> Option<Vector2<f64>> {
-    let (w, h) = forward.size();
-    let (w, h) = (w as f64, h as f64);
+    let (w, h) = (forward.width as f64, forward.height as f64);
     let inside = |p: &Vector2<f64>| {
         p.x >= config.margin && p.y >= config.margin && p.x <= w - 1.0 - config.margin && p.y <= h - 1.0 - config.margin
     };
@@ -228,13 +227,12 @@ mod tests {
 
     #[test]
     fn a_pixel_follows_a_consistent_flow_and_not_an_inconsistent_one() {
-        let level = |f: FlowField| LevelFlow::full_size(f);
-        let (fwd, bwd) = (level(uniform(64, 48, 3.0, -2.0)), level(uniform(64, 48, -3.0, 2.0)));
+        let (fwd, bwd) = (uniform(64, 48, 3.0, -2.0), uniform(64, 48, -3.0, 2.0));
         let config = TrackerConfig::default();
         let p = Vector2::new(20.0, 20.0);
         assert_eq!(follow(&p, &fwd, &bwd, None, None, &config), Some(Vector2::new(23.0, 18.0)));
         // Backward flow that does not return it (an occlusion): dropped.
-        assert_eq!(follow(&p, &fwd, &level(uniform(64, 48, -1.0, 2.0)), None, None, &config), None);
+        assert_eq!(follow(&p, &fwd, &uniform(64, 48, -1.0, 2.0), None, None, &config), None);
         // Carried out of the image: dropped.
         assert_eq!(follow(&Vector2::new(61.0, 20.0), &fwd, &bwd, None, None, &config), None);
         // After a prediction of (10, 4), the residual flow's move and then the prediction's.

@@ -57,8 +57,17 @@ impl FlowField {
     /// Twice the size, flow doubled (for the next finer level), cropped to `width × height`.
     fn upsample(&self, width: usize, height: usize) -> Self {
         let mut out = FlowField::zeros(width, height);
-        let taps =
-            |n: usize, len: usize| -> Vec<(usize, usize, f32)> { (0..n).map(|x| upsample_tap(x, len)).collect() };
+        // Output pixel x sits at x / 2 − 1/4 in the source: the two source columns and the weight
+        // of the second, per column.
+        let taps = |n: usize, len: usize| -> Vec<(usize, usize, f32)> {
+            (0..n)
+                .map(|x| {
+                    let f = ((x as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (len - 1) as f32);
+                    let i = f as usize;
+                    (i, (i + 1).min(len - 1), f - i as f32)
+                })
+                .collect()
+        };
         let (cols, rows) = (taps(width, self.width), taps(height, self.height));
         let sw = self.width;
         for_rows2(&mut out.u, &mut out.v, width, width, |y, ru, rv| {
@@ -110,14 +119,6 @@ impl FlowField {
         }
         Ok(out)
     }
-}
-
-/// Where output pixel `x` of a doubling ([`FlowField::upsample`]) sits in a source of `len`
-/// pixels, at x / 2 − 1/4: the two source pixels and the weight of the second.
-fn upsample_tap(x: usize, len: usize) -> (usize, usize, f32) {
-    let f = ((x as f32 + 0.5) / 2.0 - 0.5).clamp(0.0, (len - 1) as f32);
-    let i = f as usize;
-    (i, (i + 1).min(len - 1), f - i as f32)
 }
 
 /// Revision of the flow algorithm; bumped whenever its output changes for the same settings (so
@@ -203,93 +204,9 @@ pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<F
     dense_flow_between(&flow_pyramid(i0.clone(), params), &flow_pyramid(i1.clone(), params), params)
 }
 
-/// Dense flow computed down to a pyramid level of its images and read at their full-size
-/// pixels ([`LevelFlow::sample`]): a flow whose finest level is coarser than its images
-/// ([`FlowParams::finest_level`]) holds no more than that level's field, so a caller that reads
-/// it at a few thousand points does not upsample it (and allocate it) at every pixel. A read is
-/// the one the field upsampled level by level ([`LevelFlow::into_full_size`]) gives, to the bit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LevelFlow {
-    /// The flow at the finest level computed, in that level's pixels.
-    field: FlowField,
-    /// The size of each finer level, the full-size image's first.
-    finer_sizes: Vec<(usize, usize)>,
-}
-
-impl LevelFlow {
-    /// A flow field at its images' own size.
-    pub fn full_size(field: FlowField) -> Self {
-        LevelFlow { field, finer_sizes: Vec::new() }
-    }
-
-    /// The full-size image's columns and rows.
-    pub fn size(&self) -> (usize, usize) {
-        self.finer_sizes.first().copied().unwrap_or((self.field.width, self.field.height))
-    }
-
-    /// The flow at full-size pixel `(x, y)`: [`FlowField::sample`] of the upsampled field.
-    pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
-        let (width, height) = self.size();
-        let x = x.clamp(0.0, (width - 1) as f32);
-        let y = y.clamp(0.0, (height - 1) as f32);
-        let (x0, y0) = (x as usize, y as usize);
-        let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let corners = [self.at(x0, y0), self.at(x1, y0), self.at(x0, y1), self.at(x1, y1)];
-        let lerp = |c: [f32; 4]| {
-            let top = c[0] * (1.0 - fx) + c[1] * fx;
-            let bottom = c[2] * (1.0 - fx) + c[3] * fx;
-            top * (1.0 - fy) + bottom * fy
-        };
-        (lerp(corners.map(|c| c.0)), lerp(corners.map(|c| c.1)))
-    }
-
-    /// The flow at integer full-size pixel `(x, y)`: [`FlowField::at`] of the upsampled field.
-    pub fn at(&self, x: usize, y: usize) -> (f32, f32) {
-        self.at_level(0, x, y)
-    }
-
-    /// The flow at integer pixel `(x, y)` of finer level `level` (0: full size), as
-    /// [`FlowField::upsample`] computes it from the level above.
-    fn at_level(&self, level: usize, x: usize, y: usize) -> (f32, f32) {
-        if level == self.finer_sizes.len() {
-            return self.field.at(x, y);
-        }
-        let (sw, sh) = self.finer_sizes.get(level + 1).copied().unwrap_or((self.field.width, self.field.height));
-        let (x0, x1, fx) = upsample_tap(x, sw);
-        let (y0, y1, fy) = upsample_tap(y, sh);
-        let corners = [
-            self.at_level(level + 1, x0, y0),
-            self.at_level(level + 1, x1, y0),
-            self.at_level(level + 1, x0, y1),
-            self.at_level(level + 1, x1, y1),
-        ];
-        let lerp = |c: [f32; 4]| {
-            let top = c[0] + (c[1] - c[0]) * fx;
-            let bottom = c[2] + (c[3] - c[2]) * fx;
-            2.0 * (top + (bottom - top) * fy)
-        };
-        (lerp(corners.map(|c| c.0)), lerp(corners.map(|c| c.1)))
-    }
-
-    /// The flow at every full-size pixel: the level's field upsampled level by level.
-    pub fn into_full_size(self) -> FlowField {
-        let mut flow = self.field;
-        for &(width, height) in self.finer_sizes.iter().rev() {
-            flow = flow.upsample(width, height);
-        }
-        flow
-    }
-}
-
 /// Dense flow from the image of pyramid `p0` to that of `p1` (both from [`flow_pyramid`] with the
 /// same `params`).
 pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<FlowField, FlowError> {
-    level_flow_between(p0, p1, params).map(LevelFlow::into_full_size)
-}
-
-/// [`dense_flow_between`] at the finest level it computes.
-pub fn level_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<LevelFlow, FlowError> {
     let (Some(i0), Some(i1)) = (p0.first(), p1.first()) else { return Err(FlowError::TooSmall(0, 0)) };
     if (i0.width, i0.height) != (i1.width, i1.height) || p0.len() != p1.len() {
         return Err(FlowError::SizeMismatch((i0.width, i0.height), (i1.width, i1.height)));
@@ -307,18 +224,20 @@ pub fn level_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
         flow = search_level(&p0[level], &p1[level], &flow, params, level == coarsest);
         refine(&p0[level], &p1[level], &mut flow, &params.variational);
     }
-    let finer_sizes = p0[..finest].iter().map(|image| (image.width, image.height)).collect();
-    Ok(LevelFlow { field: flow, finer_sizes })
+    for level in (0..finest).rev() {
+        flow = flow.upsample(p0[level].width, p0[level].height);
+    }
+    Ok(flow)
 }
 
-/// The flow from `p0` to `p1` and back ([`level_flow_between`] each way), the two side by side
+/// The flow from `p0` to `p1` and back ([`dense_flow_between`] each way), the two side by side
 /// on the thread pool: much of a flow's work is in stages too small to spread over cores.
 pub fn flow_both_ways(
     p0: &[ImageF32],
     p1: &[ImageF32],
     params: &FlowParams,
-) -> (Result<LevelFlow, FlowError>, Result<LevelFlow, FlowError>) {
-    rayon::join(|| level_flow_between(p0, p1, params), || level_flow_between(p1, p0, params))
+) -> (Result<FlowField, FlowError>, Result<FlowField, FlowError>) {
+    rayon::join(|| dense_flow_between(p0, p1, params), || dense_flow_between(p1, p0, params))
 }
 
 /// Mean end-point error between two flows over pixels where `mask` is true (all when `None`).
@@ -413,12 +332,12 @@ pub fn grid_samples(width: usize, height: usize, step: usize) -> usize {
 
 /// Grid samples of the flow that pass the forward–backward check: `(p0, p1)` in pixels.
 pub fn consistent_matches(
-    forward: &LevelFlow,
-    backward: &LevelFlow,
+    forward: &FlowField,
+    backward: &FlowField,
     step: usize,
     fb: f32,
 ) -> Vec<(Vector2<f64>, Vector2<f64>)> {
-    let (w, h) = forward.size();
+    let (w, h) = (forward.width, forward.height);
     let mut out = Vec::new();
     let margin = step / 2;
     for y in (margin..h.saturating_sub(margin)).step_by(step) {
@@ -445,31 +364,8 @@ mod tests {
     #[test]
     fn a_zero_flow_both_ways_passes_every_forward_backward_check() {
         let (w, h) = (160, 96);
-        let zero = LevelFlow::full_size(FlowField::zeros(w, h));
+        let zero = FlowField::zeros(w, h);
         assert_eq!(consistent_matches(&zero, &zero, 8, 1.0).len(), grid_samples(w, h, 8));
-    }
-
-    #[test]
-    fn a_level_flow_reads_as_its_field_upsampled_to_the_bit() {
-        // A field of no particular shape at level 2 of a 637 x 479 image (odd sizes: the levels
-        // round up).
-        let (w, h) = (160, 120);
-        let mut field = FlowField::zeros(w, h);
-        for i in 0..w * h {
-            let (x, y) = ((i % w) as f32, (i / w) as f32);
-            field.u[i] = (0.37 * x).sin() * 3.0 + 0.01 * y * y;
-            field.v[i] = (0.23 * y + 0.1 * x).cos() * 2.0 - 0.02 * x;
-        }
-        let flow = LevelFlow { field, finer_sizes: vec![(637, 479), (319, 240)] };
-        assert_eq!(flow.size(), (637, 479));
-        let full = flow.clone().into_full_size();
-        assert_eq!((full.width, full.height), (637, 479));
-        for (x, y) in [(0, 0), (8, 8), (100, 37), (333, 250), (636, 478), (635, 1)] {
-            assert_eq!(flow.at(x, y), full.at(x, y), "{x},{y}");
-        }
-        for (x, y) in [(0.3, 0.0), (100.25, 37.75), (333.5, 250.1), (636.9, 478.9), (-3.0, 500.0)] {
-            assert_eq!(flow.sample(x, y), full.sample(x, y), "{x},{y}");
-        }
     }
 
     /// Multi-scale value noise (a stand-in for real texture), shifted by `(dx, dy)`.

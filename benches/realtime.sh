@@ -5,7 +5,8 @@
 # 960x540 H.264 video (a synthetic drive, seed 301, 10 s at 25 fps, 80 deg FoV given, encoded by
 # the ffmpeg command-line tool with libx264 as a dashcam writes it): frames/s, the whole step's
 # p50/p99 from the run summary, CPU use (of 100 % a core) and peak resident memory. Then the
-# same video's H.264 decoding alone on one thread (`cargo bench --bench video_decode`).
+# same video's H.264 decoding alone on one thread (`cargo bench --bench video_decode`). Each
+# row is the fastest of RUNS runs (below).
 # Usage: benches/realtime.sh [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,10 +15,22 @@ BIN=${1:-target/release/openvo}
 KITTI=../shared/data/kitti/06_f0000-0050
 SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 
+# Each input runs RUNS times (default 3) and its fastest run is reported: this machine's speed
+# varies from run to run by about 10 %, and the fastest run is the one least slowed by it.
+RUNS=${RUNS:-3}
+
 row() {
-  local label=$1 frames
+  local label=$1 frames best="" wall
   shift
-  /usr/bin/time -f "%e %P %M" -o "$TMP/time" "$BIN" run "$@" >/dev/null 2>"$TMP/err"
+  for _ in $(seq "$RUNS"); do
+    /usr/bin/time -f "%e %P %M" -o "$TMP/time.try" "$BIN" run "$@" >/dev/null 2>"$TMP/err.try"
+    wall=$(awk '{print $(NF-2)}' "$TMP/time.try")
+    if [ -z "$best" ] || awk -v a="$wall" -v b="$best" 'BEGIN { exit !(a < b) }'; then
+      best=$wall
+      mv "$TMP/time.try" "$TMP/time"
+      mv "$TMP/err.try" "$TMP/err"
+    fi
+  done
   frames=$(grep -oE '^[0-9]+ frames in' "$TMP/err" | grep -oE '^[0-9]+')
   python3 - "$label" "$frames" "$TMP/time" "$TMP/err" <<'PY'
 import re, sys

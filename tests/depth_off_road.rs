@@ -20,8 +20,12 @@ fn kitchen() -> Option<PathBuf> {
 }
 
 fn run(dir: &Path, use_depth: bool) -> RunResult {
+    run_with(dir, "geometric", use_depth)
+}
+
+fn run_with(dir: &Path, estimator: &str, use_depth: bool) -> RunResult {
     let options = RunOptions {
-        estimator: EstimatorChoice::from_names("geometric", "").unwrap(),
+        estimator: EstimatorChoice::from_names(estimator, "").unwrap(),
         camera: CameraPriors { calib: Some(dir.join("calib.txt").display().to_string()), ..CameraPriors::default() },
         platform: Platform::Handheld,
         use_depth,
@@ -76,6 +80,18 @@ fn without_depth_a_hand_held_cameras_scale_is_reported_unobserved() {
     eprintln!("{:.1} % inside 3 sigma, median NEES {:.2}", 100.0 * consistency.within_3_sigma, consistency.median_nees);
     // BENCHMARKS.md: 97 % inside 3σ.
     assert!(consistency.within_3_sigma >= 0.9, "{:.1} % inside 3 sigma", 100.0 * consistency.within_3_sigma);
+}
+
+#[test]
+fn a_window_whose_scale_is_unobserved_does_not_run_the_network() {
+    let Some(dir) = kitchen() else {
+        return common::skip("../shared/data/7scenes is absent (real indoor sequence, shared data only)");
+    };
+    // Its lengths assumed, the window takes no metric step: the network (shipped weights) is not
+    // run past the first pair, and the diagnostics say why.
+    let result = run_with(&dir, "window", false);
+    let factors = result.priors.iter().find(|(name, _)| name == "network_factors").map(|(_, v)| v.as_str());
+    assert!(factors.is_some_and(|f| f.contains("not used") && f.contains("unobserved")), "network_factors {factors:?}");
 }
 
 #[test]

@@ -12,7 +12,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
 . benches/common.sh
-KITTI=../shared/data/kitti/06_f0000-0050
 
 read -r -a ESTIMATORS <<<"${OPENVO_ESTIMATORS:-window geometric network-only}"
 # One row: the label cells, then each estimator's summary on folder $1 with run arguments $2...

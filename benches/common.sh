@@ -1,10 +1,15 @@
 # Shared by the bench scripts, sourced from the repository root with BIN set: builds BIN when it
-# is missing, makes TMP (removed on exit) and defines `metric KEY...`, which prints those keys of
+# is missing, makes TMP (removed on exit), names the shared real clips (KITTI, SCENES) and defines
+# `metric KEY...`, which prints those keys of
 # the `openvo run` JSON report on stdin as a markdown row's cells (3 decimals, integers as they
 # are, n/a for none).
 [ -x "$BIN" ] || cargo build --release
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
+# The real clips in ../shared/data (read from there only): the KITTI 06 clip and the 7-Scenes
+# RedKitchen stretch.
+KITTI=../shared/data/kitti/06_f0000-0050
+SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 
 metric() {
   python3 -c "import json,sys; d=json.load(sys.stdin); print(' | '.join('n/a' if d[k] is None else (str(d[k]) if isinstance(d[k], int) else f'{d[k]:.3f}') for k in sys.argv[1:]))" "$@"

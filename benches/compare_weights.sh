@@ -13,11 +13,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${OPENVO_BINARY:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
 [ $# -ge 1 ] || { echo "usage: $0 WEIGHTS..." >&2; exit 2; }
-KITTI=../shared/data/kitti/06_f0000-0050
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
+. benches/common.sh
 CASES=${OPENVO_CASES:-"101 10 60;102 10 90;104 10 60;105 10 90;101 2.5 60;102 2.5 90;106 5 60;103 20 60"}
 # The estimator arguments of a column: the built-in weights, a weights file, or "geometric".
 # "own:" before the weights runs the network's own steps; a column may add run arguments after

@@ -9,10 +9,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES=${1:-12}
 BIN=${2:-target/release/openvo}
-[ -x "$BIN" ] || cargo build --release
+. benches/common.sh
 ROUTES=../shared/data/kitti/gt_poses
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
 
 echo "| case | route | true FoV deg | estimated FoV deg | fx error % | reported 1σ % | turning pairs | frames used | reliable | s |"
 echo "|---|---|---|---|---|---|---|---|---|---|"
@@ -47,7 +45,6 @@ if e:
 else:
     print(f"\nreliable 0/{n}")
 EOF
-KITTI=../shared/data/kitti/06_f0000-0050
 if [ -d "$KITTI" ]; then
   for stride in 1 2 3; do
     echo "KITTI 06 clip (real, true fx 707.1 px, 82.6 deg), stride $stride: $("$BIN" intrinsics "$KITTI" --stride "$stride" | tr -d '\n ')"

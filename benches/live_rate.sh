@@ -12,12 +12,8 @@ cd "$(dirname "$0")/.."
 BIN=${BIN:-target/release/openvo}
 PY=${OPENVO_ROS_PYTHON:-.venv/ros/bin/python}
 TOOLS=${OPENVO_TOOLS_PYTHON:-.venv/tools/bin/python}
-[ -x "$BIN" ] || cargo build --release
+. benches/common.sh
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-72}
-TMP=$(mktemp -d)
-trap 'rm -rf "$TMP"' EXIT
-SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
-KITTI=../shared/data/kitti/06_f0000-0050
 
 # frames DIR IMAGES OUT N: the first N images of DIR/IMAGES as raw mono8 with a manifest.
 frames() {

@@ -15,8 +15,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
 . benches/common.sh
-KITTI=../shared/data/kitti/06_f0000-0050
-SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 ESTIMATORS=(window geometric)
 
 cell() {

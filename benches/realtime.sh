@@ -12,8 +12,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/openvo}
 . benches/common.sh
-KITTI=../shared/data/kitti/06_f0000-0050
-SCENES=../shared/data/7scenes/redkitchen_f0000-0598_15hz
 
 # Each input runs RUNS times (default 3) and its fastest run is reported: this machine's speed
 # varies from run to run by about 10 %, and the fastest run is the one least slowed by it.

@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics scale_cues depth_prior flow
+SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics observability scale_cues depth_prior flow
   stages realtime network step_covariance pose_covariance backends message_path live_rate soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
@@ -70,6 +70,8 @@ section robot_floor "A ground robot's camera" "benches/robot_floor.sh" \
   "Held-out synthetic halls (synth --platform robot, 20 s at 10 Hz, 640x384, 80 deg FoV given; the camera 0.3 m above a tiled floor among block walls and crates, drives up to 0.6 m/s, turns on the spot), run as a robot with its camera height."
 section intrinsics "Focal-length self-calibration" "benches/intrinsics.sh 11" \
   "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz; errors of fx; reliable estimates are the ones openvo uses."
+section observability "What the real clips can and cannot tell" "benches/observability.sh" \
+  "On a straight road the road plane gives a step's length in proportion to the focal length assumed, so the KITTI clip, which hardly turns, cannot show its focal length; on the 7-Scenes stretch the rotation read from the images about the camera's x and y axes is smaller than the ground truth's, for openvo and for OpenCV alike, and not on synthetic frames whose truth is exact."
 section scale_cues "Where the network takes its scale from" "cargo bench --bench scale_cues" \
   "Predicted over true path with the translational flow scaled above the horizon (ideal: flat) or everywhere (ideal: proportional)." \
   "$(bench_rows scale_cues '^\|')"

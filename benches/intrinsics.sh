@@ -3,7 +3,10 @@
 # horizontal FoV of 40-120 deg and a pitch of -3..3 deg (not given to the search), driving the first 15 s of real KITTI
 # routes (../shared/data/kitti/gt_poses) at 10 Hz, 640x384; and on the real KITTI 06 clip.
 # Prints one markdown row per case and a summary: median and worst focal-length error of the
-# estimates marked reliable, and how many were.
+# estimates marked reliable, and how many were. Then `openvo run` without intrinsics on 45 s of
+# KITTI route 06 (60 deg camera), which drives straight for 27 s, longer than the 15 s the
+# self-calibration takes first: the turn after them gives the focal length; beside it the same
+# drive with its FoV given.
 # Usage: benches/intrinsics.sh [CASES] [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,3 +53,17 @@ if [ -d "$KITTI" ]; then
     echo "KITTI 06 clip (real, true fx 707.1 px, 82.6 deg), stride $stride: $("$BIN" intrinsics "$KITTI" --stride "$stride" | tr -d '\n ')"
   done
 fi
+echo
+"$BIN" synth --out "$TMP/late" --seed 601 --fps 10 --frames 450 --hfov 60 --route "$ROUTES/06.txt" 2>/dev/null
+echo "KITTI route 06, first 45 s (turning from 27 s on), synthetic 60 deg camera, 10 Hz:"
+echo
+echo "| intrinsics | focal length used | t_err % | r_err deg/100m | ATE m | inside 3 sigma |"
+echo "|---|---|---|---|---|---|"
+for given in none hfov; do
+  args=(--gt "$TMP/late/poses.txt")
+  [ "$given" = none ] || args+=(--hfov 60)
+  out=$("$BIN" run "$TMP/late" "${args[@]}" 2>"$TMP/err")
+  used=$(grep -oE '^intrinsics: .*' "$TMP/err" | sed 's/^intrinsics: //' || true)
+  [ "$given" = none ] || used="given"
+  echo "| $([ "$given" = none ] && echo none || echo "60 deg FoV given") | ${used:-n/a} | $(echo "$out" | python3 -c "import json,sys; d=json.load(sys.stdin); print(f\"{d['t_err_percent']:.2f} | {d['r_err_deg_per_100m']:.2f} | {d['ate_m']:.2f} | {100*d['within_3_sigma']:.0f} %\")") |"
+done

@@ -30,4 +30,4 @@
       yaw_deg: 0.0              # left positive (the window measures it on a wheeled platform); 50-130: sideways, no network steps
       hfov_deg: 0.0             # 0: use CameraInfo or estimate
       fx: 0.0
-      self_calibration_frames: 150  # frames to estimate the focal length over (0: default 80 deg FoV)
+      self_calibration_frames: 150  # first frames to estimate the focal length over, then on later turns (0: default 80 deg FoV)

@@ -417,7 +417,8 @@ struct RunArgs {
     #[arg(long)]
     calib: Option<String>,
     /// With no intrinsics (no --calib, --fx, --hfov or CameraInfo): estimate the focal length
-    /// from up to this many first frames (the road while the car turns); 0: assume the default
+    /// from up to this many first frames (the road while the car turns), held back until then,
+    /// and where they do not turn enough, from the later frames that turn; 0: assume the default
     /// 80 deg FoV.
     #[arg(long, default_value_t = openvo::priors::intrinsics::DEFAULT_CALIBRATION_FRAMES)]
     self_calibration_frames: usize,

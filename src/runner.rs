@@ -58,8 +58,9 @@ pub struct RunOptions {
     /// The motion estimator.
     pub estimator: EstimatorChoice,
     /// With no intrinsics known (no calibration, focal length, FoV or CameraInfo): estimate the
-    /// focal length from up to this many first frames before running ([`FocalCalibration`]);
-    /// 0 keeps the default field of view.
+    /// focal length from up to this many first frames before running ([`FocalCalibration`]),
+    /// and where they leave it unreliable, from the later frames that turn
+    /// ([`FocalCalibration::refine`]); 0 keeps the default field of view.
     pub self_calibration_frames: usize,
     /// Time between keyframes, seconds (`None`: the estimator's own; 0: every frame).
     pub keyframe_interval_s: Option<f64>,
@@ -113,6 +114,9 @@ pub struct SelfCalibration {
     pub used: bool,
     /// Frames it looked at.
     pub frames: usize,
+    /// Where the first frames had not turned enough and a later turn gave the estimate: the
+    /// frames run with the default field of view before it was used.
+    pub default_frames: Option<usize>,
 }
 
 /// What a run produced.
@@ -198,14 +202,26 @@ fn camera_for(priors: &CameraPriors, width: u32, height: u32) -> Result<Option<P
 impl std::fmt::Display for SelfCalibration {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match (self.used, self.estimate) {
-            (true, Some(e)) => write!(
-                f,
-                "intrinsics: estimated horizontal FoV {:.1} deg (fx {:.1} px, ±{:.1} %) from {} turning frame pairs",
-                e.hfov_deg,
-                e.fx,
-                100.0 * e.relative_sigma,
-                e.pairs
-            ),
+            (true, Some(e)) => {
+                write!(
+                    f,
+                    "intrinsics: estimated horizontal FoV {:.1} deg (fx {:.1} px, ±{:.1} %) from {} turning frame pairs",
+                    e.hfov_deg,
+                    e.fx,
+                    100.0 * e.relative_sigma,
+                    e.pairs
+                )?;
+                match self.default_frames {
+                    Some(n) => write!(
+                        f,
+                        ", used after {n} frames with the default {:.0} deg FoV (the first {} frames had not turned \
+                         enough)",
+                        crate::estimators::windowed::DEFAULT_HFOV_DEG,
+                        self.frames
+                    ),
+                    None => Ok(()),
+                }
+            }
             (_, e) => write!(
                 f,
                 "intrinsics: the first {} frames did not turn enough to estimate the focal length ({} turning \
@@ -237,6 +253,9 @@ struct Session {
     calib_undistorter: Option<((u32, u32), Option<Undistorter>)>,
     /// Self-calibration in progress: the search and the frames held back until it ends.
     calibrating: Option<Calibrating>,
+    /// A self-calibration the first frames left unreliable, going on with the later frames
+    /// that turn ([`FocalCalibration::refine`]), for frames of this size.
+    refining: Option<(FocalCalibration, (u32, u32))>,
     /// [`RunOptions::camera_height_sigma_m`].
     camera_height_sigma_m: f64,
     /// The depth image of the next frame [`Session::frame`] is given, if the input has one.
@@ -277,6 +296,7 @@ impl Session {
             camera_cache: None,
             calib_undistorter: None,
             calibrating: None,
+            refining: None,
             camera_height_sigma_m: options.camera_height_sigma_m,
             next_depth: None,
             result: RunResult {
@@ -402,22 +422,46 @@ impl Session {
 
     /// Ends the self-calibration: picks the camera and runs the frames held back.
     fn end_calibration(&mut self) {
-        let Some(c) = self.calibrating.take() else { return };
-        let estimate = c.calibration.estimate();
-        let reliable = estimate.filter(|e| e.is_reliable());
-        let (w, h) = c.size;
-        let camera = reliable
-            .and_then(|e| PinholeCamera::new(e.fx, e.fx, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0, w, h).ok());
-        self.result.self_calibration =
-            Some(SelfCalibration { estimate, used: camera.is_some(), frames: c.calibration.frames() });
-        self.camera_cache = Some((c.size, camera));
+        let Some(Calibrating { calibration, size, held }) = self.calibrating.take() else { return };
+        let estimate = calibration.estimate();
+        let camera = estimate.filter(|e| e.is_reliable()).and_then(|e| estimated_camera(&e, size));
+        self.result.self_calibration = Some(SelfCalibration {
+            estimate,
+            used: camera.is_some(),
+            frames: calibration.frames(),
+            default_frames: None,
+        });
+        self.camera_cache = Some((size, camera));
         let source = match (&camera, &self.result.self_calibration) {
             (Some(_), Some(c)) => estimated(c),
             _ => IntrinsicsSource::DefaultFov,
         };
-        for (label, stamp_ns, image, depth) in c.held {
+        for (label, stamp_ns, image, depth) in held {
             self.process(&label, stamp_ns, image, depth, camera, source);
         }
+        if camera.is_none() {
+            self.refining = Some((calibration, size));
+        }
+    }
+
+    /// Offers the frame just processed (`image`; `previous` and `current` the base's poses
+    /// before and after it) to a self-calibration still refining; once it is reliable, the later
+    /// frames of its size use its focal length.
+    fn refine_calibration(&mut self, image: GrayImage, previous: &Pose3, current: &Pose3) {
+        let Some((calibration, size)) = self.refining.as_mut() else { return };
+        if (image.width, image.height) != *size {
+            return;
+        }
+        let yaw = (previous.inverse() * current).rotation.scaled_axis().z;
+        let Some(estimate) = calibration.refine(image, yaw) else { return };
+        let (frames, size) = (calibration.frames(), *size);
+        self.refining = None;
+        let Some(camera) = estimated_camera(&estimate, size) else { return };
+        let default_frames = Some(self.result.outputs.len() + 1);
+        let calibration = SelfCalibration { estimate: Some(estimate), used: true, frames, default_frames };
+        self.bar.println(calibration.to_string());
+        self.result.self_calibration = Some(calibration);
+        self.camera_cache = Some((size, Some(camera)));
     }
 
     /// Runs the pipeline on one frame and records the result.
@@ -430,12 +474,20 @@ impl Session {
         camera: Option<PinholeCamera>,
         source: IntrinsicsSource,
     ) {
+        if source != self.result.intrinsics_source && !self.result.outputs.is_empty() {
+            self.pipeline.fold_shared_bias();
+        }
         self.result.intrinsics = camera;
         self.result.intrinsics_source = source;
         let height = self.pipeline.base_from_camera().translation.vector.z;
         self.pipeline.set_prior_bias(prior_bias(height, self.camera_height_sigma_m, source));
+        let to_refine = self.refining.as_ref().map(|_| image.clone());
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth }) {
             Ok(out) => {
+                if let (Some(image), Some(previous)) = (to_refine, self.result.outputs.last()) {
+                    let previous = previous.odom_from_base;
+                    self.refine_calibration(image, &previous, &out.odom_from_base);
+                }
                 match &out.tracking {
                     Tracking::Degraded(why) => self.result.degraded.push(format!("{label}: {why}")),
                     Tracking::Implausible(why) => self.result.implausible.push(format!("{label}: {why}")),
@@ -471,6 +523,12 @@ impl Session {
         }
         Ok(self.result)
     }
+}
+
+/// The pinhole camera of a focal length estimate for frames of `size`, its principal point at
+/// the image centre.
+fn estimated_camera(estimate: &FocalEstimate, (w, h): (u32, u32)) -> Option<PinholeCamera> {
+    PinholeCamera::new(estimate.fx, estimate.fx, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0, w, h).ok()
 }
 
 /// The intrinsics source of a self-calibration's estimate.

@@ -139,6 +139,16 @@ impl PoseIntegrator {
         self.bias = bias.sanitized();
     }
 
+    /// Makes the shared biases' part so far a part of the chained covariance, and has the
+    /// biases set from now on ([`Self::set_shared_bias`]) act on the later steps only: what the
+    /// scale rested on changed (a focal length estimated where one had been assumed), so the
+    /// distance driven before keeps the error it was driven with, independent of the new one.
+    pub fn fold_shared_bias(&mut self) {
+        self.covariance = self.covariance();
+        self.bias_jacobian = Matrix3x4::zeros();
+        self.turned = 0.0;
+    }
+
     /// `chained` with the shared biases' part, `jacobian` the position's derivative by them and
     /// `turned` the yaw turned since the start.
     fn published(&self, chained: &Matrix6<f64>, jacobian: &Matrix3x4<f64>, turned: f64) -> Matrix6<f64> {
@@ -336,6 +346,26 @@ mod tests {
         assert!(c[(1, 1)] < 1e-3, "{c}");
         integrator.reset();
         assert!(integrator.covariance()[(0, 0)] < 1e-6);
+    }
+
+    #[test]
+    fn a_folded_scale_error_stays_with_the_path_driven_under_it() {
+        // 100 m with the scale assumed (50 %), then it is measured (1 %) and 100 m more: the
+        // first 100 m keep their 50 m, the next add their own 1 m (independent), where without
+        // the fold the new 1 % would have stood for all 200 m (2 m).
+        let mut integrator = PoseIntegrator::new();
+        let zero = Matrix6::zeros();
+        integrator.set_shared_bias(SharedBias { scale: 0.5, ..SharedBias::default() });
+        for _ in 0..100 {
+            integrator.apply(&step(1.0, 0.0), &zero, 0.1).unwrap();
+        }
+        integrator.fold_shared_bias();
+        integrator.set_shared_bias(SharedBias { scale: 0.01, ..SharedBias::default() });
+        for _ in 0..100 {
+            integrator.apply(&step(1.0, 0.0), &zero, 0.1).unwrap();
+        }
+        let c = integrator.covariance();
+        assert!((c[(0, 0)] - (50f64.powi(2) + 1.0)).abs() < 1e-3, "{c}");
     }
 
     #[test]

@@ -160,6 +160,14 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.prior_bias = bias;
     }
 
+    /// What the scale rests on changed (the intrinsics' source: a focal length estimated where
+    /// one was assumed, a CameraInfo arriving): the path so far keeps the shared errors it was
+    /// measured with, and the biases set from now on act on the later steps only
+    /// ([`PoseIntegrator::fold_shared_bias`]).
+    pub fn fold_shared_bias(&mut self) {
+        self.integrator.fold_shared_bias();
+    }
+
     /// What carries the camera: a step faster than it goes is limited to its speed, its
     /// covariance widened along it by the length measured, and the output says so
     /// ([`Tracking::Implausible`]).

@@ -108,6 +108,9 @@ enum SelfCalibration {
     Idle,
     /// Collecting frames of this size.
     Running(Box<FocalCalibration>, (u32, u32)),
+    /// The first frames did not turn enough: going on with the later frames of this size that
+    /// turn ([`FocalCalibration::refine`]), the default FoV meanwhile.
+    Refining(Box<FocalCalibration>, (u32, u32)),
     /// Finished: the focal length for frames of this size when the estimate was reliable.
     Finished(Option<FocalEstimate>, (u32, u32), bool),
 }
@@ -144,6 +147,9 @@ pub struct NodeCore {
     latencies: LatencyWindow,
     last_tracking: Option<Tracking>,
     last_scale_confidence: f64,
+    /// The base's pose in the last odometry published (the self-calibration's turns are read
+    /// from it).
+    last_odom_from_base: Option<Pose3>,
     last_intrinsics: IntrinsicsSource,
     self_calibration: SelfCalibration,
     undistort: UndistortCache,
@@ -212,6 +218,7 @@ impl NodeCore {
             latencies: LatencyWindow::default(),
             last_tracking: None,
             last_scale_confidence: 0.0,
+            last_odom_from_base: None,
             last_intrinsics: IntrinsicsSource::DefaultFov,
             self_calibration: SelfCalibration::Idle,
             undistort: UndistortCache::default(),
@@ -510,14 +517,42 @@ impl NodeCore {
             }
             None => {
                 let event = format!(
-                    "focal length not estimated: {} frames did not turn enough; keeping the default FoV (set camera.hfov_deg or camera.fx)",
+                    "focal length not estimated yet: {} frames did not turn enough; the default FoV until a turn gives it (set camera.hfov_deg or camera.fx)",
                     calibration.frames()
                 );
                 warn!("{event}");
                 self.last_event = Some(event);
             }
         }
-        self.self_calibration = SelfCalibration::Finished(estimate, size, reliable);
+        self.self_calibration = match reliable {
+            true => SelfCalibration::Finished(estimate, size, true),
+            false => match std::mem::replace(&mut self.self_calibration, SelfCalibration::Idle) {
+                SelfCalibration::Running(calibration, size) => SelfCalibration::Refining(calibration, size),
+                other => other,
+            },
+        };
+    }
+
+    /// Offers the frame just used (`image`; the base moved from `previous` to `current` over it)
+    /// to a self-calibration still refining; once it is reliable, the later frames of its size
+    /// use its focal length.
+    fn refine_calibration(&mut self, image: GrayImage, previous: &Pose3, current: &Pose3) {
+        let SelfCalibration::Refining(calibration, size) = &mut self.self_calibration else { return };
+        if (image.width, image.height) != *size {
+            return;
+        }
+        let yaw = (previous.inverse() * current).rotation.scaled_axis().z;
+        let Some(e) = calibration.refine(image, yaw) else { return };
+        let event = format!(
+            "focal length estimated: fx {:.1} px (horizontal FoV {:.1} deg, ±{:.1} %) from {} turning frame pairs, used from now on (the default FoV until now)",
+            e.fx,
+            e.hfov_deg,
+            100.0 * e.relative_sigma,
+            e.pairs
+        );
+        info!("{event}");
+        self.last_event = Some(event);
+        self.self_calibration = SelfCalibration::Finished(Some(e), *size, true);
     }
 
     fn on_decoded(&mut self, stamp: Time, decoded: Result<GrayImage, ImageError>) -> Option<Outgoing> {
@@ -542,10 +577,18 @@ impl NodeCore {
         };
         self.last_image_stamp = Some(stamp);
         let params = self.params();
+        let source_before = self.last_intrinsics;
         let camera = self.intrinsics(image.width, image.height, &params);
+        if self.last_intrinsics != source_before {
+            if let Some(pipeline) = self.pipeline.as_mut() {
+                pipeline.fold_shared_bias();
+            }
+        }
         if camera.is_none() {
             self.calibrate(&image, &params);
         }
+        let to_refine =
+            (camera.is_none() && matches!(self.self_calibration, SelfCalibration::Refining(..))).then(|| image.clone());
         let image = match (&self.camera_info, &camera) {
             (Some(info), Some(cam)) if self.last_intrinsics == IntrinsicsSource::Calibrated => {
                 match self.undistort.apply(info, cam, &image) {
@@ -644,6 +687,10 @@ impl NodeCore {
         }
         self.last_tracking = Some(output.tracking.clone());
         self.last_scale_confidence = output.scale_confidence;
+        let previous = self.last_odom_from_base.replace(output.odom_from_base);
+        if let (Some(image), Some(previous)) = (to_refine, previous) {
+            self.refine_calibration(image, &previous, &output.odom_from_base);
+        }
 
         let odom = odometry_msg(&output, &self.frames);
         if !odometry_is_finite(&odom) {
@@ -674,6 +721,9 @@ impl NodeCore {
         match &self.self_calibration {
             SelfCalibration::Idle => "none".into(),
             SelfCalibration::Running(c, _) => format!("running: {} frames", c.frames()),
+            SelfCalibration::Refining(c, _) => {
+                format!("the first {} frames did not turn enough: default FoV used, refining on turns", c.frames())
+            }
             SelfCalibration::Finished(e, _, used) => match e {
                 Some(e) => format!(
                     "fx {:.1} px, hfov {:.1} deg, confidence {:.2}, {}",

@@ -161,7 +161,7 @@ pub const PARAMS: &[ParamSpec] = &[
     spec!("camera.yaw_deg", ParamValue::Double(0.0), false, finite, "Camera yaw, positive to the left, degrees: the prior of the platform's forward direction in the camera, which the window solves from the steps of a wheeled platform (the yaw it finds turns the base's motion and the published base -> camera); between ±50 and ±130 (looking sideways) the window goes without the network's steps."),
     spec!("camera.hfov_deg", ParamValue::Double(0.0), false, fov, "Horizontal field of view when no CameraInfo arrives, degrees (0: estimate)."),
     spec!("camera.fx", ParamValue::Double(0.0), false, non_negative, "Focal length in pixels when no CameraInfo arrives (0: use hfov_deg or estimate)."),
-    spec!("camera.self_calibration_frames", ParamValue::Integer(150), false, non_negative, "With no CameraInfo, fx or hfov_deg: estimate the focal length over up to this many first frames (the road while the car turns) and use it once reliable; until then, and if it never is, the default 80 deg FoV (0: never estimate)."),
+    spec!("camera.self_calibration_frames", ParamValue::Integer(150), false, non_negative, "With no CameraInfo, fx or hfov_deg: estimate the focal length over up to this many first frames (the road while the car turns), then on the later frames that turn, and use it once reliable; until then, and if it never is, the default 80 deg FoV (0: never estimate)."),
     spec!("use_sim_time", ParamValue::Bool(false), false, any, "Follow rosgraph_msgs/Clock on /clock for the node's own clock (diagnostics stamps)."),
 ];
 

@@ -17,7 +17,7 @@
 //! their costs added. The estimate is the minimum of the summed cost, its uncertainty the
 //! block-jackknife spread over the turning pairs. Straight driving (or driving that never goes
 //! straight) leaves it unreliable ([`FocalEstimate::is_reliable`]), and callers keep the default
-//! field of view. `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
+//! field of view until later turns make it reliable ([`FocalCalibration::refine`]). `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
 
 use std::sync::Mutex;
 
@@ -307,7 +307,8 @@ impl FocalSearch {
 
 /// Self-calibration over the first frames of a stream: feeds consecutive frames to a
 /// [`FocalSearch`] until its estimate is reliable (with at least `MIN_PAIRS` pairs) or
-/// `max_frames` frames have passed.
+/// `max_frames` frames have passed. Where they did not turn enough, the later frames that turn
+/// go on informing it ([`Self::refine`]) until it is.
 #[derive(Debug)]
 pub struct FocalCalibration {
     search: FocalSearch,
@@ -316,7 +317,16 @@ pub struct FocalCalibration {
     frames: usize,
     max_frames: usize,
     done: bool,
+    /// [`Self::refine`]: the frame offered before, the turning pairs it added so far, and the
+    /// reliable estimate it reached.
+    previous_image: Option<GrayImage>,
+    refining_pairs: usize,
+    refined: Option<FocalEstimate>,
 }
+
+/// Turning frame pairs [`FocalCalibration::refine`] adds at most (a bound on the memory and the
+/// estimate's work where the road never tells the focal length).
+pub const MAX_REFINING_PAIRS: usize = 500;
 
 /// Frames a stream's self-calibration uses at most.
 pub const DEFAULT_CALIBRATION_FRAMES: usize = 150;
@@ -333,6 +343,9 @@ impl FocalCalibration {
             frames: 0,
             max_frames,
             done: false,
+            previous_image: None,
+            refining_pairs: 0,
+            refined: None,
         }
     }
 
@@ -356,6 +369,41 @@ impl FocalCalibration {
         self.previous = current;
         self.done |= self.frames >= self.max_frames;
         self.done
+    }
+
+    /// After [`Self::push`] finished without a reliable estimate, the later frames: `image` is
+    /// the next one and `yaw_rad` the odometry's yaw from the frame offered before it, about the
+    /// road's normal. A pair that turns as much as the search needs ([`MIN_YAW`], read at the
+    /// default focal length like the search's own fits) is added, both frames' pyramids built
+    /// then; a straight pair costs only keeping `image`. Returns the estimate once it is
+    /// reliable (and from then on, adding nothing); `None` until then, and for good after
+    /// [`MAX_REFINING_PAIRS`] turning pairs.
+    pub fn refine(&mut self, image: GrayImage, yaw_rad: f64) -> Option<FocalEstimate> {
+        if self.refined.is_some() || self.refining_pairs >= MAX_REFINING_PAIRS {
+            return self.refined;
+        }
+        self.previous = None;
+        let previous = self.previous_image.replace(image);
+        if yaw_rad.abs() < MIN_YAW {
+            return None;
+        }
+        let (Some(previous), Some(current)) = (previous, self.previous_image.as_ref()) else { return None };
+        let (Some(p0), Some(p1)) = (self.search.pyramid(&previous), self.search.pyramid(current)) else {
+            return None;
+        };
+        let turning = self.search.turning_pairs();
+        if !self.search.add_pyramids(&p0, &p1) || self.search.turning_pairs() == turning {
+            return None;
+        }
+        self.refining_pairs += 1;
+        let turning = turning + 1;
+        if turning >= MIN_PAIRS && turning.is_multiple_of(5) {
+            self.refined = self.search.estimate().filter(|e| e.is_reliable());
+        }
+        if self.refined.is_some() {
+            self.previous_image = None;
+        }
+        self.refined
     }
 
     /// Frames fed so far.

@@ -17,7 +17,8 @@
 //! their costs added. The estimate is the minimum of the summed cost, its uncertainty the
 //! block-jackknife spread over the turning pairs. Straight driving (or driving that never goes
 //! straight) leaves it unreliable ([`FocalEstimate::is_reliable`]), and callers keep the default
-//! field of view until later turns make it reliable ([`FocalCalibration::refine`]). `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
+//! field of view until later turns make it reliable ([`FocalCalibration::refine`]).
+//! `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
 
 use std::sync::Mutex;
 

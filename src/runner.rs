@@ -27,7 +27,7 @@ use crate::io::video::{Video, VideoError, VideoFrame};
 use crate::msgs::cdr::from_payload;
 use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use crate::msgs::tf2_msgs::TFMessage;
-use crate::priors::intrinsics::{FocalCalibration, FocalEstimate};
+use crate::priors::intrinsics::{length_ratio_at, FocalCalibration, FocalEstimate};
 
 /// Camera and mount priors, named as the node's parameters.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -114,9 +114,20 @@ pub struct SelfCalibration {
     pub used: bool,
     /// Frames it looked at.
     pub frames: usize,
-    /// Where the first frames had not turned enough and a later turn gave the estimate: the
-    /// frames run with the default field of view before it was used.
-    pub default_frames: Option<usize>,
+    /// Where the first frames had not turned enough and a later turn gave the estimate: what
+    /// ran with the default field of view before it was used.
+    pub late: Option<LateCalibration>,
+}
+
+/// The frames a run measured with the default field of view before a later turn gave the focal
+/// length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LateCalibration {
+    /// Frames run with the default field of view.
+    pub default_frames: usize,
+    /// Their steps' length against the true one, where the estimate is right
+    /// ([`crate::priors::intrinsics::length_ratio_at`]).
+    pub length_ratio: f64,
 }
 
 /// What a run produced.
@@ -211,13 +222,15 @@ impl std::fmt::Display for SelfCalibration {
                     100.0 * e.relative_sigma,
                     e.pairs
                 )?;
-                match self.default_frames {
-                    Some(n) => write!(
+                match self.late {
+                    Some(late) => write!(
                         f,
-                        ", used after {n} frames with the default {:.0} deg FoV (the first {} frames had not turned \
-                         enough)",
+                        ", used after {} frames with the default {:.0} deg FoV (the first {} frames had not turned \
+                         enough), whose steps came out about {:.2} times their length",
+                        late.default_frames,
                         crate::estimators::windowed::DEFAULT_HFOV_DEG,
-                        self.frames
+                        self.frames,
+                        late.length_ratio
                     ),
                     None => Ok(()),
                 }
@@ -425,12 +438,8 @@ impl Session {
         let Some(Calibrating { calibration, size, held }) = self.calibrating.take() else { return };
         let estimate = calibration.estimate();
         let camera = estimate.filter(|e| e.is_reliable()).and_then(|e| estimated_camera(&e, size));
-        self.result.self_calibration = Some(SelfCalibration {
-            estimate,
-            used: camera.is_some(),
-            frames: calibration.frames(),
-            default_frames: None,
-        });
+        self.result.self_calibration =
+            Some(SelfCalibration { estimate, used: camera.is_some(), frames: calibration.frames(), late: None });
         self.camera_cache = Some((size, camera));
         let source = match (&camera, &self.result.self_calibration) {
             (Some(_), Some(c)) => estimated(c),
@@ -457,8 +466,11 @@ impl Session {
         let (frames, size) = (calibration.frames(), *size);
         self.refining = None;
         let Some(camera) = estimated_camera(&estimate, size) else { return };
-        let default_frames = Some(self.result.outputs.len() + 1);
-        let calibration = SelfCalibration { estimate: Some(estimate), used: true, frames, default_frames };
+        let late = LateCalibration {
+            default_frames: self.result.outputs.len() + 1,
+            length_ratio: length_ratio_at(crate::estimators::windowed::DEFAULT_HFOV_DEG, size.0, &estimate),
+        };
+        let calibration = SelfCalibration { estimate: Some(estimate), used: true, frames, late: Some(late) };
         self.bar.println(calibration.to_string());
         self.result.self_calibration = Some(calibration);
         self.camera_cache = Some((size, Some(camera)));

@@ -144,8 +144,18 @@ fn a_turn_after_the_calibration_frames_still_gives_the_focal_length() {
     let estimate = report.estimate.expect("an estimate");
     eprintln!("{report} (true fx {true_fx:.1})");
     assert!(report.used, "the turn must make the estimate reliable: {estimate:?}");
-    let default_frames = report.default_frames.expect("estimated after the first frames, on the turn");
-    assert!(default_frames > STRAIGHT_FRAMES && default_frames < LATE_TURN_FRAMES, "{default_frames}");
+    let late = report.late.expect("estimated after the first frames, on the turn");
+    assert!(late.default_frames > STRAIGHT_FRAMES && late.default_frames < LATE_TURN_FRAMES, "{late:?}");
+    // The straight frames ran with the 80° default on a 55° camera: their steps came out short
+    // by the focal lengths' ratio, which the report says.
+    let default_fx = seq.camera.width as f64 / 2.0 / 40f64.to_radians().tan();
+    let before: Vec<_> = (0..late.default_frames).collect();
+    let length = |poses: &[openvo::core::geometry::Pose3]| -> f64 {
+        before.windows(2).map(|w| (poses[w[1]].translation.vector - poses[w[0]].translation.vector).norm()).sum()
+    };
+    let measured_ratio = length(&run.camera_poses) / length(&truth);
+    assert!((late.length_ratio / (default_fx / true_fx) - 1.0).abs() < 0.08, "{late:?}");
+    assert!((measured_ratio / late.length_ratio - 1.0).abs() < 0.1, "measured {measured_ratio:.3}, reported {late:?}");
     assert!((estimate.fx / true_fx - 1.0).abs() < 0.08, "fx {} vs true {true_fx}", estimate.fx);
     assert_eq!(run.intrinsics.map(|c| c.fx), Some(estimate.fx), "the later frames use it");
     // The path driven with the default FoV keeps that FoV's wide scale uncertainty once the

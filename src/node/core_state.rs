@@ -26,7 +26,7 @@ use crate::msgs::sensor_msgs::{CameraInfo, CompressedImage, Image};
 use crate::msgs::tf2_msgs::TFMessage;
 use crate::msgs::{Header, Time};
 use crate::params::NodeParams;
-use crate::priors::intrinsics::{FocalCalibration, FocalEstimate};
+use crate::priors::intrinsics::{length_ratio_at, FocalCalibration, FocalEstimate};
 
 pub use crate::core::estimator::BoxedEstimator;
 
@@ -544,11 +544,12 @@ impl NodeCore {
         let yaw = (previous.inverse() * current).rotation.scaled_axis().z;
         let Some(e) = calibration.refine(image, yaw) else { return };
         let event = format!(
-            "focal length estimated: fx {:.1} px (horizontal FoV {:.1} deg, ±{:.1} %) from {} turning frame pairs, used from now on (the default FoV until now)",
+            "focal length estimated: fx {:.1} px (horizontal FoV {:.1} deg, ±{:.1} %) from {} turning frame pairs, used from now on; the steps measured with the default FoV until now came out about {:.2} times their length",
             e.fx,
             e.hfov_deg,
             100.0 * e.relative_sigma,
-            e.pairs
+            e.pairs,
+            length_ratio_at(crate::estimators::windowed::DEFAULT_HFOV_DEG, size.0, &e)
         );
         info!("{event}");
         self.last_event = Some(event);

@@ -159,8 +159,9 @@ fn a_turn_after_the_calibration_frames_still_gives_the_focal_length() {
     assert!((estimate.fx / true_fx - 1.0).abs() < 0.08, "fx {} vs true {true_fx}", estimate.fx);
     assert_eq!(run.intrinsics.map(|c| c.fx), Some(estimate.fx), "the later frames use it");
     // The path driven with the default FoV keeps that FoV's wide scale uncertainty once the
-    // estimate replaces it (measured: 100 % of frames inside 3 sigma; 81 % when the new focal
-    // length's narrow one was applied to the whole path).
+    // estimate replaces it (measured here: 100 % of frames inside 3 sigma; on 45 s of route 06
+    // from its start, 100 %, and 63 % when the new focal length's narrow uncertainty was applied
+    // to the whole path).
     let c = position_consistency(&truth, &run.camera_poses, &run.camera_position_covariances).unwrap();
     assert!(c.within_3_sigma >= 0.9, "{:.2} of frames inside 3 sigma", c.within_3_sigma);
 

@@ -368,13 +368,7 @@ impl FocalCalibration {
         // Each frame's pyramid is built once: as the current frame, then kept as the previous.
         let current = self.search.pyramid(image);
         if let (Some(previous), Some(current)) = (self.previous.take(), &current) {
-            let turning = self.search.turning_pairs();
-            if self.search.add_pyramids(&previous, current) && self.search.turning_pairs() > turning {
-                let turning = turning + 1;
-                if turning >= MIN_PAIRS && turning.is_multiple_of(5) {
-                    self.done = self.search.estimate().is_some_and(|e| e.is_reliable());
-                }
-            }
+            self.done = self.add_pair(&previous, current).1.is_some();
         }
         self.previous = current;
         self.done |= self.frames >= self.max_frames;
@@ -401,19 +395,26 @@ impl FocalCalibration {
         let (Some(p0), Some(p1)) = (self.search.pyramid(&previous), self.search.pyramid(current)) else {
             return None;
         };
-        let turning = self.search.turning_pairs();
-        if !self.search.add_pyramids(&p0, &p1) || self.search.turning_pairs() == turning {
-            return None;
-        }
-        self.refining_pairs += 1;
-        let turning = turning + 1;
-        if turning >= MIN_PAIRS && turning.is_multiple_of(5) {
-            self.refined = self.search.estimate().filter(|e| e.is_reliable());
-        }
+        let (turned, reliable) = self.add_pair(&p0, &p1);
+        self.refining_pairs += usize::from(turned);
+        self.refined = reliable;
         if self.refined.is_some() {
             self.previous_image = None;
         }
         self.refined
+    }
+
+    /// Adds the pair of pyramids `p0`, `p1` to the search. Returns whether it was one more
+    /// turning pair, and the estimate where it then is reliable (looked at from [`MIN_PAIRS`]
+    /// turning pairs on, every fifth).
+    fn add_pair(&mut self, p0: &[ImageF32], p1: &[ImageF32]) -> (bool, Option<FocalEstimate>) {
+        let turning = self.search.turning_pairs();
+        if !self.search.add_pyramids(p0, p1) || self.search.turning_pairs() == turning {
+            return (false, None);
+        }
+        let turning = turning + 1;
+        let looked_at = turning >= MIN_PAIRS && turning.is_multiple_of(5);
+        (true, looked_at.then(|| self.search.estimate()).flatten().filter(|e| e.is_reliable()))
     }
 
     /// Frames fed so far.

@@ -89,19 +89,25 @@ fn a_turning_drive_gives_the_focal_length_and_better_odometry_than_the_default_f
     assert!(with.s_err < 0.15, "self-calibrated s_err {}", with.s_err);
 }
 
+/// A node core with `params` and the geometric estimator, its camera at a car's height.
+fn node_core(params: NodeParams) -> NodeCore {
+    let estimator = EstimatorChoice::Geometric.build(&CameraMount::forward_at_height(1.65).base_from_camera()).unwrap();
+    NodeCore::new(Arc::new(Mutex::new(params)), Some(estimator))
+}
+
+/// The value of `key` in `core`'s diagnostics.
+fn diagnostic(core: &NodeCore, key: &str) -> String {
+    let d = core.diagnostics(Time::from_nanos(0), "test");
+    d.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone()).unwrap()
+}
+
 #[test]
 fn the_node_core_switches_to_the_estimated_focal_length_and_says_so() {
     let Some(route) = route() else {
         return common::skip("../shared/data/kitti/gt_poses/07.txt is absent (shared data only)");
     };
     let seq = sequence(route);
-    let params = Arc::new(Mutex::new(NodeParams::default()));
-    let estimator = EstimatorChoice::Geometric.build(&CameraMount::forward_at_height(1.65).base_from_camera()).unwrap();
-    let mut core = NodeCore::new(params, Some(estimator));
-    let value = |core: &NodeCore, key: &str| {
-        let d = core.diagnostics(Time::from_nanos(0), "test");
-        d.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone()).unwrap()
-    };
+    let mut core = node_core(NodeParams::default());
     let mut sources = Vec::new();
     for k in 0..seq.len() {
         let view = seq.render(k);
@@ -112,11 +118,11 @@ fn the_node_core_switches_to_the_estimated_focal_length_and_says_so() {
             let out = out.expect("odometry for every frame");
             assert!(out.odom.pose.pose.position.x.is_finite());
         }
-        sources.push(value(&core, "intrinsics_source"));
+        sources.push(diagnostic(&core, "intrinsics_source"));
     }
     assert_eq!(sources[0], "default field of view", "the default FoV until the estimate is reliable");
-    assert_eq!(sources.last().unwrap(), "self-calibrated", "{:?}", value(&core, "intrinsics_estimate"));
-    let summary = value(&core, "intrinsics_estimate");
+    assert_eq!(sources.last().unwrap(), "self-calibrated", "{:?}", diagnostic(&core, "intrinsics_estimate"));
+    let summary = diagnostic(&core, "intrinsics_estimate");
     assert!(summary.contains("used"), "{summary}");
     let fx: f64 = summary.split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!((fx / seq.camera.fx - 1.0).abs() < 0.08, "{summary} vs true fx {}", seq.camera.fx);
@@ -165,33 +171,24 @@ fn a_turn_after_the_calibration_frames_still_gives_the_focal_length() {
     let c = position_consistency(&truth, &run.camera_poses, &run.camera_position_covariances).unwrap();
     assert!(c.within_3_sigma >= 0.9, "{:.2} of frames inside 3 sigma", c.within_3_sigma);
 
-    let params = Arc::new(Mutex::new(NodeParams::default()));
-    params
-        .lock()
-        .unwrap()
-        .set("camera.self_calibration_frames", ParamValue::Integer(STRAIGHT_FRAMES as i64), "test")
-        .unwrap();
-    let estimator = EstimatorChoice::Geometric.build(&CameraMount::forward_at_height(1.65).base_from_camera()).unwrap();
-    let mut core = NodeCore::new(params, Some(estimator));
-    let value = |core: &NodeCore, key: &str| {
-        let d = core.diagnostics(Time::from_nanos(0), "test");
-        d.status[0].values.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone()).unwrap()
-    };
+    let mut params = NodeParams::default();
+    params.set("camera.self_calibration_frames", ParamValue::Integer(STRAIGHT_FRAMES as i64), "test").unwrap();
+    let mut core = node_core(params);
     let mut sources = Vec::new();
     for k in 0..seq.len() {
         let view = seq.render(k);
         let stamp = Time::from_secs_f64(10.0 + seq.stamps[k]);
         core.on_image(&mono8_image(Header { stamp, frame_id: "camera".into() }, view.image));
-        sources.push(value(&core, "intrinsics_source"));
+        sources.push(diagnostic(&core, "intrinsics_source"));
         if k == STRAIGHT_FRAMES + 1 {
-            let summary = value(&core, "intrinsics_estimate");
+            let summary = diagnostic(&core, "intrinsics_estimate");
             assert!(summary.contains("refining on turns"), "{summary}");
         }
     }
     let switched = sources.iter().position(|s| s == "self-calibrated").expect("the node must switch on the turn");
     assert!(switched > STRAIGHT_FRAMES, "switched at frame {switched}");
     assert_eq!(sources.last().unwrap(), "self-calibrated");
-    let summary = value(&core, "intrinsics_estimate");
+    let summary = diagnostic(&core, "intrinsics_estimate");
     let fx: f64 = summary.split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!((fx / true_fx - 1.0).abs() < 0.08, "{summary} vs true fx {true_fx}");
 }

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod frontend;
 pub mod fuzzing;
 pub mod geometry;
+pub mod heap;
 pub mod io;
 pub mod model;
 pub mod msgs;

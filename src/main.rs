@@ -518,6 +518,7 @@ struct EvalArgs {
 }
 
 fn main() -> Result<()> {
+    openvo::heap::keep_freed_memory();
     let cli = Cli::parse();
     match cli.command {
         Command::Node { ros_args } => Ok(openvo::node::run_from_args(&ros_args)?),

@@ -510,10 +510,11 @@ impl SlidingWindow {
         }
         let mut problem = self.problem();
         let solved_ground = problem.solve_ground;
-        let report = problem.solve(Freed::All, self.config.iterations);
+        problem.solve(Freed::All, self.config.iterations);
         if problem.poses.iter().any(|p| !p.translation.iter().chain(p.rotation.iter()).all(|v| v.is_finite())) {
             return Err(WindowError::Diverged);
         }
+        let solved_covariance = problem.covariance(Freed::All);
         let road = road_fit(&problem);
         let road_inliers = road.len();
         let road_tilt_sigma_rad = road_tilt_sigma(&road);
@@ -524,7 +525,7 @@ impl SlidingWindow {
         self.ground = problem.ground;
         self.points = problem.points;
         let step = self.poses[previous].between(&self.poses[new]);
-        let covariance = step_covariance(report.covariance.as_ref(), &step, previous, new, 1);
+        let covariance = step_covariance(solved_covariance.as_ref(), &step, previous, new, 1);
         // While the window still holds its first keyframe, its scale is still being found from
         // the road it sees: the first pair's rests on one pair's road points alone (on the KITTI
         // clip at 3.3 Hz it came out a fifth long, the window's later solves of the same step
@@ -543,7 +544,7 @@ impl SlidingWindow {
         self.drop_outliers(&keep);
         let dropping = self.poses.len().saturating_sub(self.config.keyframes.max(2));
         if solved_ground {
-            self.keep_forward_information(report.covariance.as_ref(), dropping);
+            self.keep_forward_information(solved_covariance.as_ref(), dropping);
         }
         while self.poses.len() > self.config.keyframes.max(2) {
             self.drop_oldest();
@@ -897,7 +898,7 @@ impl SlidingWindow {
         for candidate in candidates {
             let mut problem = self.problem_with(seen.clone());
             problem.poses.push(self.poses[n - 1].compose(&candidate));
-            let report = problem.solve(Freed::NewestPoseAndPoints, self.config.iterations);
+            let report = problem.solve(Freed::NewestPoseAndPoints, CANDIDATE_ITERATIONS);
             let step = self.poses[n - 1].between(&problem.poses[n]);
             if best.as_ref().is_none_or(|(cost, _)| report.final_cost < *cost) {
                 best = Some((report.final_cost, step));
@@ -1009,6 +1010,12 @@ fn constant_velocity(step: &PoseState, ratio: f64) -> PoseState {
     let turn = Rotation3::from_matrix_unchecked(step.rotation).scaled_axis() * ratio;
     PoseState { rotation: Rotation3::new(turn).into_inner(), translation: step.translation * ratio }
 }
+
+/// Levenberg–Marquardt steps a new keyframe's candidate start is taken before the candidates'
+/// costs are compared ([`SlidingWindow::tracked_step`]): the window's solve from the one kept
+/// refines it. (Five, the solve's own, gave the development drives, synthetic seeds 201–203,
+/// a mean t_err of 0.80 % against 0.78 % with one, at a quarter of the candidates' time.)
+const CANDIDATE_ITERATIONS: usize = 1;
 
 /// Fewer points tracked than this and the keyframe is not added.
 const MIN_TRACKS: usize = 20;

@@ -344,11 +344,6 @@ pub struct SolveReport {
     pub final_cost: f64,
     /// Iterations taken.
     pub iterations: usize,
-    /// Covariance of the freed poses' and the ground's unknowns at the solution (the points
-    /// marginalised), in the order of the unknowns: 6 per freed pose (v, ω), then the ground's
-    /// (two tangent angles, height, forward's angle about up) when it is solved. `None` where it
-    /// is singular.
-    pub covariance: Option<DMatrix<f64>>,
 }
 
 /// The Cauchy kernel's cost and weight of a squared whitened residual `s`.
@@ -1084,8 +1079,16 @@ impl Problem {
                 break;
             }
         }
-        let covariance = (layout.size > 0).then(|| marginal_covariance(&self.linearise(&layout), &layout)).flatten();
-        SolveReport { initial_cost, final_cost: cost, iterations, covariance }
+        SolveReport { initial_cost, final_cost: cost, iterations }
+    }
+
+    /// Covariance of the unknowns `freed` sets free but the points (which are marginalised) at
+    /// the current state, in the order of the unknowns: 6 per freed pose (v, ω), then the
+    /// ground's (two tangent angles, height, forward's angle about up) when it is solved. `None`
+    /// where it is singular or nothing is free.
+    pub fn covariance(&self, freed: Freed) -> Option<DMatrix<f64>> {
+        let layout = Layout::of(self, freed);
+        (layout.size > 0).then(|| marginal_covariance(&self.linearise(&layout), &layout)).flatten()
     }
 }
 
@@ -1385,7 +1388,7 @@ mod tests {
         }
         assert!((problem.ground.height - 1.5).abs() < 1e-5);
         // 6 × 5 pose unknowns and the ground's 4, positive definite.
-        let cov = report.covariance.expect("observable");
+        let cov = problem.covariance(Freed::All).expect("observable");
         assert_eq!(cov.nrows(), 6 * 5 + GROUND_UNKNOWNS);
         assert!(cov.symmetric_eigenvalues().iter().all(|e| *e > 0.0));
     }
@@ -1578,8 +1581,8 @@ mod tests {
             let (mut problem, truth, _) = drive(6);
             problem.noise.pixel_sigma = 20.0;
             problem.noise.travel_sigma_rad = travel;
-            let report = problem.solve(Freed::All, 20);
-            let covariance = report.covariance.expect("a covariance");
+            problem.solve(Freed::All, 20);
+            let covariance = problem.covariance(Freed::All).expect("a covariance");
             assert_eq!(covariance.nrows(), 6 * (truth.len() - 1) + GROUND_UNKNOWNS);
             (covariance[(1, 1)].sqrt(), covariance[(0, 0)].sqrt())
         };
@@ -1603,7 +1606,8 @@ mod tests {
             let (mut problem, _, _) = drive(6);
             problem.noise.pixel_sigma = 20.0;
             problem.noise.sideways = sideways;
-            let covariance = problem.solve(Freed::All, 20).covariance.expect("a covariance");
+            problem.solve(Freed::All, 20);
+            let covariance = problem.covariance(Freed::All).expect("a covariance");
             (covariance[(0, 0)].sqrt(), covariance[(1, 1)].sqrt())
         };
         let (lateral_free, vertical_free) = sigmas(None);

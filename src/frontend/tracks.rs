@@ -5,7 +5,7 @@
 use nalgebra::Vector2;
 use rayon::prelude::*;
 
-use crate::priors::flow::FlowField;
+use crate::priors::flow::{FlowField, LevelFlow};
 use crate::priors::pyramid::ImageF32;
 
 /// Settings of the tracker.
@@ -43,8 +43,8 @@ impl Default for TrackerConfig {
 /// forward flow goes into): the residual move is refined on the pixel's own patch ([`refine`]).
 pub fn follow(
     pixel: &Vector2<f64>,
-    forward: &FlowField,
-    backward: &FlowField,
+    forward: &LevelFlow,
+    backward: &LevelFlow,
     predicted: Option<&FlowField>,
     images: Option<(&ImageF32, &ImageF32)>,
     config: &TrackerConfig,
@@ -227,12 +227,12 @@ mod tests {
 
     #[test]
     fn a_pixel_follows_a_consistent_flow_and_not_an_inconsistent_one() {
-        let (fwd, bwd) = (uniform(64, 48, 3.0, -2.0), uniform(64, 48, -3.0, 2.0));
+        let (fwd, bwd) = (LevelFlow::full(uniform(64, 48, 3.0, -2.0)), LevelFlow::full(uniform(64, 48, -3.0, 2.0)));
         let config = TrackerConfig::default();
         let p = Vector2::new(20.0, 20.0);
         assert_eq!(follow(&p, &fwd, &bwd, None, None, &config), Some(Vector2::new(23.0, 18.0)));
         // Backward flow that does not return it (an occlusion): dropped.
-        assert_eq!(follow(&p, &fwd, &uniform(64, 48, -1.0, 2.0), None, None, &config), None);
+        assert_eq!(follow(&p, &fwd, &LevelFlow::full(uniform(64, 48, -1.0, 2.0)), None, None, &config), None);
         // Carried out of the image: dropped.
         assert_eq!(follow(&Vector2::new(61.0, 20.0), &fwd, &bwd, None, None, &config), None);
         // After a prediction of (10, 4), the residual flow's move and then the prediction's.

@@ -199,6 +199,50 @@ pub fn flow_pyramid(image: ImageF32, params: &FlowParams) -> Vec<ImageF32> {
     out
 }
 
+/// A flow field left at the pyramid level its coarse-to-fine search ended at
+/// ([`FlowParams::finest_level`]), sampled at full-resolution pixels: what tracking needs of it
+/// (a few thousand pixels' flow) without upsampling the field to every pixel, which both ways
+/// took 5 % of a frame's CPU time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LevelFlow {
+    /// The field at `level`.
+    pub field: FlowField,
+    /// Its pyramid level: the full resolution has 2^level times its pixels across.
+    pub level: usize,
+    /// The full resolution's columns.
+    pub width: usize,
+    /// The full resolution's rows.
+    pub height: usize,
+}
+
+impl LevelFlow {
+    /// A full-resolution field as it is.
+    pub fn full(field: FlowField) -> Self {
+        LevelFlow { width: field.width, height: field.height, field, level: 0 }
+    }
+
+    /// The flow at full-resolution pixel `(x, y)`: bilinear on the level's field (its pixel
+    /// centres where the pyramid's downsampling put them), scaled to full-resolution pixels.
+    pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
+        if self.level == 0 {
+            return self.field.sample(x, y);
+        }
+        let s = (1usize << self.level) as f32;
+        let (u, v) = self.field.sample((x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5);
+        (u * s, v * s)
+    }
+
+    /// The field upsampled level by level to every full-resolution pixel.
+    pub fn into_full(self) -> FlowField {
+        let mut flow = self.field;
+        for level in (0..self.level).rev() {
+            let (w, h) = (self.width.div_ceil(1 << level), self.height.div_ceil(1 << level));
+            flow = flow.upsample(w, h);
+        }
+        flow
+    }
+}
+
 /// Dense flow from `i0` to `i1`.
 pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<FlowField, FlowError> {
     dense_flow_between(&flow_pyramid(i0.clone(), params), &flow_pyramid(i1.clone(), params), params)
@@ -207,6 +251,11 @@ pub fn dense_flow(i0: &ImageF32, i1: &ImageF32, params: &FlowParams) -> Result<F
 /// Dense flow from the image of pyramid `p0` to that of `p1` (both from [`flow_pyramid`] with the
 /// same `params`).
 pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<FlowField, FlowError> {
+    level_flow_between(p0, p1, params).map(LevelFlow::into_full)
+}
+
+/// [`dense_flow_between`] without the last upsampling: the field at the finest level searched.
+pub fn level_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams) -> Result<LevelFlow, FlowError> {
     let (Some(i0), Some(i1)) = (p0.first(), p1.first()) else { return Err(FlowError::TooSmall(0, 0)) };
     if (i0.width, i0.height) != (i1.width, i1.height) || p0.len() != p1.len() {
         return Err(FlowError::SizeMismatch((i0.width, i0.height), (i1.width, i1.height)));
@@ -224,20 +273,17 @@ pub fn dense_flow_between(p0: &[ImageF32], p1: &[ImageF32], params: &FlowParams)
         flow = search_level(&p0[level], &p1[level], &flow, params, level == coarsest);
         refine(&p0[level], &p1[level], &mut flow, &params.variational);
     }
-    for level in (0..finest).rev() {
-        flow = flow.upsample(p0[level].width, p0[level].height);
-    }
-    Ok(flow)
+    Ok(LevelFlow { field: flow, level: finest, width: i0.width, height: i0.height })
 }
 
-/// The flow from `p0` to `p1` and back ([`dense_flow_between`] each way), the two side by side
+/// The flow from `p0` to `p1` and back ([`level_flow_between`] each way), the two side by side
 /// on the thread pool: much of a flow's work is in stages too small to spread over cores.
 pub fn flow_both_ways(
     p0: &[ImageF32],
     p1: &[ImageF32],
     params: &FlowParams,
-) -> (Result<FlowField, FlowError>, Result<FlowField, FlowError>) {
-    rayon::join(|| dense_flow_between(p0, p1, params), || dense_flow_between(p1, p0, params))
+) -> (Result<LevelFlow, FlowError>, Result<LevelFlow, FlowError>) {
+    rayon::join(|| level_flow_between(p0, p1, params), || level_flow_between(p1, p0, params))
 }
 
 /// Mean end-point error between two flows over pixels where `mask` is true (all when `None`).

@@ -165,6 +165,7 @@ impl FocalSearch {
         let (Ok(fwd), Ok(bwd)) = flow_both_ways(p0, p1, &SEARCH_FLOW) else {
             return false;
         };
+        let (fwd, bwd) = (fwd.into_full(), bwd.into_full());
         let s = self.width as f64 / p0[0].width as f64;
         let to_frame = |p: Vector2<f64>| (p.add_scalar(0.5) * s).add_scalar(-0.5);
         let matches: Vec<(Vector2<f64>, Vector2<f64>)> =

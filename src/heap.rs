@@ -3,8 +3,9 @@
 //! Each frame allocates and frees buffers of megabytes (image pyramids, flow fields). glibc's
 //! `malloc` serves a block that large from a fresh `mmap` and returns it to the system on free,
 //! so every frame paid for zeroed pages again: page faults and `memset` were 7 % of the CPU
-//! time on the 7-Scenes stretch. Keeping freed memory in the heap instead ran it 12 % faster
-//! (`benches/realtime.sh`), the peak resident memory unchanged (the same buffers are reused).
+//! time on the 7-Scenes stretch. Kept in the heap instead, `openvo run` on it took 11.5–11.8 s
+//! against 14.1–15.6 s (runs alternated on one machine), the peak resident memory 48 MB against
+//! 47 MB (the same buffers are reused).
 
 /// Keeps large freed blocks in the process's heap for reuse instead of returning them to the
 /// system (glibc only; elsewhere a no-op). Call it once, first thing in `main`.

@@ -4,6 +4,7 @@
 //! `camera2_from_camera1`) and `x₂ᵀ E x₁ = 0` with `E = [t]ₓ R`.
 
 use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
+use rayon::prelude::*;
 
 use super::rng::SplitMix64;
 
@@ -163,20 +164,28 @@ pub fn relative_pose(x1: &[Vector2<f64>], x2: &[Vector2<f64>], params: &RansacPa
     if n < 8 || n != x2.len() {
         return None;
     }
+    // The samples are drawn in order and their hypotheses scored side by side on the thread
+    // pool (scoring each against every match is the work), the first of the most supported kept:
+    // the same result on any number of threads.
     let mut rng = SplitMix64::new(params.seed);
-    let mut sample = Vec::with_capacity(8);
+    let samples: Vec<Vec<usize>> = (0..params.iterations)
+        .map(|_| {
+            let mut sample = Vec::with_capacity(8);
+            rng.sample_distinct(n, 8, &mut sample);
+            sample
+        })
+        .collect();
+    let scored: Vec<Option<(usize, Matrix3<f64>)>> = samples
+        .par_iter()
+        .map(|sample| {
+            let s1: Vec<Vector2<f64>> = sample.iter().map(|&i| x1[i]).collect();
+            let s2: Vec<Vector2<f64>> = sample.iter().map(|&i| x2[i]).collect();
+            let e = essential_from_points(&s1, &s2)?;
+            Some((x1.iter().zip(x2).filter(|(a, b)| sampson(&e, a, b) < params.threshold).count(), e))
+        })
+        .collect();
     let mut best: Option<(usize, Matrix3<f64>)> = None;
-    let (mut s1, mut s2) = (Vec::with_capacity(8), Vec::with_capacity(8));
-    for _ in 0..params.iterations {
-        rng.sample_distinct(n, 8, &mut sample);
-        s1.clear();
-        s2.clear();
-        for &i in &sample {
-            s1.push(x1[i]);
-            s2.push(x2[i]);
-        }
-        let Some(e) = essential_from_points(&s1, &s2) else { continue };
-        let count = x1.iter().zip(x2).filter(|(a, b)| sampson(&e, a, b) < params.threshold).count();
+    for (count, e) in scored.into_iter().flatten() {
         if best.as_ref().is_none_or(|b| count > b.0) {
             best = Some((count, e));
         }

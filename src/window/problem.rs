@@ -43,7 +43,7 @@ pub const TRAVEL_STANDING_M: f64 = 0.05;
 pub const MIN_DEPTH_SIGMA_M: f64 = 0.005;
 
 /// Points closer than this to a camera's plane (metres) are taken as not seen by it.
-const MIN_DEPTH: f64 = 1e-3;
+pub const MIN_DEPTH: f64 = 1e-3;
 
 /// A keyframe's pose, `world_from_camera` (optical frame).
 #[derive(Debug, Clone, Copy, PartialEq)]

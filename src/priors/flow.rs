@@ -221,8 +221,8 @@ impl LevelFlow {
         LevelFlow { width: field.width, height: field.height, field, level: 0 }
     }
 
-    /// The flow at full-resolution pixel `(x, y)`: bilinear on the level's field (its pixel
-    /// centres where the pyramid's downsampling put them), scaled to full-resolution pixels.
+    /// The flow at full-resolution pixel `(x, y)`: bilinear on the level's field (its pixels
+    /// placed as [`Self::into_full`]'s upsampling places them), scaled to full-resolution pixels.
     pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
         if self.level == 0 {
             return self.field.sample(x, y);

@@ -1016,8 +1016,9 @@ fn constant_velocity(step: &PoseState, ratio: f64) -> PoseState {
 
 /// Levenberg–Marquardt steps a new keyframe's candidate start is taken before the candidates'
 /// costs are compared ([`SlidingWindow::tracked_step`]): the window's solve from the one kept
-/// refines it. (Five, the solve's own, gave the development drives, synthetic seeds 201–203,
-/// a mean t_err of 0.80 % against 0.78 % with one, at a quarter of the candidates' time.)
+/// refines it. (With five-iteration solves, five here gave the development drives, synthetic
+/// seeds 201–203, a mean t_err of 0.80 % against 0.78 % with one, at a quarter of the
+/// candidates' time.)
 const CANDIDATE_ITERATIONS: usize = 1;
 
 /// Fewer points tracked than this and the keyframe is not added.

@@ -85,7 +85,7 @@ section stages "Per-stage latency" "cargo bench --bench stages" \
   "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS." \
   "$(bench_rows stages '^\||^throughput|^per-stage')"
 section realtime "Real time as a user runs it" "benches/realtime.sh" \
-  "\`openvo run\` with the default estimator, wall time from start to exit (start-up, decoding and self-calibration included), on real clips and a 960x540 H.264 video a dashcam would write, each the fastest of 3 runs (this machine's speed varies by about 10 % from run to run); the whole step's p50/p99 from the run summary, CPU (100 % a core) and peak resident memory of that run; then the video's H.264 decoding alone on one thread."
+  "\`openvo run\` with the default estimator, wall time from start to exit (start-up, decoding and self-calibration included), on real clips and a 960x540 H.264 video a dashcam would write, each the fastest of 3 runs (this machine's speed varies by about 10 % from run to run, and over tens of minutes by up to two times); the whole step's p50/p99 from the run summary, CPU (100 % a core) and peak resident memory of that run; then the video's H.264 decoding alone on one thread, the same work every run: the machine's speed when the rows were measured (on 2026-12-24 it read from 96 to 207 frames/s), so only rows measured together compare."
 section network "Network and estimator latency" "cargo bench --bench network" \
   "The OpenVO network on 640x384 synthetic frames stage by stage, and each estimator's whole step (the window, the geometric estimator, the network's own steps), p50/p99 ms." \
   "$(bench_rows network '^\||^latency')"

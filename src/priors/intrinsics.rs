@@ -329,7 +329,7 @@ pub struct FocalCalibration {
 /// How long the steps measured at the default field of view `default_hfov_deg` came out on
 /// frames `width` pixels wide, against their true length, where `estimate` is right: a road's
 /// scale, read through the focal length, goes with it (`benches/observability.sh`: the KITTI
-/// clip's path 1.015 of the truth at the 80° default's focal length, 3.3 % long, and 0.983 at its
+/// clip's path 1.020 of the truth at the 80° default's focal length, 3.3 % long, and 0.982 at its
 /// own).
 pub fn length_ratio_at(default_hfov_deg: f64, width: u32, estimate: &FocalEstimate) -> f64 {
     width as f64 / 2.0 / (default_hfov_deg.to_radians() / 2.0).tan() / estimate.fx

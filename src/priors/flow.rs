@@ -224,9 +224,6 @@ impl LevelFlow {
     /// The flow at full-resolution pixel `(x, y)`: bilinear on the level's field (its pixels
     /// placed as [`Self::into_full`]'s upsampling places them), scaled to full-resolution pixels.
     pub fn sample(&self, x: f32, y: f32) -> (f32, f32) {
-        if self.level == 0 {
-            return self.field.sample(x, y);
-        }
         let s = (1usize << self.level) as f32;
         let (u, v) = self.field.sample((x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5);
         (u * s, v * s)

@@ -550,9 +550,9 @@ fn fit_free(
     let (pitch, roll) = angles_of(down);
     let start = SVector::<f64, 7>::from_column_slice(&[pitch, roll, 0.0, 0.0, 0.0, 0.0, 0.0]);
     let (p, cost) = gauss_newton(
-        |p: &SVector<f64, 7>, out: &mut Vec<f64>| {
-            road_residuals(road, f, &homography(&down_of(p[0], p[1]), &Motion::from_params(&p.as_slice()[2..])), out)
-        },
+        road,
+        f,
+        |p: &SVector<f64, 7>| homography(&down_of(p[0], p[1]), &Motion::from_params(&p.as_slice()[2..])),
         start,
         30,
         huber,
@@ -570,9 +570,9 @@ fn fit_motion(
     huber: f64,
 ) -> (Motion, f64) {
     let (p, cost) = gauss_newton(
-        |p: &SVector<f64, 5>, out: &mut Vec<f64>| {
-            road_residuals(road, f, &homography(down, &Motion::from_params(p.as_slice())), out)
-        },
+        road,
+        f,
+        |p: &SVector<f64, 5>| homography(down, &Motion::from_params(p.as_slice())),
         start.to_params(),
         iterations,
         huber,
@@ -580,44 +580,58 @@ fn fit_motion(
     (Motion::from_params(p.as_slice()), cost)
 }
 
-/// Robust (Huber on each point's residual norm) Levenberg–Marquardt with a numeric Jacobian.
+/// Robust (Huber on each point's residual norm) Levenberg–Marquardt on the road
+/// correspondences' reprojection residuals at focal `f` ([`road_residuals`]) of the homography
+/// `homography_of` the parameters give. The homography's derivatives are numeric (central
+/// differences on its nine entries), the residuals' by the chain rule through the projection:
+/// a residual's derivative costs a matrix-vector product, not two evaluations of every residual.
 fn gauss_newton<const N: usize>(
-    residuals: impl Fn(&SVector<f64, N>, &mut Vec<f64>),
+    road: &[(Vector2<f64>, Vector2<f64>)],
+    f: f64,
+    homography_of: impl Fn(&SVector<f64, N>) -> Matrix3<f64>,
     start: SVector<f64, N>,
     iterations: usize,
     huber: f64,
 ) -> (SVector<f64, N>, f64) {
     let loss = |r: f64| if r <= huber { 0.5 * r * r } else { huber * (r - 0.5 * huber) };
     let cost_of = |r: &[f64]| r.chunks(2).map(|c| loss((c[0] * c[0] + c[1] * c[1]).sqrt())).sum::<f64>();
+    let rays: Vec<Vector3<f64>> = road.iter().map(|(a, _)| Vector3::new(a.x / f, a.y / f, 1.0)).collect();
     let mut p = start;
+    let mut h = homography_of(&p);
     let mut r = Vec::new();
-    residuals(&p, &mut r);
+    road_residuals(road, f, &h, &mut r);
     let mut cost = cost_of(&r);
     let mut lambda = 1e-3;
-    let mut jac = vec![SVector::<f64, N>::zeros(); r.len()];
-    let (mut plus, mut minus, mut trial) = (Vec::new(), Vec::new(), Vec::new());
+    let mut trial = Vec::new();
     for _ in 0..iterations {
-        for k in 0..N {
-            let step = 1e-6;
+        let step = 1e-6;
+        let dh: [Matrix3<f64>; N] = std::array::from_fn(|k| {
             let (mut a, mut b) = (p, p);
             a[k] += step;
             b[k] -= step;
-            residuals(&a, &mut plus);
-            residuals(&b, &mut minus);
-            for (j, (x, y)) in jac.iter_mut().zip(plus.iter().zip(&minus)) {
-                j[k] = (x - y) / (2.0 * step);
-            }
-        }
+            (homography_of(&a) - homography_of(&b)) / (2.0 * step)
+        });
         let mut jtj = SMatrix::<f64, N, N>::zeros();
         let mut jtr = SVector::<f64, N>::zeros();
-        for (i, pair) in r.chunks(2).enumerate() {
+        for (ray, pair) in rays.iter().zip(r.chunks(2)) {
+            let y = h * ray;
+            if y.z <= 1e-6 {
+                // A point behind the camera: its residual is a constant penalty.
+                continue;
+            }
             let norm = (pair[0] * pair[0] + pair[1] * pair[1]).sqrt();
             let w = if norm <= huber { 1.0 } else { huber / norm };
-            for d in 0..2 {
-                let j = &jac[2 * i + d];
-                jtj += j * j.transpose() * w;
-                jtr += j * (pair[d] * w);
+            // u = f·y.x/y.z: du = f·(dy.x − (y.x/y.z)·dy.z)/y.z, the same for v with y.y.
+            let (s, ux, uy) = (f / y.z, y.x / y.z, y.y / y.z);
+            let mut ju = SVector::<f64, N>::zeros();
+            let mut jv = SVector::<f64, N>::zeros();
+            for (k, d) in dh.iter().enumerate() {
+                let dy = d * ray;
+                ju[k] = s * (dy.x - ux * dy.z);
+                jv[k] = s * (dy.y - uy * dy.z);
             }
+            jtj += (ju * ju.transpose() + jv * jv.transpose()) * w;
+            jtr += (ju * pair[0] + jv * pair[1]) * w;
         }
         let mut improved = false;
         for _ in 0..6 {
@@ -630,11 +644,13 @@ fn gauss_newton<const N: usize>(
                 continue;
             };
             let candidate = p - delta;
-            residuals(&candidate, &mut trial);
+            let candidate_h = homography_of(&candidate);
+            road_residuals(road, f, &candidate_h, &mut trial);
             let c = cost_of(&trial);
             if c < cost {
                 improved = cost - c > 1e-9 * cost.max(1.0);
                 p = candidate;
+                h = candidate_h;
                 cost = c;
                 std::mem::swap(&mut r, &mut trial);
                 lambda = (lambda * 0.3).max(1e-9);
@@ -652,22 +668,38 @@ fn gauss_newton<const N: usize>(
 /// Correspondences that a common homography explains within `threshold` pixels (4-point DLT in
 /// RANSAC, deterministic).
 fn homography_inliers(matches: &[(Vector2<f64>, Vector2<f64>)], threshold: f64) -> Vec<(Vector2<f64>, Vector2<f64>)> {
+    if matches.len() < 4 {
+        return Vec::new();
+    }
+    // The samples are drawn in order and the hypotheses scored on the thread pool; the first
+    // with the most inliers wins, as in a sequential loop.
     let mut rng = SplitMix64::new(0x40a1);
     let mut sample = Vec::new();
-    let mut best: Vec<bool> = Vec::new();
-    let mut best_count = 0;
-    for _ in 0..300 {
-        rng.sample_distinct(matches.len(), 4, &mut sample);
-        let picked: Vec<_> = sample.iter().map(|&i| matches[i]).collect();
-        let Some(h) = dlt_homography(&picked) else { continue };
-        let inliers: Vec<bool> = matches.iter().map(|(a, b)| transfer_error(&h, a, b) < threshold).collect();
-        let count = inliers.iter().filter(|i| **i).count();
-        if count > best_count {
-            best_count = count;
-            best = inliers;
+    let samples: Vec<[usize; 4]> = (0..300)
+        .map(|_| {
+            rng.sample_distinct(matches.len(), 4, &mut sample);
+            [sample[0], sample[1], sample[2], sample[3]]
+        })
+        .collect();
+    let inlier = |h: &Matrix3<f64>, (a, b): &(Vector2<f64>, Vector2<f64>)| transfer_error(h, a, b) < threshold;
+    let scored: Vec<Option<(usize, Matrix3<f64>)>> = samples
+        .par_iter()
+        .map(|sample| {
+            let picked = sample.map(|i| matches[i]);
+            let h = dlt_homography(&picked)?;
+            Some((matches.iter().filter(|m| inlier(&h, m)).count(), h))
+        })
+        .collect();
+    let mut best: Option<(usize, Matrix3<f64>)> = None;
+    for (count, h) in scored.into_iter().flatten() {
+        if count > best.map_or(0, |(c, _)| c) {
+            best = Some((count, h));
         }
     }
-    matches.iter().zip(&best).filter(|(_, keep)| **keep).map(|(m, _)| *m).collect()
+    match best {
+        Some((_, h)) => matches.iter().filter(|m| inlier(&h, m)).copied().collect(),
+        None => Vec::new(),
+    }
 }
 
 fn transfer_error(h: &Matrix3<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {

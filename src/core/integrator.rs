@@ -49,8 +49,8 @@ pub struct IntegratedStep {
     chained: Matrix6<f64>,
     /// The position's derivative by the shared biases after the step.
     bias_jacobian: Matrix3x4<f64>,
-    /// The yaw turned since the start after the step, radians.
-    turned: f64,
+    /// [`PoseIntegrator::turned`] after the step.
+    turned: Vector3<f64>,
 }
 
 /// The running pose of the base in the odometry frame.
@@ -62,10 +62,15 @@ pub struct PoseIntegrator {
     /// The errors every step shares ([`SharedBias`]).
     bias: SharedBias,
     /// The position's derivative by the shared biases (scale, pitch, yaw, turn): the sum of the
-    /// steps' `R·[t, −[t]× y, −[t]× z, ψ·(z × t)]`, `ψ` the yaw turned before the step.
+    /// steps' `[R·t, −R·[t]× y, −R·[t]× z, θ × R·t]`, `θ` [`Self::turned`] before the step.
     bias_jacobian: Matrix3x4<f64>,
-    /// The yaw turned since the start, radians (the steps' rotations about the base's up axis).
-    turned: f64,
+    /// The rotation turned since the start across the optical axis, radians, in the odometry
+    /// frame: the sum of the steps' `R·(ω − a·(a·ω))`, `ω` a step's rotation vector, `a` the
+    /// optical axis. It is the orientation's derivative by the turn's relative error (a focal
+    /// length scales the pan and tilt read from the flow, not the roll about the optical axis).
+    turned: Vector3<f64>,
+    /// The camera's optical axis in the base frame ([`Self::set_optical_axis`]).
+    optical_axis: Vector3<f64>,
 }
 
 /// The shared scale error's standard deviation where nothing observes the metric scale (the
@@ -87,9 +92,10 @@ pub struct SharedBias {
     pub pitch: f64,
     /// Error of the direction of travel about the base's up axis, radians.
     pub yaw: f64,
-    /// Relative error of every step's turn (a wrong focal length scales the rotation read from
-    /// the flow as it scales the translation): the heading drifts by this share of the yaw
-    /// turned since the start.
+    /// Relative error of every step's turn across the optical axis (a wrong focal length scales
+    /// the pan and tilt read from the flow as it scales the translation): the orientation
+    /// drifts by this share of the rotation turned since the start about axes across the
+    /// optical axis.
     pub turn: f64,
 }
 
@@ -125,7 +131,8 @@ impl PoseIntegrator {
             covariance: Matrix6::identity() * VARIANCE_FLOOR,
             bias: SharedBias::default(),
             bias_jacobian: Matrix3x4::zeros(),
-            turned: 0.0,
+            turned: Vector3::zeros(),
+            optical_axis: Vector3::x(),
         }
     }
 
@@ -134,7 +141,7 @@ impl PoseIntegrator {
     /// `(1 + τ)` times the one measured, with the same `s`, `ε` and `τ` throughout. The
     /// position's covariance then holds `J·diag(σ²)·Jᵀ`, `J` the sum of the steps'
     /// `R·[t, −[t]× y, −[t]× z, ψ·(z × t)]` (for the scale alone `σ²·p·pᵀ`), and the yaw's
-    /// `(σ_τ·ψ)²`, `ψ` the yaw turned.
+    /// `σ_τ²·θ·θᵀ`, `θ` the rotation turned across the optical axis ([`Self::set_optical_axis`]).
     pub fn set_shared_bias(&mut self, bias: SharedBias) {
         self.bias = bias.sanitized();
     }
@@ -146,18 +153,28 @@ impl PoseIntegrator {
     pub fn fold_shared_bias(&mut self) {
         self.covariance = self.covariance();
         self.bias_jacobian = Matrix3x4::zeros();
-        self.turned = 0.0;
+        self.turned = Vector3::zeros();
+    }
+
+    /// The camera looks along `axis` (base frame; default: ahead, x) from now on: a turn about
+    /// it is read from the flow free of the focal length, a turn across it is scaled by the
+    /// focal length's error ([`SharedBias::turn`]). A zero or non-finite axis is ignored.
+    pub fn set_optical_axis(&mut self, axis: Vector3<f64>) {
+        if let Some(unit) = axis.try_normalize(1e-9).filter(|a| a.iter().all(|v| v.is_finite())) {
+            self.optical_axis = unit;
+        }
     }
 
     /// `chained` with the shared biases' part, `jacobian` the position's derivative by them and
-    /// `turned` the yaw turned since the start.
-    fn published(&self, chained: &Matrix6<f64>, jacobian: &Matrix3x4<f64>, turned: f64) -> Matrix6<f64> {
+    /// `turned` the rotation turned across the optical axis since the start.
+    fn published(&self, chained: &Matrix6<f64>, jacobian: &Matrix3x4<f64>, turned: &Vector3<f64>) -> Matrix6<f64> {
         let b = self.bias;
         let variances = Vector4::new(b.scale, b.pitch, b.yaw, b.turn).map(|sigma| sigma * sigma);
-        // Position and yaw's derivatives by the biases; the yaw's by the turn's error is `ψ`.
+        // Position and orientation's derivatives by the biases; the orientation's by the turn's
+        // error is the rotation turned across the optical axis.
         let mut full = Matrix6x4::zeros();
         full.fixed_view_mut::<3, 4>(0, 0).copy_from(jacobian);
-        full[(5, 3)] = turned;
+        full.fixed_view_mut::<3, 1>(3, 3).copy_from(turned);
         sanitize(chained + full * Matrix4::from_diagonal(&variances) * full.transpose())
     }
 
@@ -168,12 +185,12 @@ impl PoseIntegrator {
 
     /// Covariance of (x, y, z, roll, pitch, yaw) of the pose, in the odometry frame.
     pub fn covariance(&self) -> Matrix6<f64> {
-        self.published(&self.covariance, &self.bias_jacobian, self.turned)
+        self.published(&self.covariance, &self.bias_jacobian, &self.turned)
     }
 
-    /// Back to the origin (the shared biases' standard deviations kept).
+    /// Back to the origin (the shared biases' standard deviations and the optical axis kept).
     pub fn reset(&mut self) {
-        *self = PoseIntegrator { bias: self.bias, ..Self::new() };
+        *self = PoseIntegrator { bias: self.bias, optical_axis: self.optical_axis, ..Self::new() };
     }
 
     /// Applies a step `base_previous_from_base_current` with its covariance (in the previous base
@@ -209,17 +226,19 @@ impl PoseIntegrator {
         let angular = step.rotation.scaled_axis() / dt_s;
         let t = step.translation.vector;
         let chained = sanitize(compose_covariance(&self.covariance, step_covariance, &rotation, &t));
+        let moved = rotation * t;
         let by_bias = Matrix3x4::from_columns(&[
-            t,
-            -t.cross(&Vector3::y()),
-            -t.cross(&Vector3::z()),
-            Vector3::z().cross(&t) * self.turned,
+            moved,
+            rotation * -t.cross(&Vector3::y()),
+            rotation * -t.cross(&Vector3::z()),
+            self.turned.cross(&moved),
         ]);
-        let bias_jacobian = self.bias_jacobian + rotation * by_bias;
-        let turned = self.turned + step.rotation.scaled_axis().z;
+        let bias_jacobian = self.bias_jacobian + by_bias;
+        let turn = step.rotation.scaled_axis();
+        let turned = self.turned + rotation * (turn - self.optical_axis * self.optical_axis.dot(&turn));
         Some(IntegratedStep {
             odom_from_base: next,
-            covariance: self.published(&chained, &bias_jacobian, turned),
+            covariance: self.published(&chained, &bias_jacobian, &turned),
             twist: BodyTwist { linear, angular, covariance: sanitize(step_covariance / (dt_s * dt_s)) },
             chained,
             bias_jacobian,
@@ -380,6 +399,39 @@ mod tests {
         let c = integrator.covariance();
         assert!((c[(2, 2)].sqrt() - 1.0).abs() < 1e-6, "{c}");
         assert!(c[(0, 0)] < 1e-6 && c[(1, 1)] < 1e-6, "{c}");
+    }
+
+    #[test]
+    fn a_shared_turn_error_grows_with_the_rotation_across_the_optical_axis() {
+        // A quarter turn left, then 10 m ahead, the turns read 10 % wrong: the heading is off by
+        // 0.157 rad, which puts the end 1.57 m sideways.
+        let mut integrator = PoseIntegrator::new();
+        integrator.set_shared_bias(SharedBias { turn: 0.1, ..SharedBias::default() });
+        let zero = Matrix6::zeros();
+        let quarter = std::f64::consts::FRAC_PI_2;
+        integrator.apply(&step(0.0, quarter), &zero, 1.0).unwrap();
+        integrator.apply(&step(10.0, 0.0), &zero, 1.0).unwrap();
+        let c = integrator.covariance();
+        assert!((c[(5, 5)].sqrt() - 0.1 * quarter).abs() < 1e-6, "{c}");
+        assert!((c[(0, 0)].sqrt() - quarter).abs() < 1e-6, "{c}");
+        assert!(c[(3, 3)] < 2e-9 && c[(4, 4)] < 2e-9, "{c}");
+        // A tilt is read through the focal length as a pan is (a hand-held camera looking up).
+        let mut tilted = PoseIntegrator::new();
+        tilted.set_shared_bias(SharedBias { turn: 0.1, ..SharedBias::default() });
+        let up = Pose3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.0, -0.5, 0.0));
+        tilted.apply(&up, &zero, 1.0).unwrap();
+        assert!((tilted.covariance()[(4, 4)].sqrt() - 0.05).abs() < 1e-6);
+        // A roll about the optical axis is not: the focal length does not scale it.
+        let mut rolled = PoseIntegrator::new();
+        rolled.set_shared_bias(SharedBias { turn: 0.1, ..SharedBias::default() });
+        let roll = Pose3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0));
+        rolled.apply(&roll, &zero, 1.0).unwrap();
+        assert!(rolled.covariance().fixed_view::<3, 3>(3, 3).norm() < 1e-8);
+        // A camera looking up (optical axis the base's z): a turn about z is its roll.
+        rolled.reset();
+        rolled.set_optical_axis(Vector3::z());
+        rolled.apply(&step(0.0, 0.5), &zero, 1.0).unwrap();
+        assert!(rolled.covariance().fixed_view::<3, 3>(3, 3).norm() < 1e-8);
     }
 
     #[test]

@@ -316,6 +316,7 @@ impl<E: MotionEstimator> Pipeline<E> {
         // Half a frame of slack, so that stamp jitter does not skip a keyframe.
         let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
         self.integrator.set_shared_bias(self.estimator.shared_bias().and(self.prior_bias));
+        self.integrator.set_optical_axis(self.base_from_camera.rotation * Vector3::z());
         let mut implausible = None;
         let applied = measured.and_then(|step| {
             let (mut base_step, mut base_covariance) = self.to_base(&step);

@@ -138,10 +138,11 @@ impl PoseIntegrator {
 
     /// Every later step shares errors of these standard deviations: each step's translation
     /// `t` (base frame) is in truth `(1 + s)·t + [ε]× t`, `ε = (0, pitch, yaw)`, and its turn
-    /// `(1 + τ)` times the one measured, with the same `s`, `ε` and `τ` throughout. The
-    /// position's covariance then holds `J·diag(σ²)·Jᵀ`, `J` the sum of the steps'
-    /// `R·[t, −[t]× y, −[t]× z, ψ·(z × t)]` (for the scale alone `σ²·p·pᵀ`), and the yaw's
-    /// `σ_τ²·θ·θᵀ`, `θ` the rotation turned across the optical axis ([`Self::set_optical_axis`]).
+    /// across the optical axis `(1 + τ)` times the one measured, with the same `s`, `ε` and `τ`
+    /// throughout. The position's covariance then holds `J·diag(σ²)·Jᵀ`, `J` the sum of the steps'
+    /// `[R·t, −R·[t]× y, −R·[t]× z, θ × R·t]` (for the scale alone `σ²·p·pᵀ`), and the
+    /// orientation's `σ_τ²·θ·θᵀ`, `θ` the rotation turned across the optical axis before the
+    /// step ([`Self::set_optical_axis`]).
     pub fn set_shared_bias(&mut self, bias: SharedBias) {
         self.bias = bias.sanitized();
     }

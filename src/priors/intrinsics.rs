@@ -513,11 +513,18 @@ fn homography(down: &Vector3<f64>, motion: &Motion) -> Matrix3<f64> {
     r + t * down.transpose()
 }
 
-/// Reprojection residuals (pixels, two per correspondence) of the road homography at focal `f`.
-fn road_residuals(road: &[(Vector2<f64>, Vector2<f64>)], f: f64, h: &Matrix3<f64>, out: &mut Vec<f64>) {
+/// Reprojection residuals (pixels, two per correspondence) of the road homography at focal `f`:
+/// `rays[i]` is the first image's point of `road[i]` on normalised coordinates ([`rays_of`]).
+fn road_residuals(
+    rays: &[Vector3<f64>],
+    road: &[(Vector2<f64>, Vector2<f64>)],
+    f: f64,
+    h: &Matrix3<f64>,
+    out: &mut Vec<f64>,
+) {
     out.clear();
-    for (a, b) in road {
-        let y = h * Vector3::new(a.x / f, a.y / f, 1.0);
+    for (ray, (_, b)) in rays.iter().zip(road) {
+        let y = h * ray;
         if y.z <= 1e-6 {
             out.extend([1e3, 1e3]);
             continue;
@@ -525,6 +532,11 @@ fn road_residuals(road: &[(Vector2<f64>, Vector2<f64>)], f: f64, h: &Matrix3<f64
         out.push(f * y.x / y.z - b.x);
         out.push(f * y.y / y.z - b.y);
     }
+}
+
+/// The first image's points of `road` on normalised coordinates at focal `f`: `(u/f, v/f, 1)`.
+fn rays_of(road: &[(Vector2<f64>, Vector2<f64>)], f: f64) -> Vec<Vector3<f64>> {
+    road.iter().map(|(a, _)| Vector3::new(a.x / f, a.y / f, 1.0)).collect()
 }
 
 /// The road direction from (pitch, roll): `Rx(pitch) · Rz(roll) · (0, 1, 0)`.
@@ -595,11 +607,11 @@ fn gauss_newton<const N: usize>(
 ) -> (SVector<f64, N>, f64) {
     let loss = |r: f64| if r <= huber { 0.5 * r * r } else { huber * (r - 0.5 * huber) };
     let cost_of = |r: &[f64]| r.chunks(2).map(|c| loss((c[0] * c[0] + c[1] * c[1]).sqrt())).sum::<f64>();
-    let rays: Vec<Vector3<f64>> = road.iter().map(|(a, _)| Vector3::new(a.x / f, a.y / f, 1.0)).collect();
+    let rays = rays_of(road, f);
     let mut p = start;
     let mut h = homography_of(&p);
     let mut r = Vec::new();
-    road_residuals(road, f, &h, &mut r);
+    road_residuals(&rays, road, f, &h, &mut r);
     let mut cost = cost_of(&r);
     let mut lambda = 1e-3;
     let mut trial = Vec::new();
@@ -645,7 +657,7 @@ fn gauss_newton<const N: usize>(
             };
             let candidate = p - delta;
             let candidate_h = homography_of(&candidate);
-            road_residuals(road, f, &candidate_h, &mut trial);
+            road_residuals(&rays, road, f, &candidate_h, &mut trial);
             let c = cost_of(&trial);
             if c < cost {
                 improved = cost - c > 1e-9 * cost.max(1.0);

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Focal-length self-calibration (`openvo intrinsics`) on synthetic cameras with a random
 # horizontal FoV of 40-120 deg and a pitch of -3..3 deg (not given to the search), driving the first 15 s of real KITTI
-# routes (../shared/data/kitti/gt_poses) at 10 Hz, 640x384; and on the real KITTI 06 clip.
-# Prints one markdown row per case and a summary: median and worst focal-length error of the
-# estimates marked reliable, and how many were. Then `openvo run` without intrinsics on 45 s of
+# routes (../shared/data/kitti/gt_poses) at 10 Hz and the same drives at 20 Hz (a dashcam's
+# rate), 640x384; and on the real KITTI 06 clip. Prints one markdown row per case and rate and a
+# summary per rate: median and worst focal-length error of the estimates marked reliable, and how
+# many were. Then `openvo run` without intrinsics on 45 s of
 # KITTI route 06 (60 deg camera), which drives straight for 27 s, longer than the 15 s the
 # self-calibration takes first: the turn after them gives the focal length; beside it the same
 # drive with its FoV given.
@@ -15,39 +16,46 @@ BIN=${2:-target/release/openvo}
 . benches/common.sh
 ROUTES=../shared/data/kitti/gt_poses
 
-echo "| case | route | true FoV deg | estimated FoV deg | fx error % | reported 1σ % | turning pairs | frames used | reliable | s |"
-echo "|---|---|---|---|---|---|---|---|---|---|"
-: >"$TMP/errors"
-for c in $(seq 1 "$CASES"); do
-  route=$(printf '%02d' $(( (c - 1) % 11 )))
-  read -r fov pitch < <(python3 -c "import random; r=random.Random($c); print(f'{r.uniform(40,120):.1f} {r.uniform(-3,3):.2f}')")
-  "$BIN" synth --out "$TMP/s" --seed "$((500 + c))" --fps 10 --frames 150 --hfov "$fov" \
-    --camera-pitch-deg="$pitch" --route "$ROUTES/$route.txt" 2>/dev/null
-  out=$("$BIN" intrinsics "$TMP/s")  # the search starts level: the pitch is not given
-  python3 - "$c" "$route" "$fov" "$out" "$TMP/errors" <<'EOF'
+echo "| case | Hz | route | true FoV deg | estimated FoV deg | fx error % | reported 1σ % | turning pairs | frames used | reliable | s |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|"
+for hz in 10 20; do
+  : >"$TMP/errors.$hz"
+  for c in $(seq 1 "$CASES"); do
+    route=$(printf '%02d' $(( (c - 1) % 11 )))
+    read -r fov pitch < <(python3 -c "import random; r=random.Random($c); print(f'{r.uniform(40,120):.1f} {r.uniform(-3,3):.2f}')")
+    "$BIN" synth --out "$TMP/s" --seed "$((500 + c))" --fps "$hz" --frames "$((15 * hz))" --hfov "$fov" \
+      --camera-pitch-deg="$pitch" --route "$ROUTES/$route.txt" 2>/dev/null
+    out=$("$BIN" intrinsics "$TMP/s")  # the search starts level: the pitch is not given
+    python3 - "$c" "$hz" "$route" "$fov" "$out" "$TMP/errors.$hz" <<'EOF'
 import json, math, sys
-c, route, fov, out, errors = sys.argv[1], sys.argv[2], float(sys.argv[3]), json.loads(sys.argv[4]), sys.argv[5]
+c, hz, route, fov, out, errors = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), json.loads(sys.argv[5]), sys.argv[6]
 f_true = 320 / math.tan(math.radians(fov) / 2)
 if out["fx"] is None:
-    print(f"| {c} | {route} | {fov:.1f} | none | n/a | n/a | 0 | {out['frames']} | no | {out['seconds']:.1f} |")
+    print(f"| {c} | {hz} | {route} | {fov:.1f} | none | n/a | n/a | 0 | {out['frames']} | no | {out['seconds']:.1f} |")
     sys.exit()
 err = 100 * (out["fx"] / f_true - 1)
 sigma = "inf" if out["relative_sigma"] is None else f"{100 * out['relative_sigma']:.1f}"
-print(f"| {c} | {route} | {fov:.1f} | {out['hfov_deg']:.1f} | {err:+.1f} | {sigma} | {out['pairs']} | {out['frames']} | {'yes' if out['reliable'] else 'no'} | {out['seconds']:.1f} |")
+print(f"| {c} | {hz} | {route} | {fov:.1f} | {out['hfov_deg']:.1f} | {err:+.1f} | {sigma} | {out['pairs']} | {out['frames']} | {'yes' if out['reliable'] else 'no'} | {out['seconds']:.1f} |")
 if out["reliable"]:
-    open(errors, "a").write(f"{abs(err)}\n")
+    open(errors, "a").write(f"{abs(err)} {abs(err) / (100 * out['relative_sigma'])}\n")
 EOF
-  rm -rf "$TMP/s"
+    rm -rf "$TMP/s"
+  done
 done
-python3 - "$TMP/errors" "$CASES" <<'EOF'
+echo
+for hz in 10 20; do
+  python3 - "$TMP/errors.$hz" "$CASES" "$hz" <<'EOF'
 import sys, statistics
-e = [float(l) for l in open(sys.argv[1]) if l.strip()]
-n = int(sys.argv[2])
-if e:
-    print(f"\nreliable {len(e)}/{n}: median |fx error| {statistics.median(e):.1f} %, worst {max(e):.1f} %")
+rows = [[float(x) for x in l.split()] for l in open(sys.argv[1]) if l.strip()]
+n, hz = int(sys.argv[2]), sys.argv[3]
+if rows:
+    e, z = [r[0] for r in rows], [r[1] for r in rows]
+    print(f"{hz} Hz: reliable {len(e)}/{n}: median |fx error| {statistics.median(e):.1f} %, worst {max(e):.1f} %; "
+          f"median |error| / reported 1σ {statistics.median(z):.2f} (calibrated: 0.67)")
 else:
-    print(f"\nreliable 0/{n}")
+    print(f"{hz} Hz: reliable 0/{n}")
 EOF
+done
 if [ -d "$KITTI" ]; then
   for stride in 1 2 3; do
     echo "KITTI 06 clip (real, true fx 707.1 px, 82.6 deg), stride $stride: $("$BIN" intrinsics "$KITTI" --stride "$stride" | tr -d '\n ')"

@@ -15,7 +15,8 @@
 //! pairs (in a turn, a free fit trades yaw for roll). Then, for each candidate focal length on a
 //! log grid, the turning pairs' motions are refitted with the road normal that horizon gives, and
 //! their costs added. The estimate is the minimum of the summed cost, its uncertainty the
-//! block-jackknife spread over the turning pairs. Straight driving (or driving that never goes
+//! block-jackknife spread over the turning pairs, calibrated on development drives. Frames of a
+//! fast camera are paired at least [`MIN_PAIR_GAP_S`] apart. Straight driving (or driving that never goes
 //! straight) leaves it unreliable ([`FocalEstimate::is_reliable`]), and callers keep the default
 //! field of view until later turns make it reliable ([`FocalCalibration::refine`]).
 //! `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
@@ -35,8 +36,15 @@ use crate::priors::pyramid::ImageF32;
 pub const FOV_RANGE_DEG: (f64, f64) = (30.0, 150.0);
 /// Candidates on the log-focal grid.
 const GRID: usize = 41;
-/// An estimate is reliable when its relative 1σ is at most this.
-pub const MAX_RELATIVE_SIGMA: f64 = 0.03;
+/// An estimate is reliable when its relative 1σ is at most this: a block-jackknife spread of
+/// 3 % ([`JACKKNIFE_CALIBRATION`]).
+pub const MAX_RELATIVE_SIGMA: f64 = 0.03 * JACKKNIFE_CALIBRATION;
+/// The block jackknife's spread over the turning pairs, times this, is the estimate's 1σ. The
+/// pairs of one turn share its road, so their spread misses what they err by together: on the
+/// development drives (synthetic cameras of 40–120° on KITTI routes, seeds 601–633, 5–20 Hz)
+/// the accepted estimates' error was a median 2.06 spreads (20 estimates), 3.05 times the
+/// median of a calibrated normal's |z| (0.674).
+const JACKKNIFE_CALIBRATION: f64 = 3.0;
 /// Fewest road correspondences (homography inliers) for a pair to count.
 const MIN_ROAD_MATCHES: usize = 60;
 /// Huber threshold of the reprojection residuals, pixels of the flow resolution.
@@ -53,7 +61,8 @@ pub struct FocalEstimate {
     pub fx: f64,
     /// The horizontal field of view it makes, degrees.
     pub hfov_deg: f64,
-    /// One standard deviation of `fx`, relative (block jackknife over the pairs); infinite when
+    /// One standard deviation of `fx`, relative (block jackknife over the pairs, calibrated:
+    /// [`JACKKNIFE_CALIBRATION`]); infinite when
     /// the minimum lies on the edge of the searched range, too few pairs turned, or too few
     /// drove straight to place the horizon.
     pub relative_sigma: f64,
@@ -241,7 +250,9 @@ impl FocalSearch {
                 f64::INFINITY
             } else {
                 let mean = leave_out.iter().sum::<f64>() / m as f64;
-                ((m - 1) as f64 / m as f64 * leave_out.iter().map(|l| (l - mean).powi(2)).sum::<f64>()).sqrt()
+                let spread =
+                    ((m - 1) as f64 / m as f64 * leave_out.iter().map(|l| (l - mean).powi(2)).sum::<f64>()).sqrt();
+                JACKKNIFE_CALIBRATION * spread
             }
         };
         let fx = log_f.exp();

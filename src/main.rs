@@ -477,10 +477,6 @@ struct FlowArgs {
 struct IntrinsicsArgs {
     /// A folder with image_0/ (or image_2/, or images directly).
     input: PathBuf,
-    /// Frame rate, when there is no times.txt (or to override it): the stamps group the turning
-    /// pairs into stretches of time for the estimate's uncertainty.
-    #[arg(long)]
-    fps: Option<f64>,
     /// Use every k-th frame.
     #[arg(long, default_value_t = 1)]
     stride: usize,
@@ -726,7 +722,7 @@ fn run_flow(args: FlowArgs) -> Result<()> {
 
 fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
     use openvo::priors::intrinsics::FocalCalibration;
-    let folder = openvo::io::image_folder::ImageFolder::open(&args.input, args.fps)?;
+    let folder = openvo::io::image_folder::ImageFolder::open(&args.input, Some(10.0))?;
     let mut mount = openvo::core::geometry::CameraMount::forward_at_height(1.65);
     mount.pitch = args.camera_pitch_deg.to_radians();
     let down = mount.base_from_camera().rotation.inverse() * -nalgebra::Vector3::z();
@@ -736,7 +732,7 @@ fn run_intrinsics(args: IntrinsicsArgs) -> Result<()> {
         let image = folder.load(i).with_context(|| format!("frame {i}"))?;
         let c =
             calibration.get_or_insert_with(|| FocalCalibration::new(image.width, image.height, down, args.max_frames));
-        if c.push(&image, folder.stamps[i]) {
+        if c.push(&image) {
             break;
         }
     }

@@ -391,7 +391,7 @@ impl Session {
         };
         if camera.is_none() {
             if let Some(c) = self.calibrating.as_mut().filter(|c| c.size == size) {
-                let done = c.calibration.push(&image, stamp_ns as f64 * 1e-9);
+                let done = c.calibration.push(&image);
                 c.held.push((label.to_string(), stamp_ns, image, depth));
                 if done {
                     self.end_calibration();
@@ -456,13 +456,13 @@ impl Session {
     /// Offers the frame just processed (`image`; `previous` and `current` the base's poses
     /// before and after it) to a self-calibration still refining; once it is reliable, the later
     /// frames of its size use its focal length.
-    fn refine_calibration(&mut self, image: GrayImage, stamp_ns: i64, previous: &Pose3, current: &Pose3) {
+    fn refine_calibration(&mut self, image: GrayImage, previous: &Pose3, current: &Pose3) {
         let Some((calibration, size)) = self.refining.as_mut() else { return };
         if (image.width, image.height) != *size {
             return;
         }
         let yaw = (previous.inverse() * current).rotation.scaled_axis().z;
-        let Some(estimate) = calibration.refine(image, stamp_ns as f64 * 1e-9, yaw) else { return };
+        let Some(estimate) = calibration.refine(image, yaw) else { return };
         let (frames, size) = (calibration.frames(), *size);
         self.refining = None;
         let Some(camera) = estimated_camera(&estimate, size) else { return };
@@ -498,7 +498,7 @@ impl Session {
             Ok(out) => {
                 if let (Some(image), Some(previous)) = (to_refine, self.result.outputs.last()) {
                     let previous = previous.odom_from_base;
-                    self.refine_calibration(image, stamp_ns, &previous, &out.odom_from_base);
+                    self.refine_calibration(image, &previous, &out.odom_from_base);
                 }
                 match &out.tracking {
                     Tracking::Degraded(why) => self.result.degraded.push(format!("{label}: {why}")),

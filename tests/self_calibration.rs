@@ -192,29 +192,3 @@ fn a_turn_after_the_calibration_frames_still_gives_the_focal_length() {
     let fx: f64 = summary.split_whitespace().nth(1).unwrap().parse().unwrap();
     assert!((fx / true_fx - 1.0).abs() < 0.08, "{summary} vs true fx {true_fx}");
 }
-
-#[test]
-fn frames_closer_than_the_pair_gap_do_not_enter_the_search() {
-    use openvo::priors::intrinsics::{FocalCalibration, MIN_PAIR_GAP_S};
-    let Some(route) = route() else {
-        return common::skip("../shared/data/kitti/gt_poses/07.txt is absent (shared data only)");
-    };
-    // 4 s of the turning drive at 10 Hz; the 20 Hz stream has a frame between each two of them.
-    let seq = sequence_of(route, 41);
-    let images: Vec<_> = (0..seq.len()).map(|k| seq.render(k).image).collect();
-    let (width, height) = (images[0].width, images[0].height);
-    let down = nalgebra::Vector3::y();
-    let mut at_10_hz = FocalCalibration::new(width, height, down, 200);
-    let mut at_20_hz = FocalCalibration::new(width, height, down, 200);
-    assert!(seq.stamps[1] - seq.stamps[0] >= MIN_PAIR_GAP_S);
-    for k in 0..images.len() - 1 {
-        at_10_hz.push(&images[k], seq.stamps[k]);
-        at_20_hz.push(&images[k], seq.stamps[k]);
-        // Half-way between the 10 Hz frames, as a 20 Hz camera takes it (here the next frame).
-        at_20_hz.push(&images[k + 1], 0.5 * (seq.stamps[k] + seq.stamps[k + 1]));
-    }
-    let estimate = at_10_hz.estimate().expect("an estimate from a turning drive");
-    assert!(estimate.pairs >= 10, "{estimate:?}");
-    assert_eq!(at_20_hz.estimate(), Some(estimate), "the frames in between must not be paired");
-    assert_eq!(at_20_hz.frames(), 2 * at_10_hz.frames(), "every frame is counted");
-}

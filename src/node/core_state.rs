@@ -481,10 +481,9 @@ impl NodeCore {
         None
     }
 
-    /// Feeds a frame without intrinsics, stamped `stamp_s` (seconds), to the self-calibration
-    /// (started on the first such frame); when it finishes, later frames of that size use its
-    /// focal length if reliable.
-    fn calibrate(&mut self, image: &GrayImage, stamp_s: f64, params: &NodeParams) {
+    /// Feeds a frame without intrinsics to the self-calibration (started on the first such
+    /// frame); when it finishes, later frames of that size use its focal length if reliable.
+    fn calibrate(&mut self, image: &GrayImage, params: &NodeParams) {
         let size = (image.width, image.height);
         if matches!(self.self_calibration, SelfCalibration::Idle) {
             let frames = params.integer("camera.self_calibration_frames").max(0) as usize;
@@ -499,7 +498,7 @@ impl NodeCore {
                 SelfCalibration::Running(Box::new(FocalCalibration::new(size.0, size.1, down, frames)), size);
         }
         let SelfCalibration::Running(calibration, running_size) = &mut self.self_calibration else { return };
-        if *running_size != size || !calibration.push(image, stamp_s) {
+        if *running_size != size || !calibration.push(image) {
             return;
         }
         let estimate = calibration.estimate();
@@ -534,16 +533,16 @@ impl NodeCore {
         };
     }
 
-    /// Offers the frame just used (`image`, stamped `stamp_s` seconds; the base moved from
-    /// `previous` to `current` over it) to a self-calibration still refining; once it is
-    /// reliable, the later frames of its size use its focal length.
-    fn refine_calibration(&mut self, image: GrayImage, stamp_s: f64, previous: &Pose3, current: &Pose3) {
+    /// Offers the frame just used (`image`; the base moved from `previous` to `current` over it)
+    /// to a self-calibration still refining; once it is reliable, the later frames of its size
+    /// use its focal length.
+    fn refine_calibration(&mut self, image: GrayImage, previous: &Pose3, current: &Pose3) {
         let SelfCalibration::Refining(calibration, size) = &mut self.self_calibration else { return };
         if (image.width, image.height) != *size {
             return;
         }
         let yaw = (previous.inverse() * current).rotation.scaled_axis().z;
-        let Some(e) = calibration.refine(image, stamp_s, yaw) else { return };
+        let Some(e) = calibration.refine(image, yaw) else { return };
         let event = format!(
             "focal length estimated: fx {:.1} px (horizontal FoV {:.1} deg, ±{:.1} %) from {} turning frame pairs, used from now on; the steps measured with the default FoV until now came out about {:.2} times their length",
             e.fx,
@@ -587,7 +586,7 @@ impl NodeCore {
             }
         }
         if camera.is_none() {
-            self.calibrate(&image, stamp.as_secs_f64(), &params);
+            self.calibrate(&image, &params);
         }
         let to_refine =
             (camera.is_none() && matches!(self.self_calibration, SelfCalibration::Refining(..))).then(|| image.clone());
@@ -691,7 +690,7 @@ impl NodeCore {
         self.last_scale_confidence = output.scale_confidence;
         let previous = self.last_odom_from_base.replace(output.odom_from_base);
         if let (Some(image), Some(previous)) = (to_refine, previous) {
-            self.refine_calibration(image, stamp.as_secs_f64(), &previous, &output.odom_from_base);
+            self.refine_calibration(image, &previous, &output.odom_from_base);
         }
 
         let odom = odometry_msg(&output, &self.frames);

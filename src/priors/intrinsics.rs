@@ -15,10 +15,10 @@
 //! pairs (in a turn, a free fit trades yaw for roll). Then, for each candidate focal length on a
 //! log grid, the turning pairs' motions are refitted with the road normal that horizon gives, and
 //! their costs added. The estimate is the minimum of the summed cost, its uncertainty the
-//! block-jackknife spread over the turning pairs, calibrated on development drives. Frames of a
-//! fast camera are paired at least [`MIN_PAIR_GAP_S`] apart. Straight driving (or driving that never goes
-//! straight) leaves it unreliable ([`FocalEstimate::is_reliable`]), and callers keep the default
-//! field of view until later turns make it reliable ([`FocalCalibration::refine`]).
+//! block-jackknife spread over the turning pairs, calibrated on development drives. Straight
+//! driving (or driving that never goes straight) leaves it unreliable
+//! ([`FocalEstimate::is_reliable`]), and callers keep the default field of view until later turns
+//! make it reliable ([`FocalCalibration::refine`]).
 //! `benches/intrinsics.sh` measures it on synthetic cameras of random FoV.
 
 use std::sync::Mutex;
@@ -42,7 +42,7 @@ pub const MAX_RELATIVE_SIGMA: f64 = 0.03 * JACKKNIFE_CALIBRATION;
 /// The block jackknife's spread over the turning pairs, times this, is the estimate's 1σ. The
 /// pairs of one turn share its road, so their spread misses what they err by together: on the
 /// development drives (synthetic cameras of 40–120° on KITTI routes, seeds 601–633, 5–20 Hz)
-/// the accepted estimates' error was a median 2.06 spreads (20 estimates), 3.05 times the
+/// the accepted estimates' error was a median 1.97 spreads (21 estimates), 2.9 times the
 /// median of a calibrated normal's |z| (0.674).
 const JACKKNIFE_CALIBRATION: f64 = 3.0;
 /// Fewest road correspondences (homography inliers) for a pair to count.
@@ -62,9 +62,8 @@ pub struct FocalEstimate {
     /// The horizontal field of view it makes, degrees.
     pub hfov_deg: f64,
     /// One standard deviation of `fx`, relative (block jackknife over the pairs, calibrated:
-    /// [`JACKKNIFE_CALIBRATION`]); infinite when
-    /// the minimum lies on the edge of the searched range, too few pairs turned, or too few
-    /// drove straight to place the horizon.
+    /// [`JACKKNIFE_CALIBRATION`]); infinite when the minimum lies on the edge of the searched
+    /// range, too few pairs turned, or too few drove straight to place the horizon.
     pub relative_sigma: f64,
     /// Frame pairs that entered the estimate (those that turned enough to inform it).
     pub pairs: usize,
@@ -318,39 +317,23 @@ impl FocalSearch {
     }
 }
 
-/// Self-calibration over the first frames of a stream: feeds pairs of frames at least
-/// [`MIN_PAIR_GAP_S`] apart to a [`FocalSearch`] until its estimate is reliable (with at least
-/// `MIN_PAIRS` pairs) or `max_frames` frames have passed. Where they did not turn enough, the
-/// later frames that turn go on informing it ([`Self::refine`]) until it is.
+/// Self-calibration over the first frames of a stream: feeds consecutive frames to a
+/// [`FocalSearch`] until its estimate is reliable (with at least `MIN_PAIRS` pairs) or
+/// `max_frames` frames have passed. Where they did not turn enough, the later frames that turn
+/// go on informing it ([`Self::refine`]) until it is.
 #[derive(Debug)]
 pub struct FocalCalibration {
     search: FocalSearch,
-    /// The previous paired frame's stamp (seconds) and flow pyramid.
-    previous: Option<(f64, Vec<ImageF32>)>,
+    /// The previous frame's flow pyramid.
+    previous: Option<Vec<ImageF32>>,
     frames: usize,
     max_frames: usize,
     done: bool,
-    /// [`Self::refine`]: the frame paired before and its stamp, the yaw since it, the turning
-    /// pairs it added so far, and the reliable estimate it reached.
-    previous_image: Option<(f64, GrayImage)>,
-    yaw_since_previous: f64,
+    /// [`Self::refine`]: the frame offered before, the turning pairs it added so far, and the
+    /// reliable estimate it reached.
+    previous_image: Option<GrayImage>,
     refining_pairs: usize,
     refined: Option<FocalEstimate>,
-}
-
-/// Time between the two frames of a pair at least, seconds: a frame closer than this to the
-/// previous paired frame is skipped, so that from 13.3 Hz up the pairs are 0.075–0.15 s apart,
-/// as at the 10 Hz the search was built on. A turn bends the road's image by its yaw, and at a
-/// high frame rate consecutive frames bend it too little to see through the flow's noise. Chosen
-/// on development drives (synthetic cameras of 40–120° on KITTI routes, seeds 601–633, at 5, 10
-/// and 20 Hz): at 20 Hz the worst accepted focal error went from 36 % (consecutive frames) to 5 %,
-/// with pairs 0.15–0.3 s apart to 11 %.
-pub const MIN_PAIR_GAP_S: f64 = 0.075;
-
-/// Whether a frame at `stamp_s` is too close after the previous paired one at `previous_s` to
-/// pair with it ([`MIN_PAIR_GAP_S`]); a stamp that went back starts a new pair.
-fn too_close(previous_s: f64, stamp_s: f64) -> bool {
-    (0.0..MIN_PAIR_GAP_S).contains(&(stamp_s - previous_s))
 }
 
 /// How long the steps measured at the default field of view `default_hfov_deg` came out on
@@ -382,59 +365,44 @@ impl FocalCalibration {
             max_frames,
             done: false,
             previous_image: None,
-            yaw_since_previous: 0.0,
             refining_pairs: 0,
             refined: None,
         }
     }
 
-    /// Feeds the next frame, taken at `stamp_s` (seconds of the stream); returns true once the
-    /// calibration is finished.
-    pub fn push(&mut self, image: &GrayImage, stamp_s: f64) -> bool {
+    /// Feeds the next frame; returns true once the calibration is finished.
+    pub fn push(&mut self, image: &GrayImage) -> bool {
         if self.done {
             return true;
         }
         self.frames += 1;
-        if !self.previous.as_ref().is_some_and(|(previous_s, _)| too_close(*previous_s, stamp_s)) {
-            // Each frame's pyramid is built once: as the current frame, then kept as the previous.
-            let current = self.search.pyramid(image);
-            if let (Some((previous_s, previous)), Some(current)) = (self.previous.take(), &current) {
-                if stamp_s > previous_s {
-                    self.done = self.add_pair(&previous, current).1.is_some();
-                }
-            }
-            self.previous = current.map(|c| (stamp_s, c));
+        // Each frame's pyramid is built once: as the current frame, then kept as the previous.
+        let current = self.search.pyramid(image);
+        if let (Some(previous), Some(current)) = (self.previous.take(), &current) {
+            self.done = self.add_pair(&previous, current).1.is_some();
         }
+        self.previous = current;
         self.done |= self.frames >= self.max_frames;
         self.done
     }
 
     /// After [`Self::push`] finished without a reliable estimate, the later frames: `image` is
-    /// the next one, taken at `stamp_s` (seconds of the stream), and `yaw_rad` the odometry's
-    /// yaw from the frame offered before it, about the road's normal. A frame too close to the
-    /// one paired before ([`MIN_PAIR_GAP_S`]) is skipped, its yaw carried to the next. A pair
-    /// that turns as much as the search needs ([`MIN_YAW`], read at the default focal length like
-    /// the search's own fits) is added, both frames' pyramids built then; a straight pair costs
-    /// only keeping `image`. Returns the estimate once it is
+    /// the next one and `yaw_rad` the odometry's yaw from the frame offered before it, about the
+    /// road's normal. A pair that turns as much as the search needs ([`MIN_YAW`], read at the
+    /// default focal length like the search's own fits) is added, both frames' pyramids built
+    /// then; a straight pair costs only keeping `image`. Returns the estimate once it is
     /// reliable (and from then on, adding nothing); `None` until then, and for good after
     /// [`MAX_REFINING_PAIRS`] turning pairs.
-    pub fn refine(&mut self, image: GrayImage, stamp_s: f64, yaw_rad: f64) -> Option<FocalEstimate> {
+    pub fn refine(&mut self, image: GrayImage, yaw_rad: f64) -> Option<FocalEstimate> {
         if self.refined.is_some() || self.refining_pairs >= MAX_REFINING_PAIRS {
             return self.refined;
         }
         self.previous = None;
-        self.yaw_since_previous += yaw_rad;
-        if self.previous_image.as_ref().is_some_and(|(previous_s, _)| too_close(*previous_s, stamp_s)) {
+        let previous = self.previous_image.replace(image);
+        if yaw_rad.abs() < MIN_YAW {
             return None;
         }
-        let previous = self.previous_image.replace((stamp_s, image));
-        let yaw = std::mem::take(&mut self.yaw_since_previous);
-        let (Some((previous_s, previous)), Some((_, current))) = (previous, self.previous_image.as_ref()) else {
-            return None;
-        };
-        if stamp_s <= previous_s || yaw.abs() < MIN_YAW {
-            return None;
-        }
+        let (Some(previous), Some(current)) = (previous, self.previous_image.as_ref()) else { return None };
         let (Some(p0), Some(p1)) = (self.search.pyramid(&previous), self.search.pyramid(current)) else {
             return None;
         };

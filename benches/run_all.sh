@@ -69,7 +69,7 @@ section camera_yaw "A camera yawed on its mount" "benches/camera_yaw.sh" \
 section robot_floor "A ground robot's camera" "benches/robot_floor.sh" \
   "Held-out synthetic halls (synth --platform robot, 20 s at 10 Hz, 640x384, 80 deg FoV given; the camera 0.3 m above a tiled floor among block walls and crates, drives up to 0.6 m/s, turns on the spot), run as a robot with its camera height."
 section intrinsics "Focal-length self-calibration" "benches/intrinsics.sh 11" \
-  "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz and the same drives at 20 Hz (held out: the search's constants were chosen on seeds 601-633); errors of fx; reliable estimates are the ones openvo uses."
+  "Synthetic 640x384 cameras, random FoV 40-120 deg and pitch -3..3 deg (not given), on the first 15 s of KITTI routes 00-10 at 10 Hz and the same drives at 20 Hz (held out: the uncertainty's calibration was measured on seeds 601-633); errors of fx; reliable estimates are the ones openvo uses."
 section observability "What the real clips can and cannot tell" "benches/observability.sh" \
   "On a straight road the road plane gives a step's length in proportion to the focal length assumed, so the KITTI clip, which hardly turns, cannot show its focal length; on the 7-Scenes stretch the rotation read from the images about the camera's x and y axes is smaller than the ground truth's, for openvo and for OpenCV alike, and not on synthetic frames whose truth is exact."
 section scale_cues "Where the network takes its scale from" "cargo bench --bench scale_cues" \

@@ -44,7 +44,7 @@ pub const MAX_RELATIVE_SIGMA: f64 = 0.03 * JACKKNIFE_CALIBRATION;
 /// development drives (synthetic cameras of 40–120° on KITTI routes, seeds 601–633, 5–20 Hz)
 /// the accepted estimates' error was a median 1.97 spreads (21 estimates), 2.9 times the
 /// median of a calibrated normal's |z| (0.674).
-const JACKKNIFE_CALIBRATION: f64 = 3.0;
+pub const JACKKNIFE_CALIBRATION: f64 = 3.0;
 /// Fewest road correspondences (homography inliers) for a pair to count.
 const MIN_ROAD_MATCHES: usize = 60;
 /// Huber threshold of the reprojection residuals, pixels of the flow resolution.

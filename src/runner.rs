@@ -18,7 +18,7 @@ use crate::core::frame::{DepthImage, Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, PoseOutput, Tracking};
 use crate::core::platform::Platform;
-use crate::core::scale_prior::{prior_bias, IntrinsicsSource};
+use crate::core::scale_prior::{IntrinsicsSource, ScalePrior};
 use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::estimators::EstimatorChoice;
 use crate::io::calib::{read_distortion, read_projection};
@@ -492,7 +492,7 @@ impl Session {
         self.result.intrinsics = camera;
         self.result.intrinsics_source = source;
         let height = self.pipeline.base_from_camera().translation.vector.z;
-        self.pipeline.set_prior_bias(prior_bias(height, self.camera_height_sigma_m, source));
+        self.pipeline.set_scale_prior(ScalePrior::new(height, self.camera_height_sigma_m, source));
         let to_refine = self.refining.as_ref().map(|_| image.clone());
         match self.pipeline.process(Frame { stamp_ns, image, camera, depth }) {
             Ok(out) => {

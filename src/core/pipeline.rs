@@ -15,6 +15,7 @@ use super::frame::Frame;
 use super::geometry::Pose3;
 use super::integrator::{rotate_blocks, BodyTwist, PoseIntegrator, SharedBias};
 use super::platform::Platform;
+use super::scale_prior::ScalePrior;
 
 /// How well the pipeline is tracking, as reported with every output.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,8 +107,10 @@ pub struct Pipeline<E: MotionEstimator> {
     keyframe: Option<Frame>,
     /// The interval asked for ([`Self::set_keyframe_interval`]), before the gap limit.
     requested_keyframe_interval_s: f64,
-    /// [`Self::set_prior_bias`].
-    prior_bias: SharedBias,
+    /// [`Self::set_scale_prior`].
+    scale_prior: ScalePrior,
+    /// The shared errors last taken from it (what the scale rested on then).
+    prior_bias: Option<SharedBias>,
     /// [`Self::set_platform`].
     platform: Platform,
     counters: PipelineCounters,
@@ -128,7 +131,8 @@ impl<E: MotionEstimator> Pipeline<E> {
             integrator: PoseIntegrator::new(),
             keyframe: None,
             requested_keyframe_interval_s: 0.0,
-            prior_bias: SharedBias::default(),
+            scale_prior: ScalePrior::default(),
+            prior_bias: None,
             platform: Platform::default(),
             counters: PipelineCounters::default(),
         };
@@ -152,12 +156,13 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.estimator.set_mount(&base_from_camera);
     }
 
-    /// The errors all steps share through what the scale rests on — the camera height and the
-    /// focal length ([`crate::core::scale_prior::prior_bias`]) — which the pose covariance
-    /// carries with the estimator's own ([`MotionEstimator::shared_bias`], added in quadrature;
-    /// [`PoseIntegrator::set_shared_bias`]).
-    pub fn set_prior_bias(&mut self, bias: SharedBias) {
-        self.prior_bias = bias;
+    /// What the scale rests on outside the estimator — the camera height (or the depth
+    /// camera, where its depths hold the scale) and the focal length
+    /// ([`ScalePrior::shared_bias`]) — whose errors all steps share, and which the pose
+    /// covariance carries with the estimator's own ([`MotionEstimator::shared_bias`], added in
+    /// quadrature; [`PoseIntegrator::set_shared_bias`]).
+    pub fn set_scale_prior(&mut self, prior: ScalePrior) {
+        self.scale_prior = prior;
     }
 
     /// What the scale rests on changed (the intrinsics' source: a focal length estimated where
@@ -315,7 +320,14 @@ impl<E: MotionEstimator> Pipeline<E> {
         self.follow_measured_mount();
         // Half a frame of slack, so that stamp jitter does not skip a keyframe.
         let becomes_keyframe = since_keyframe_s + 0.5 * dt_s >= self.keyframe_interval_s();
-        self.integrator.set_shared_bias(self.estimator.shared_bias().and(self.prior_bias));
+        // Where the scale's cue changed (measured depths for the camera height, or back), the
+        // path so far keeps the shared errors it was measured with.
+        let prior_bias = self.scale_prior.shared_bias(self.estimator.scale_source());
+        if self.prior_bias.is_some_and(|before| before != prior_bias) {
+            self.integrator.fold_shared_bias();
+        }
+        self.prior_bias = Some(prior_bias);
+        self.integrator.set_shared_bias(self.estimator.shared_bias().and(prior_bias));
         self.integrator.set_optical_axis(self.base_from_camera.rotation * Vector3::z());
         let mut implausible = None;
         let applied = measured.and_then(|step| {

@@ -1,10 +1,12 @@
-//! What the metric scale rests on that no step measures: the camera height above the road and
-//! the focal length. Every step's length is proportional to both (a road point's depth is
-//! `H·f / (v − c_y)` for a level camera), so a relative error in either scales the whole
-//! trajectory by one common factor, and a wrong focal length scales every turn read from the
-//! flow as well. [`prior_bias`] gives those shared errors' standard deviations, which the pose
+//! What the metric scale rests on that no step measures: the camera height above the road (or a
+//! depth camera's calibration, where its depths hold the scale) and the focal length. Every
+//! step's length is proportional to both (a road point's depth is `H·f / (v − c_y)` for a level
+//! camera), so a relative error in either scales the whole trajectory by one common factor, and
+//! a wrong focal length scales every turn read from the flow as well.
+//! [`ScalePrior::shared_bias`] gives those shared errors' standard deviations, which the pose
 //! covariance carries ([`super::integrator::PoseIntegrator::set_shared_bias`]).
 
+use super::estimator::ScaleSource;
 use super::integrator::SharedBias;
 
 /// Where the intrinsics of the frames come from.
@@ -65,13 +67,43 @@ impl IntrinsicsSource {
     }
 }
 
-/// The errors every step shares through the camera height (`height_sigma_m` on `height_m`) and
-/// the focal length (`intrinsics`), independent: the scale's relative error is both's, and the
-/// turn's the focal length's (a rotation read from the flow is flow over focal length).
-pub fn prior_bias(height_m: f64, height_sigma_m: f64, intrinsics: IntrinsicsSource) -> SharedBias {
-    let height = if height_m > 0.0 && height_sigma_m.is_finite() { height_sigma_m.max(0.0) / height_m } else { 0.0 };
-    let focal = intrinsics.focal_relative_sigma();
-    SharedBias { scale: height.hypot(focal), turn: focal, ..SharedBias::default() }
+/// Relative standard deviation of a depth camera's scale: the systematic part of its depth
+/// error, which every step measured on its depths shares. Data sheets bound the absolute depth
+/// error at 1–2 % of the distance (Intel RealSense D400: within 2 % at 2 m; Azure Kinect:
+/// 11 mm + 0.1 %), so about 1 % as a standard deviation.
+pub const DEPTH_SCALE_SIGMA: f64 = 0.01;
+
+/// What the metric scale rests on outside the estimator, as relative standard deviations: the
+/// camera height (a road's depth is `H·f / (v − c_y)` for a level camera) and the focal length.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ScalePrior {
+    /// The camera height's standard deviation over the height.
+    pub height: f64,
+    /// The focal length's relative standard deviation.
+    pub focal: f64,
+}
+
+impl ScalePrior {
+    /// The prior of a camera `height_m` above the ground (to `height_sigma_m`) with intrinsics
+    /// from `intrinsics`.
+    pub fn new(height_m: f64, height_sigma_m: f64, intrinsics: IntrinsicsSource) -> Self {
+        let height =
+            if height_m > 0.0 && height_sigma_m.is_finite() { height_sigma_m.max(0.0) / height_m } else { 0.0 };
+        ScalePrior { height, focal: intrinsics.focal_relative_sigma() }
+    }
+
+    /// The errors every step shares whose metric scale `source` measured, independent: the
+    /// scale's relative error is the focal length's and, where measured depths hold the scale,
+    /// the depth camera's ([`DEPTH_SCALE_SIGMA`]; the camera height is then solved on them), else
+    /// the camera height's; the turn's is the focal length's (a rotation read from the flow is
+    /// flow over focal length).
+    pub fn shared_bias(&self, source: Option<ScaleSource>) -> SharedBias {
+        let scale = match source {
+            Some(ScaleSource::Depth) => DEPTH_SCALE_SIGMA,
+            _ => self.height,
+        };
+        SharedBias { scale: scale.hypot(self.focal), turn: self.focal, ..SharedBias::default() }
+    }
 }
 
 #[cfg(test)]
@@ -81,11 +113,11 @@ mod tests {
     #[test]
     fn the_scale_is_as_uncertain_as_what_it_rests_on() {
         // 5 cm on 1.65 m and a calibrated camera: about 3 %.
-        let calibrated = prior_bias(1.65, 0.05, IntrinsicsSource::Calibrated);
+        let calibrated = ScalePrior::new(1.65, 0.05, IntrinsicsSource::Calibrated).shared_bias(Some(ScaleSource::Road));
         assert!((calibrated.scale - 0.0307).abs() < 1e-3, "{calibrated:?}");
         assert_eq!(calibrated.turn, CALIBRATED_FOCAL_SIGMA);
         // The default field of view dominates everything else.
-        let assumed = prior_bias(1.65, 0.05, IntrinsicsSource::DefaultFov);
+        let assumed = ScalePrior::new(1.65, 0.05, IntrinsicsSource::DefaultFov).shared_bias(None);
         assert!(assumed.scale > 0.45 && assumed.scale < 0.46, "{assumed:?}");
         assert_eq!(assumed.turn, DEFAULT_FOV_FOCAL_SIGMA);
         // A self-calibration that could not decide counts as the default.
@@ -93,5 +125,17 @@ mod tests {
         assert_eq!(failed.focal_relative_sigma(), DEFAULT_FOV_FOCAL_SIGMA);
         let estimated = IntrinsicsSource::Estimated { relative_sigma: 0.03 };
         assert_eq!(estimated.focal_relative_sigma(), 0.03);
+    }
+
+    #[test]
+    fn measured_depths_take_the_camera_heights_place_in_the_scale() {
+        // A robot's camera 0.3 m up to 5 cm: the height alone is 17 % of the scale; its depth
+        // camera's 1 % replaces it where the depths hold the scale.
+        let prior = ScalePrior::new(0.3, 0.05, IntrinsicsSource::Calibrated);
+        let on_floor = prior.shared_bias(Some(ScaleSource::Road));
+        let on_depth = prior.shared_bias(Some(ScaleSource::Depth));
+        assert!((on_floor.scale - 0.1667).abs() < 1e-3, "{on_floor:?}");
+        assert!((on_depth.scale - DEPTH_SCALE_SIGMA.hypot(CALIBRATED_FOCAL_SIGMA)).abs() < 1e-12, "{on_depth:?}");
+        assert_eq!(on_depth.turn, on_floor.turn);
     }
 }

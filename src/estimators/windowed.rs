@@ -696,20 +696,22 @@ impl MotionEstimator for WindowedEstimator {
         }
     }
 
-    /// The road where the newest keyframe saw enough of it; else measured depths where enough
-    /// points have one; else the network's steps where the window has them, else what the
-    /// window's older keyframes measured, which its points carry (their road, or their depths
-    /// for a camera that sees no road); nothing where the window's lengths are assumed.
+    /// Measured depths where enough of the newest keyframe's points have one (they hold the
+    /// scale where the road is seen as well: a depth camera's error, a few millimetres at a
+    /// metre, is far below a road point's height prior's); else the road where the newest
+    /// keyframe saw enough of it; else the network's steps where the window has them, else what
+    /// the window's older keyframes measured, which its points carry (their road, or their
+    /// depths for a camera that sees no road); nothing where the window's lengths are assumed.
     fn scale_source(&self) -> Option<ScaleSource> {
         let step = self.last_step.as_ref()?;
         if self.window.as_ref().is_some_and(|w| !w.scale_observed()) {
             return Some(ScaleSource::Unobserved);
         }
         let sees_road = self.window.as_ref().is_none_or(|w| w.sees_road());
-        Some(if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
-            ScaleSource::Road
-        } else if step.depth_inliers >= crate::window::MIN_ROAD_POINTS {
+        Some(if step.depth_inliers >= crate::window::MIN_ROAD_POINTS {
             ScaleSource::Depth
+        } else if step.road_inliers >= crate::window::MIN_ROAD_POINTS {
+            ScaleSource::Road
         } else if step.measured_steps.0 > 0 {
             ScaleSource::NetworkPrior
         } else if sees_road {

@@ -17,7 +17,7 @@ use crate::core::estimator::MotionEstimator;
 use crate::core::frame::{DepthImage, Frame, GrayImage};
 use crate::core::geometry::{CameraMount, Pose3};
 use crate::core::pipeline::{Pipeline, Tracking};
-use crate::core::scale_prior::{prior_bias, IntrinsicsSource};
+use crate::core::scale_prior::{IntrinsicsSource, ScalePrior};
 use crate::core::transform_tree::{MountFromTree, TransformTree};
 use crate::msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use crate::msgs::geometry_msgs::{PoseStamped, TransformStamped};
@@ -636,7 +636,7 @@ impl NodeCore {
         };
         pipeline.set_platform(params.string("platform").parse().unwrap_or_default());
         let height = pipeline.base_from_camera().translation.vector.z;
-        pipeline.set_prior_bias(prior_bias(height, params.double("camera.height_sigma"), self.last_intrinsics));
+        pipeline.set_scale_prior(ScalePrior::new(height, params.double("camera.height_sigma"), self.last_intrinsics));
         pipeline.set_clock_policy(ClockPolicy {
             max_gap_s: params.double("max_gap_s"),
             backward_reset_s: params.double("backward_reset_s"),

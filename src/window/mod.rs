@@ -485,6 +485,9 @@ impl SlidingWindow {
         }
         self.stamps.push(stamp_ns);
         self.dt_s.push(dt_s);
+        // The established points whose depth nothing has measured yet (before the new
+        // keyframe's sighting): they are left out of the first guess's solves.
+        let unmeasured: Vec<usize> = (0..established).filter(|&i| !self.depth_measured(&self.points[i])).collect();
         let essential = self.essential_step(&matches);
         let last_measured = measured.iter().find(|m| m.keyframes_back == 1 && self.scale_observed).map(|m| m.step);
         let guess = match (new, essential) {
@@ -496,7 +499,7 @@ impl SlidingWindow {
                     point.sightings.last().filter(|s| s.keyframe == new).map(|to| (point, from, to.pixel))
                 });
                 let measured_length = essential.and_then(|unit| self.measured_length(&unit, previous, tracks));
-                self.tracked_step(essential, measured_length, last_measured, dt_s, established)
+                self.tracked_step(essential, measured_length, last_measured, dt_s, established, &unmeasured)
             }
         };
         // Where the window's lengths are assumed, a measured step's metric length has nothing to
@@ -584,6 +587,7 @@ impl SlidingWindow {
         if seen.len() < MIN_TRACKS {
             return Err(WindowError::TooFewTracks(seen.len()));
         }
+
         let mut problem = self.problem_with(seen);
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);
@@ -867,6 +871,8 @@ impl SlidingWindow {
     /// triangulated with it measure (`measured_length`: a camera that starts off after standing
     /// or turning on the spot has no last speed, and from a standing start the robust kernel
     /// takes the tracks that moved for outliers) and from the `measured` step, the best kept.
+    /// The guesses are compared on the points whose depth was measured, not on the `unmeasured`
+    /// ones (indices, ascending; [`Self::depth_measured`]), unless too few were.
     fn tracked_step(
         &self,
         essential: Option<PoseState>,
@@ -874,6 +880,7 @@ impl SlidingWindow {
         measured: Option<PoseState>,
         dt_s: f64,
         established: usize,
+        unmeasured: &[usize],
     ) -> PoseState {
         let n = self.poses.len();
         let constant_velocity = if self.last_stamp_ns == self.stamps[n - 1] {
@@ -892,12 +899,20 @@ impl SlidingWindow {
         }
         candidates.extend(measured);
         let mut best: Option<(f64, PoseState)> = None;
-        // The established points the new pose sees (its sighting is their last).
-        let seen: Vec<Point> = self.points[..established.min(self.points.len())]
+        // The established points the new pose sees (its sighting is their last) whose depth was
+        // measured ([`Self::depth_measured`]; all of them where too few were).
+        let sees = |p: &Point| p.sightings.last().is_some_and(|s| s.keyframe == n);
+        let established = &self.points[..established.min(self.points.len())];
+        let measured_seen: Vec<Point> = established
             .iter()
-            .filter(|p| p.sightings.last().is_some_and(|s| s.keyframe == n))
-            .cloned()
+            .enumerate()
+            .filter(|(i, p)| sees(p) && unmeasured.binary_search(i).is_err())
+            .map(|(_, p)| p.clone())
             .collect();
+        let seen = match measured_seen.len() >= MIN_TRACKS {
+            true => measured_seen,
+            false => established.iter().filter(|p| sees(p)).cloned().collect(),
+        };
         for candidate in candidates {
             let mut problem = self.problem_with(seen.clone());
             problem.poses.push(self.poses[n - 1].compose(&candidate));
@@ -920,6 +935,26 @@ impl SlidingWindow {
         let lambda = mtm.try_inverse()? * m.transpose() * step.translation;
         let parallax = a.normalize().dot(&seen.normalize()).clamp(-1.0, 1.0).acos();
         (lambda.x > 0.0 && lambda.y > 0.0 && parallax > self.config.min_parallax_rad).then_some(lambda.x)
+    }
+
+    /// Whether anything has measured `point`'s depth at the window's poses: a depth image, the
+    /// road plane, or a sighting seen with parallax. A point seen only while the camera turned
+    /// on the spot, or too far for the steps to move it, fits any depth, and at the depth it
+    /// holds its reprojections favour the guess of the smallest translation: a robot driving
+    /// off after a spin (synthetic seed 721) had its first five keyframes solved at under 2 mm
+    /// a step for 24–34 mm, its hall's walls at the default depth, and never made the
+    /// distance up.
+    fn depth_measured(&self, point: &Point) -> bool {
+        point.measured_depth.is_some()
+            || point.may_be_road
+            || point.sightings.iter().any(|s| {
+                self.poses.get(s.keyframe).is_some_and(|seen| {
+                    let step = self.poses[point.host].between(seen);
+                    let ray = step.rotation * self.intrinsics.bearing(&s.pixel);
+                    point.bearing.normalize().dot(&ray.normalize()).clamp(-1.0, 1.0).acos()
+                        > self.config.min_parallax_rad
+                })
+            })
     }
 
     /// Point `i`'s inverse depth from its host and its first sighting at the window's poses.

@@ -6,8 +6,8 @@
 # with the ATE (first-frame alignment, and after a Sim(3) fit) beside them. Inputs: the real
 # KITTI 06 clip (no intrinsics, and calibrated), the real 7-Scenes stretch (calibrated; no road,
 # so no metric scale; as a car's camera and declared hand-held, whose steps faster than 5 m/s
-# are limited and widened, and hand-held with its depth images), held-out synthetic drives
-# (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
+# are limited and widened, and hand-held with its depth images), held-out robot halls with
+# their depth images, held-out synthetic drives (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
 # standard deviation (5 cm) and the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the
 # default FoV 45 %).
 # Usage: benches/pose_covariance.sh [OPENVO_BINARY]
@@ -52,4 +52,12 @@ if [ -d "$SCENES" ]; then
   row "$SCENES" "7-Scenes stretch, --platform handheld --use-depth | 15 Hz | calibration" --platform handheld \
     --use-depth --calib "$SCENES/calib.txt" --gt "$SCENES/poses.txt"
 fi
+# Held-out robot halls (the robot_floor bench's seeds), with their exact depth images: the
+# covariance is the depth camera's scale error's, not the camera height's.
+for seed in 111 113; do
+  "$BIN" synth --platform robot --out "$TMP/s" --seed "$seed" --frames 200 --fps 10 --hfov 80 2>/dev/null
+  row "$TMP/s" "robot hall seed $seed, 80 deg, --platform robot --use-depth | 10 Hz | hfov given" --platform robot \
+    --use-depth --hfov 80 --gt "$TMP/s/poses.txt"
+  rm -rf "$TMP/s"
+done
 held_out_rows 5 10

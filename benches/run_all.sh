@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics observability scale_cues depth_prior flow
-  stages realtime network step_covariance pose_covariance backends message_path live_rate soak synth_render)
+  stages realtime network step_covariance pose_covariance rgbd_baseline backends message_path live_rate soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
   exit 0
@@ -94,6 +94,8 @@ section step_covariance "Step covariance against the truth" "cargo bench --bench
   "$(bench_rows step_covariance '^\||^step')"
 section pose_covariance "Pose covariance against the truth" "benches/pose_covariance.sh" \
   "Every frame's position error (first-frame alignment) against the position covariance published with it: the share of frames inside the 3-sigma ellipsoid (NEES <= 9; calibrated: 97.1 %) and the median NEES (calibrated: 2.37; larger: over-confident, smaller: under-confident), with the ATE (first-frame alignment, and after a Sim(3) fit: the only one for a hand-held camera without depth, whose scale is not observed). Run as a user would: camera-height sigma 5 cm, the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the default FoV 45 %), and where measured depths hold the scale the depth camera's 1 % instead of the height's; the estimators' shared biases were measured on development drives (synthetic seeds 201-203), none of the inputs here; the window's pitch bias also carries each run's road-plane tilt uncertainty, measured on the run itself (its road points' spread about their plane over their depth)."
+section rgbd_baseline "The kitchen's depth against an independent baseline" ".venv/tools/bin/python benches/rgbd_baseline.py $BIN" \
+  "The 7-Scenes stretch with its depth images: OpenCV PnP (Lucas-Kanade tracks back-projected on the first frame's depth, RANSAC) on pairs 1, 3 and 6 frames apart, every third frame, beside openvo's window (--platform handheld --use-depth, calibrated): each cell the median ratio of the step's length / of its rotation angle (pairs whose true step is 1 cm a frame or more / 2 deg or more). Where the two agree with each other and not with the ground truth (KinectFusion on the depth camera, whose colour camera was never calibrated against it), the pose covariance cannot cover the difference without knowing it."
 section backends "CPU backend" "cargo bench --bench backends --features bench-ndarray" \
   "The OpenVO network (CPU configuration) on each burn CPU backend: forward at batch 1, a training step at batch 16, p50." \
   "cargo bench --bench backends --features bench-ndarray 2>/dev/null | grep -E '^\||^OpenVO'"

@@ -3,8 +3,8 @@
 corners tracked by pyramidal Lucas-Kanade, back-projected on the 7-Scenes depth image at the
 first frame, RANSAC PnP) on pairs k frames apart, against the ground truth and against openvo
 run on the same frames (`--platform handheld --use-depth`, calibrated). Medians over the pairs
-of the step's length ratio and its rotation angle's ratio (pairs whose true step is at least
-1 cm a frame, and 2 deg, for each). Where the baseline and openvo agree with each other but not
+of the step's length ratio and its rotation angle's ratio (the pairs whose true step moved 1 cm,
+and those whose true step turned 1 deg, a frame apart or more). Where the baseline and openvo agree with each other but not
 with the ground truth, the disagreement is between the truth and the images.
 
 Usage: benches/rgbd_baseline.py OPENVO_BINARY
@@ -89,10 +89,10 @@ def main():
             (tl, tr), (pl, pr), (ol, orr) = size(true_step), size(baseline), size(ours)
             if tl > 0.01 * k:
                 lengths.append((pl / tl, ol / tl, ol / pl))
-            if tr > np.radians(2.0):
+            if tr > np.radians(1.0) * k:
                 turns.append((pr / tr, orr / tr, orr / pr))
-        ln, tn = np.median(lengths, axis=0), np.median(turns, axis=0)
-        cells = " | ".join(f"{x:.3f} / {y:.3f}" for x, y in zip(ln, tn))
+        median = lambda ratios: np.median(ratios, axis=0) if ratios else [float("nan")] * 3
+        cells = " | ".join(f"{x:.3f} / {y:.3f}" for x, y in zip(median(lengths), median(turns)))
         print(f"| {k} | {len(lengths)} / {len(turns)} | {cells} |")
 
 

@@ -4,8 +4,9 @@ corners tracked by pyramidal Lucas-Kanade, back-projected on the 7-Scenes depth 
 first frame, RANSAC PnP) on pairs k frames apart, against the ground truth and against openvo
 run on the same frames (`--platform handheld --use-depth`, calibrated). Medians over the pairs
 of the step's length ratio and its rotation angle's ratio (the pairs whose true step moved 1 cm,
-and those whose true step turned 1 deg, a frame apart or more). Where the baseline and openvo agree with each other but not
-with the ground truth, the disagreement is between the truth and the images.
+and those whose true step turned 1 deg, a frame apart or more). Where the baseline and openvo
+agree with each other but not with the ground truth, the disagreement is between the truth and
+the images.
 
 Usage: benches/rgbd_baseline.py OPENVO_BINARY
 Needs numpy, scipy and opencv-python-headless.

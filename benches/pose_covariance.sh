@@ -7,9 +7,9 @@
 # KITTI 06 clip (no intrinsics, and calibrated), the real 7-Scenes stretch (calibrated; no road,
 # so no metric scale; as a car's camera and declared hand-held, whose steps faster than 5 m/s
 # are limited and widened, and hand-held with its depth images), held-out robot halls with
-# their depth images, held-out synthetic drives (seeds no test or tuning uses; FoV given). Run as a user would: the default camera-height
-# standard deviation (5 cm) and the intrinsics' own (calibrated 0.5 %, a configured FoV 2 %, the
-# default FoV 45 %).
+# their depth images, held-out synthetic drives (seeds no test or tuning uses; FoV given). Run
+# as a user would: the default camera-height standard deviation (5 cm) and the intrinsics' own
+# (calibrated 0.5 %, a configured FoV 2 %, the default FoV 45 %).
 # Usage: benches/pose_covariance.sh [OPENVO_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -587,7 +587,6 @@ impl SlidingWindow {
         if seen.len() < MIN_TRACKS {
             return Err(WindowError::TooFewTracks(seen.len()));
         }
-
         let mut problem = self.problem_with(seen);
         problem.poses.push(self.poses[n - 1].compose(prediction));
         problem.dt_s.push(dt_s);

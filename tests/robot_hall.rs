@@ -13,16 +13,23 @@ use openvo::eval::{evaluate, read_trajectory, EvalOptions, Trajectory};
 use openvo::runner::{run_folder, CameraPriors, RunOptions};
 use openvo::synth::{trajectory::RobotModel, RouteSource, Sequence, SynthConfig};
 
-#[test]
-fn a_robot_that_turns_on_the_spot_before_it_drives_off_keeps_its_scale() {
-    // Seed 308: the robot turns on the spot for its first 4 s, then drives off, 2.9 m in all.
+/// A robot hall of `frames` frames (10 Hz) rendered into a temporary folder, with its
+/// configuration and the robot's camera mount.
+fn hall(seed: u64, frames: usize) -> (tempfile::TempDir, SynthConfig, CameraMount) {
     let mount = CameraMount::forward_at_height(Platform::Robot.default_camera_height_m());
-    let mut config = SynthConfig::default_with_seed(308);
-    config.frames = 120;
+    let mut config = SynthConfig::default_with_seed(seed);
+    config.frames = frames;
     config.mount = mount;
     config.route = RouteSource::Robot(RobotModel::default());
     let dir = tempfile::tempdir().unwrap();
     Sequence::new(config.clone()).unwrap().write_kitti(dir.path(), false, false).unwrap();
+    (dir, config, mount)
+}
+
+#[test]
+fn a_robot_that_turns_on_the_spot_before_it_drives_off_keeps_its_scale() {
+    // Seed 308: the robot turns on the spot for its first 4 s, then drives off, 2.9 m in all.
+    let (dir, config, mount) = hall(308, 120);
     let options = RunOptions {
         estimator: EstimatorChoice::from_names("geometric", "").unwrap(),
         camera: CameraPriors { hfov_deg: Some(config.hfov_deg), ..CameraPriors::default() },
@@ -51,13 +58,7 @@ fn a_robot_that_turns_on_the_spot_before_it_drives_off_keeps_its_scale() {
 fn a_robots_depth_camera_takes_the_camera_heights_place_in_its_scale_uncertainty() {
     // Seed 309, 10 s: the camera's height (0.3 m, to the default 5 cm) leaves the floor's scale
     // 17 % uncertain; its depth images, exact here, measure the scale to a depth camera's 1 %.
-    let mount = CameraMount::forward_at_height(Platform::Robot.default_camera_height_m());
-    let mut config = SynthConfig::default_with_seed(309);
-    config.frames = 100;
-    config.mount = mount;
-    config.route = RouteSource::Robot(RobotModel::default());
-    let dir = tempfile::tempdir().unwrap();
-    Sequence::new(config).unwrap().write_kitti(dir.path(), false, false).unwrap();
+    let (dir, _, mount) = hall(309, 100);
     let gt = read_trajectory(dir.path().join("poses.txt").to_str().unwrap(), None).unwrap();
     let run = |use_depth: bool| {
         let options = RunOptions {

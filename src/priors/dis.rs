@@ -48,7 +48,7 @@ impl Padded {
         let lo = -(self.pad as f32);
         let x = x.clamp(lo, (self.width + self.pad - n - 1) as f32);
         let y = y.clamp(lo, (self.height + self.pad - n - 1) as f32);
-        let (fx, fy) = (x.floor(), y.floor());
+        let (fx, fy) = (floor_small(x), floor_small(y));
         let (ax, ay) = (x - fx, y - fy);
         let corner =
             (fy as isize + self.pad as isize) as usize * self.stride + (fx as isize + self.pad as isize) as usize;
@@ -65,6 +65,18 @@ impl Padded {
         for i in 0..n {
             out[i] = at.w00 * r0[i] + at.w01 * r0[i + 1] + at.w10 * r1[i] + at.w11 * r1[i + 1];
         }
+    }
+}
+
+/// `x.floor()` for the small finite values a patch corner takes (in `i32`'s range), inline: on
+/// x86-64's baseline instruction set `f32::floor` is a library call, 2 % of a flow's time.
+#[inline(always)]
+fn floor_small(x: f32) -> f32 {
+    let truncated = x as i32 as f32;
+    if truncated > x {
+        truncated - 1.0
+    } else {
+        truncated
     }
 }
 
@@ -115,14 +127,18 @@ pub(super) const MAX_PATCH: usize = 32;
 /// Below this many patches a level runs on the calling thread.
 const PARALLEL_PATCHES: usize = 256;
 
-/// What inverse search needs of one patch of image 0, computed once.
+/// What inverse search needs of one patch of image 0 beyond its pixels, computed once: the
+/// means its intensities and gradients are taken less of, the fixed part of the Gauss–Newton
+/// right-hand side and the inverse Hessian. (The pixels and gradients themselves are read from
+/// the level's images: a copy per patch was seven times the images' memory with patches three
+/// pixels apart, and reading it back cost more than the arithmetic.)
 struct Template {
-    /// Intensities minus their mean, row-major `n × n`.
-    t: Vec<f32>,
-    /// Gradients minus their means.
-    gx: Vec<f32>,
-    gy: Vec<f32>,
-    /// Σ gx·t and Σ gy·t (the part of the Gauss–Newton right-hand side that does not move).
+    /// Means of the patch's intensities and gradients.
+    mean: f32,
+    gx_mean: f32,
+    gy_mean: f32,
+    /// Σ gx·t and Σ gy·t (the part of the Gauss–Newton right-hand side that does not move), of
+    /// the values less their means.
     gxt: f32,
     gyt: f32,
     /// Inverse of the (regularised) Gauss–Newton Hessian.
@@ -132,34 +148,36 @@ struct Template {
 impl Template {
     fn new(i0: &ImageF32, gx: &ImageF32, gy: &ImageF32, x0: usize, y0: usize, n: usize) -> Self {
         let count = (n * n) as f32;
-        let gather = |img: &ImageF32| -> Vec<f32> {
-            let mut v = Vec::with_capacity(n * n);
-            for y in y0..y0 + n {
-                v.extend_from_slice(&img.data[y * img.width + x0..y * img.width + x0 + n]);
-            }
-            let mean = v.iter().sum::<f32>() / count;
-            v.iter_mut().for_each(|x| *x -= mean);
-            v
-        };
-        let (t, gx, gy) = (gather(i0), gather(gx), gather(gy));
+        let rows = |img| patch_values(img, x0, y0, n);
+        let mean = |img| rows(img).sum::<f32>() / count;
+        let (mean, gx_mean, gy_mean) = (mean(i0), mean(gx), mean(gy));
         let (mut h11, mut h12, mut h22, mut gxt, mut gyt) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
-        for k in 0..n * n {
-            h11 += gx[k] * gx[k];
-            h12 += gx[k] * gy[k];
-            h22 += gy[k] * gy[k];
-            gxt += gx[k] * t[k];
-            gyt += gy[k] * t[k];
+        for ((t, a), b) in rows(i0).zip(rows(gx)).zip(rows(gy)) {
+            let (t, a, b) = (t - mean, a - gx_mean, b - gy_mean);
+            h11 += a * a;
+            h12 += a * b;
+            h22 += b * b;
+            gxt += a * t;
+            gyt += b * t;
         }
         // A small ridge keeps textureless patches where they start instead of sending them far.
         let reg = 1e-2 * count;
         let (h11, h22) = (h11 + reg, h22 + reg);
         let det = (h11 * h22 - h12 * h12).max(1e-6);
-        Template { t, gx, gy, gxt, gyt, inv: [h22 / det, -h12 / det, h11 / det] }
+        Template { mean, gx_mean, gy_mean, gxt, gyt, inv: [h22 / det, -h12 / det, h11 / det] }
     }
+}
+
+/// The values of the `n × n` patch of `img` at `(x0, y0)`, row by row.
+fn patch_values(img: &ImageF32, x0: usize, y0: usize, n: usize) -> impl Iterator<Item = f32> + '_ {
+    (y0..y0 + n).flat_map(move |y| &img.data[y * img.width + x0..][..n]).copied()
 }
 
 /// Patch search on one level.
 struct Search<'a> {
+    i0: &'a ImageF32,
+    gx: &'a ImageF32,
+    gy: &'a ImageF32,
     i1: &'a Padded,
     n: usize,
     xs: Vec<usize>,
@@ -188,6 +206,7 @@ impl Search<'_> {
         let (x0, y0) = (self.xs[k % self.xs.len()], self.ys[k / self.xs.len()]);
         let tpl = &self.templates[k];
         let at = self.i1.locate(x0 as f32 + u, y0 as f32 + v, n);
+        let w = self.i0.width;
         let mut row = [0.0f32; MAX_PATCH];
         let row = &mut row[..n];
         // Sums kept per column and added up at the end, so that the loops are element-wise (and
@@ -197,17 +216,18 @@ impl Search<'_> {
         let (sw, sq, sgx, sgy) = (&mut sw[..n], &mut sq[..n], &mut sgx[..n], &mut sgy[..n]);
         for j in 0..n {
             self.i1.row(&at, j, row);
-            let t = &tpl.t[j * n..(j + 1) * n];
+            let start = (y0 + j) * w + x0;
+            let t = &self.i0.data[start..start + n];
             for i in 0..n {
                 sw[i] += row[i];
-                let d = row[i] - t[i];
+                let d = row[i] - (t[i] - tpl.mean);
                 sq[i] += d * d;
             }
             if grad {
-                let (gx, gy) = (&tpl.gx[j * n..(j + 1) * n], &tpl.gy[j * n..(j + 1) * n]);
+                let (gx, gy) = (&self.gx.data[start..start + n], &self.gy.data[start..start + n]);
                 for i in 0..n {
-                    sgx[i] += gx[i] * row[i];
-                    sgy[i] += gy[i] * row[i];
+                    sgx[i] += (gx[i] - tpl.gx_mean) * row[i];
+                    sgy[i] += (gy[i] - tpl.gy_mean) * row[i];
                 }
             }
         }
@@ -333,7 +353,7 @@ pub(super) fn search_level(
     } else {
         (0..xs.len() * ys.len()).map(template).collect()
     };
-    let search = Search { i1: &padded, n, xs, ys, templates };
+    let search = Search { i0, gx: &gx, gy: &gy, i1: &padded, n, xs, ys, templates };
     let nx = search.xs.len();
     let initial = |k: usize| {
         let (x0, y0) = (search.xs[k % nx], search.ys[k / nx]);
@@ -401,4 +421,20 @@ fn densify(i0: &ImageF32, search: &Search<'_>, patches: &[(f32, f32)], w: usize,
         }
     });
     FlowField { width: w, height: h, u, v }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_inline_floor_is_the_library_floor_on_patch_corners() {
+        for k in -4000..4000 {
+            let x = k as f32 * 0.0137;
+            assert_eq!(floor_small(x), x.floor(), "{x}");
+        }
+        for x in [-3.0f32, -0.0, 0.0, 2.0, -1e-7, 1e-7, -2.5, 2.5, 511.99998] {
+            assert_eq!(floor_small(x), x.floor(), "{x}");
+        }
+    }
 }

@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics observability scale_cues depth_prior flow
+SECTIONS=(accuracy conditions reversing rear_camera camera_yaw robot_floor intrinsics observability scale_cues depth_prior flow flow_independent
   stages realtime network step_covariance pose_covariance rgbd_baseline backends message_path live_rate soak synth_render)
 if [ "${1:-}" = "--list" ]; then
   printf '%s\n' "${SECTIONS[@]}"
@@ -81,6 +81,8 @@ section depth_prior "Metric depth prior" "cargo bench --bench depth_prior" \
 section flow "Optical flow against OpenCV DIS" \
   ".venv/tools/bin/python benches/flow_vs_opencv.py $BIN && echo && OPENVO_FLOW_FPS=2.5 .venv/tools/bin/python benches/flow_vs_opencv.py $BIN" \
   "End-point error against the exact flow of synthetic frame pairs (640x384), at 10 Hz and then 2.5 Hz, time per pair; both with 2 threads (openvo's time measured inside \`openvo flow\`)."
+section flow_independent "Optical flow on real images against OpenCV DIS" ".venv/tools/bin/python benches/flow_independent.py $BIN" \
+  "Pairs openvo's renderer did not make: 6 frames of each real clip, each warped by OpenCV onto a second view by the homography a plane induces under a random camera motion (turns up to 2 deg, translations up to 6 % of the plane's distance, the plane tilted up to 30 deg), so the exact flow is known at every pixel; mean end-point error over the pixels whose target stays in view, time per pair, both with 2 threads. openvo accurate runs OpenCV DIS MEDIUM's settings (patches of 8 every 3 px to the half-resolution level, 25 iterations, refinement)."
 section stages "Per-stage latency" "cargo bench --bench stages" \
   "640x384 synthetic frames, p50/p99 ms: PNG decode, the flow, the geometric estimator's step, serialising the outputs; single process, no DDS." \
   "$(bench_rows stages '^\||^throughput|^per-stage')"

@@ -153,12 +153,14 @@ impl FlowParams {
         coarse_search: 4,
         variational: VariationalParams::OFF,
     };
-    /// Medium: as fast with more iterations and variational refinement at every level (in the
-    /// time of OpenCV's DIS MEDIUM, more accurate; see BENCHMARKS.md).
+    /// Medium: as fast with more iterations and variational refinement at every level (about
+    /// half the time of OpenCV's DIS MEDIUM: on the renderer's frame pairs less error than it, on
+    /// real images warped by a known homography about twice its error; see BENCHMARKS.md).
     pub const MEDIUM: FlowParams = FlowParams { iterations: 16, variational: VariationalParams::DEFAULT, ..Self::FAST };
-    /// Accurate: patches of 12 down to the half-resolution level, with refinement (OpenCV's DIS
-    /// MEDIUM settings; about four times the time of medium).
-    pub const ACCURATE: FlowParams = FlowParams { patch: 12, finest_level: 1, ..Self::MEDIUM };
+    /// Accurate: OpenCV's DIS MEDIUM settings — patches of 8 every 3 pixels down to the
+    /// half-resolution level, 25 iterations, with refinement (about three times the time of
+    /// medium).
+    pub const ACCURATE: FlowParams = FlowParams { stride: 3, iterations: 25, finest_level: 1, ..Self::MEDIUM };
 
     /// The coarsest pyramid level for an image of `width × height` (OpenCV's rule: about four
     /// patches across the longer side, and at least one patch across the shorter).

@@ -12,12 +12,17 @@ use openvo::core::frame::GrayImage;
 use openvo::priors::flow::{dense_flow, FlowParams};
 use openvo::priors::pyramid::ImageF32;
 
-/// A real grey image from the shared data, or `None` where it is absent.
-fn shared_image(relative: &str) -> Option<ImageF32> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(relative);
-    let img = image::open(&path).ok()?.to_luma8();
+/// The shared data's folder, or `None` where it is absent.
+fn shared_data() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    dir.is_dir().then_some(dir)
+}
+
+/// A real grey image of the shared data.
+fn shared_image(data: &std::path::Path, relative: &str) -> ImageF32 {
+    let img = image::open(data.join(relative)).unwrap_or_else(|e| panic!("{relative}: {e}")).to_luma8();
     let (w, h) = img.dimensions();
-    Some(ImageF32::from_gray(&GrayImage::new(w, h, img.into_raw()).expect("pixels")))
+    ImageF32::from_gray(&GrayImage::new(w, h, img.into_raw()).expect("pixels"))
 }
 
 /// The homography taking a pixel of the first view to the second: a plane at unit distance,
@@ -81,10 +86,11 @@ fn real_images_warped_by_a_known_homography_get_accurate_flow() {
         ("kitti/06_f0000-0050/image_0/000020.png", 707.09, (601.89, 183.11), 0.25, 0.5),
         ("7scenes/redkitchen_f0000-0598_15hz/image_2/000150.jpg", 585.0, (320.0, 240.0), 0.25, 0.5),
     ];
+    let Some(data) = shared_data() else {
+        return common::skip("../shared/data is absent (real frames, shared data only)");
+    };
     for (relative, f, c, accurate_bound, medium_bound) in cases {
-        let Some(first) = shared_image(relative) else {
-            return common::skip("../shared/data is absent (real frames, shared data only)");
-        };
+        let first = shared_image(&data, relative);
         let errors = end_point_errors(&first, &homography(f, c), &[FlowParams::ACCURATE, FlowParams::MEDIUM]);
         let (accurate, medium) = (errors[0], errors[1]);
         eprintln!("{relative}: accurate {accurate:.3} px, medium {medium:.3} px");

@@ -26,9 +26,9 @@ fn shared_image(data: &std::path::Path, relative: &str) -> ImageF32 {
 }
 
 /// The homography taking a pixel of the first view to the second: a plane at unit distance,
-/// tilted 20° down and 10° sideways, seen by a camera of focal length `f` (principal point
-/// `c`) turned 1.2° left, 0.6° down and 0.4° about its axis and moved 4 % of the plane's
-/// distance forward, 2 % right.
+/// tilted 20° and 10° about the camera's x and y axes, seen by a camera of focal length `f`
+/// (principal point `c`) that turns 0.6°, 1.2° and 0.4° about its x, y and optical axes and moves
+/// 4 % of the plane's distance along its optical axis and 2 % across it.
 fn homography(f: f64, c: (f64, f64)) -> Matrix3<f64> {
     let k = Matrix3::new(f, 0.0, c.0, 0.0, f, c.1, 0.0, 0.0, 1.0);
     let turn = Rotation3::from_euler_angles(0.6f64.to_radians(), 1.2f64.to_radians(), 0.4f64.to_radians());

@@ -485,9 +485,6 @@ impl SlidingWindow {
         }
         self.stamps.push(stamp_ns);
         self.dt_s.push(dt_s);
-        // The established points whose depth nothing has measured yet (before the new
-        // keyframe's sighting): they are left out of the first guess's solves.
-        let unmeasured: Vec<usize> = (0..established).filter(|&i| !self.depth_measured(&self.points[i])).collect();
         let essential = self.essential_step(&matches);
         let last_measured = measured.iter().find(|m| m.keyframes_back == 1 && self.scale_observed).map(|m| m.step);
         let guess = match (new, essential) {
@@ -499,7 +496,7 @@ impl SlidingWindow {
                     point.sightings.last().filter(|s| s.keyframe == new).map(|to| (point, from, to.pixel))
                 });
                 let measured_length = essential.and_then(|unit| self.measured_length(&unit, previous, tracks));
-                self.tracked_step(essential, measured_length, last_measured, dt_s, established, &unmeasured)
+                self.tracked_step(essential, measured_length, last_measured, dt_s, established)
             }
         };
         // Where the window's lengths are assumed, a measured step's metric length has nothing to
@@ -870,8 +867,8 @@ impl SlidingWindow {
     /// triangulated with it measure (`measured_length`: a camera that starts off after standing
     /// or turning on the spot has no last speed, and from a standing start the robust kernel
     /// takes the tracks that moved for outliers) and from the `measured` step, the best kept.
-    /// The guesses are compared on the points whose depth was measured, not on the `unmeasured`
-    /// ones (indices, ascending; [`Self::depth_measured`]), unless too few were.
+    /// The guesses are compared on the points whose depth was measured ([`Self::depth_measured`];
+    /// the new pose, not solved yet, measures none), unless too few were.
     fn tracked_step(
         &self,
         essential: Option<PoseState>,
@@ -879,7 +876,6 @@ impl SlidingWindow {
         measured: Option<PoseState>,
         dt_s: f64,
         established: usize,
-        unmeasured: &[usize],
     ) -> PoseState {
         let n = self.poses.len();
         let constant_velocity = if self.last_stamp_ns == self.stamps[n - 1] {
@@ -902,12 +898,8 @@ impl SlidingWindow {
         // measured ([`Self::depth_measured`]; all of them where too few were).
         let sees = |p: &Point| p.sightings.last().is_some_and(|s| s.keyframe == n);
         let established = &self.points[..established.min(self.points.len())];
-        let measured_seen: Vec<Point> = established
-            .iter()
-            .enumerate()
-            .filter(|(i, p)| sees(p) && unmeasured.binary_search(i).is_err())
-            .map(|(_, p)| p.clone())
-            .collect();
+        let measured_seen: Vec<Point> =
+            established.iter().filter(|p| sees(p) && self.depth_measured(p)).cloned().collect();
         let seen = match measured_seen.len() >= MIN_TRACKS {
             true => measured_seen,
             false => established.iter().filter(|p| sees(p)).cloned().collect(),

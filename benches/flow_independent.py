@@ -19,6 +19,8 @@ import time
 import cv2
 import numpy as np
 
+from flow_vs_opencv import read_flo
+
 SHARED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data")
 CLIPS = [
     # (label, folder of images, focal length px, principal point)
@@ -26,13 +28,6 @@ CLIPS = [
     ("7-Scenes stretch (640x480)", os.path.join(SHARED, "7scenes", "redkitchen_f0000-0598_15hz", "image_2"), 585.0,
      (320.0, 240.0)),
 ]
-
-
-def read_flo(path):
-    with open(path, "rb") as f:
-        assert f.read(4) == b"PIEH"
-        w, h = np.frombuffer(f.read(8), dtype="<i4")
-        return np.frombuffer(f.read(), dtype="<f4").reshape(h, w, 2)
 
 
 def rotation(axis_angle):

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use openvo::core::frame::GrayImage;
-use openvo::priors::flow::{dense_flow, FlowParams};
+use openvo::priors::flow::{dense_flow, end_point_error, FlowField, FlowParams};
 use openvo::priors::pyramid::ImageF32;
 
 /// The shared data's folder, or `None` where it is absent.
@@ -55,25 +55,19 @@ fn end_point_errors(first: &ImageF32, h: &Matrix3<f64>, presets: &[FlowParams]) 
             second.data[y * w + x] = first.sample(sx as f32, sy as f32);
         }
     }
+    let mut exact = FlowField { width: w, height: ht, u: vec![0.0; w * ht], v: vec![0.0; w * ht] };
+    let mut in_view = vec![false; w * ht];
+    for y in 0..ht {
+        for x in 0..w {
+            let Some((tx, ty)) = apply(h, x as f64, y as f64) else { continue };
+            let i = y * w + x;
+            (exact.u[i], exact.v[i]) = ((tx - x as f64) as f32, (ty - y as f64) as f32);
+            in_view[i] = tx >= 0.0 && ty >= 0.0 && tx <= (w - 1) as f64 && ty <= (ht - 1) as f64;
+        }
+    }
     presets
         .iter()
-        .map(|params| {
-            let flow = dense_flow(first, &second, params).expect("flow");
-            let (mut sum, mut n) = (0.0, 0usize);
-            for y in 0..ht {
-                for x in 0..w {
-                    let Some((tx, ty)) = apply(h, x as f64, y as f64) else { continue };
-                    if tx < 0.0 || ty < 0.0 || tx > (w - 1) as f64 || ty > (ht - 1) as f64 {
-                        continue;
-                    }
-                    let i = y * w + x;
-                    let (du, dv) = (flow.u[i] as f64 - (tx - x as f64), flow.v[i] as f64 - (ty - y as f64));
-                    sum += du.hypot(dv);
-                    n += 1;
-                }
-            }
-            sum / n as f64
-        })
+        .map(|params| end_point_error(&dense_flow(first, &second, params).expect("flow"), &exact, Some(&in_view)))
         .collect()
 }
 

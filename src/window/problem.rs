@@ -346,10 +346,17 @@ pub struct SolveReport {
     pub iterations: usize,
 }
 
-/// The Cauchy kernel's cost and weight of a squared whitened residual `s`.
-fn cauchy(s: f64, c: f64) -> (f64, f64) {
+/// The Cauchy kernel's cost of a squared whitened residual `s`.
+fn cauchy_cost(s: f64, c: f64) -> f64 {
     let c2 = c * c;
-    (c2 * (s / c2).ln_1p(), 1.0 / (1.0 + s / c2))
+    c2 * (s / c2).ln_1p()
+}
+
+/// The Cauchy kernel's weight of a squared whitened residual `s` (apart from its cost: the
+/// logarithm is most of a reprojection's kernel, and a linearisation needs the weight only).
+fn cauchy_weight(s: f64, c: f64) -> f64 {
+    let c2 = c * c;
+    1.0 / (1.0 + s / c2)
 }
 
 /// The Geman–McClure kernel's cost and weight of a squared whitened residual `s`: its
@@ -429,7 +436,29 @@ impl Layout {
 /// at or above the diagonal (`ra <= rb`) and only its entries on or above the diagonal: the
 /// system is summed so and mirrored once it is complete ([`Problem::linearise`]).
 fn add_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], rows: usize, w: f64) {
-    let (na, nb) = (a.len() / rows, b.len() / rows);
+    // A reprojection's 2 × 6 blocks, most of what a solve sums, with their sizes known here so
+    // that the loops are unrolled (the same sums in the same order).
+    match (rows, a.len(), b.len()) {
+        (2, 12, 12) => add_block_sized(h, ra, rb, a, b, 2, 6, 6, w),
+        _ => add_block_sized(h, ra, rb, a, b, rows, a.len() / rows, b.len() / rows, w),
+    }
+}
+
+/// [`add_block`] with `a` of `na` and `b` of `nb` columns.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn add_block_sized(
+    h: &mut DMatrix<f64>,
+    ra: usize,
+    rb: usize,
+    a: &[f64],
+    b: &[f64],
+    rows: usize,
+    na: usize,
+    nb: usize,
+    w: f64,
+) {
+    let (a, b) = (&a[..rows * na], &b[..rows * nb]);
     let n = h.nrows();
     let data = h.as_mut_slice();
     for j in 0..nb {
@@ -448,9 +477,19 @@ fn add_block(h: &mut DMatrix<f64>, ra: usize, rb: usize, a: &[f64], b: &[f64], r
 
 /// Adds `w · aᵀ r` into `g` at `ra` (`a` row-major with `r.len()` rows).
 fn add_gradient(g: &mut DVector<f64>, ra: usize, a: &[f64], r: &[f64], w: f64) {
-    let na = a.len() / r.len();
-    for i in 0..na {
-        g[ra + i] += w * (0..r.len()).map(|k| a[k * na + i] * r[k]).sum::<f64>();
+    // A reprojection's 2 × 6, with its size known here (as [`add_block`]).
+    match (r.len(), a.len()) {
+        (2, 12) => add_gradient_sized(g, ra, a, r, 2, 6, w),
+        (rows, len) => add_gradient_sized(g, ra, a, r, rows, len / rows, w),
+    }
+}
+
+/// [`add_gradient`] with `a` of `rows` rows and `na` columns.
+#[inline(always)]
+fn add_gradient_sized(g: &mut DVector<f64>, ra: usize, a: &[f64], r: &[f64], rows: usize, na: usize, w: f64) {
+    let (a, r, g) = (&a[..rows * na], &r[..rows], &mut g.as_mut_slice()[ra..ra + na]);
+    for (i, entry) in g.iter_mut().enumerate() {
+        *entry += w * (0..rows).map(|k| a[k * na + i] * r[k]).sum::<f64>();
     }
 }
 
@@ -514,7 +553,7 @@ impl Problem {
                     [self.travel_residual(a, b, &self.ground), self.sideways_residual(a, b, &self.ground)]
                 })
                 .flatten()
-                .map(|r| cauchy(r * r, self.noise.kernel).0)
+                .map(|r| cauchy_cost(r * r, self.noise.kernel))
                 .sum::<f64>()
     }
 
@@ -526,17 +565,20 @@ impl Problem {
         }
         let kernel = self.noise.kernel;
         let sightings: f64 = match with_reprojections {
-            true => point
-                .sightings
-                .iter()
-                .filter_map(|s| self.reprojection(point, s))
-                .map(|r| cauchy(r.norm_squared(), kernel).0)
-                .sum(),
+            true => {
+                let world = self.poses[point.host].to_world(&point.in_host());
+                point
+                    .sightings
+                    .iter()
+                    .filter_map(|s| self.reprojection_of(&world, s))
+                    .map(|r| cauchy_cost(r.norm_squared(), kernel))
+                    .sum()
+            }
             false => 0.0,
         };
         sightings
             + self.road_residual(point).map_or(0.0, |r| geman_mcclure(r * r, kernel).0)
-            + self.depth_residual(point).map_or(0.0, |r| cauchy(r * r, kernel).0)
+            + self.depth_residual(point).map_or(0.0, |r| cauchy_cost(r * r, kernel))
     }
 
     /// The length anchor's whitened residual ([`Problem::length_anchor`]) between the held pose
@@ -594,7 +636,7 @@ impl Problem {
         for i in 1..self.poses.len() {
             let (a, b) = (self.poses[i - 1], self.poses[i]);
             let Some(r) = residual(self, &a, &b, &ground) else { continue };
-            let w = cauchy(r * r, self.noise.kernel).1;
+            let w = cauchy_weight(r * r, self.noise.kernel);
             let mut blocks: Vec<(usize, Vec<f64>)> = Vec::with_capacity(3);
             for (slot, index) in [(0, i - 1), (1, i)] {
                 let Some(offset) = layout.pose(index) else { continue };
@@ -635,7 +677,7 @@ impl Problem {
     fn relative_cost(&self, factor: &RelativePose) -> f64 {
         let (dt, dr) = factor.residuals(&self.poses[factor.from], &self.poses[factor.to]);
         let c = self.noise.relative_gate_chi2.sqrt();
-        cauchy(dt.norm_squared(), c).0 + cauchy(dr.norm_squared(), c).0
+        cauchy_cost(dt.norm_squared(), c) + cauchy_cost(dr.norm_squared(), c)
     }
 
     /// The points with a measured depth whose depth lies within the kernel's scale of it.
@@ -675,8 +717,12 @@ impl Problem {
 
     /// A sighting's whitened reprojection residual.
     pub fn reprojection(&self, point: &Point, sighting: &Sighting) -> Option<Vector2<f64>> {
-        let world = self.poses[point.host].to_world(&point.in_host());
-        let seen = self.poses[sighting.keyframe].to_camera(&world);
+        self.reprojection_of(&self.poses[point.host].to_world(&point.in_host()), sighting)
+    }
+
+    /// [`Self::reprojection`] of a point at `world`.
+    fn reprojection_of(&self, world: &Vector3<f64>, sighting: &Sighting) -> Option<Vector2<f64>> {
+        let seen = self.poses[sighting.keyframe].to_camera(world);
         self.intrinsics.project(&seen).map(|p| (p - sighting.pixel) / self.noise.pixel_sigma)
     }
 
@@ -757,7 +803,7 @@ impl Problem {
         let c = self.noise.kernel;
         let k = &self.intrinsics;
         let sigma = self.noise.pixel_sigma;
-        let mut block = PointBlock { hpp: 0.0, gp: 0.0, couplings: Vec::new() };
+        let mut block = PointBlock { hpp: 0.0, gp: 0.0, couplings: Vec::with_capacity(point.sightings.len() + 2) };
         let host = &self.poses[point.host];
         let x_host = point.in_host();
         let world = host.to_world(&x_host);
@@ -770,7 +816,7 @@ impl Problem {
                 continue;
             }
             let r = (Vector2::new(k.fx * x.x / x.z + k.cx, k.fy * x.y / x.z + k.cy) - s.pixel) / sigma;
-            let (_, w) = cauchy(r.norm_squared(), c);
+            let w = cauchy_weight(r.norm_squared(), c);
             let z2 = x.z * x.z;
             let d_pix = Matrix2x3::new(k.fx / x.z, 0.0, -k.fx * x.x / z2, 0.0, k.fy / x.z, -k.fy * x.y / z2) / sigma;
             let rt = target.rotation.transpose();
@@ -807,7 +853,7 @@ impl Problem {
             accumulate(h, g, &mut block, layout, &jacobians, &[r], &[j_rho], w);
         }
         if let (Some(r), Some(measured)) = (self.depth_residual(point), point.measured_depth) {
-            let (_, w) = cauchy(r * r, c);
+            let w = cauchy_weight(r * r, c);
             let j_rho = -1.0 / (point.inverse_depth * point.inverse_depth * self.depth_sigma(measured));
             accumulate(h, g, &mut block, layout, &[], &[r], &[j_rho], w);
         }
@@ -885,7 +931,7 @@ impl Problem {
         let c = self.noise.relative_gate_chi2.sqrt();
         for factor in &self.relative {
             let (dt, dr) = factor.residuals(&self.poses[factor.from], &self.poses[factor.to]);
-            let weights = [cauchy(dt.norm_squared(), c).1, cauchy(dr.norm_squared(), c).1];
+            let weights = [cauchy_weight(dt.norm_squared(), c), cauchy_weight(dr.norm_squared(), c)];
             let residual = |poses: &[PoseState]| {
                 let (dt, dr) = factor.residuals(&poses[0], &poses[1]);
                 let (st, sr) = (weights[0].sqrt(), weights[1].sqrt());
@@ -1199,8 +1245,9 @@ fn reduced_system(linear: &Linear, layout: &Layout, lambda: f64) -> (DMatrix<f64
             .map(|blocks| {
                 let mut eliminated = DMatrix::zeros(n, n);
                 let mut moved = DVector::zeros(n);
+                let mut scaled = Vec::new();
                 for block in blocks.iter().flatten() {
-                    eliminate_point(block, lambda, &mut eliminated, &mut moved);
+                    eliminate_point(block, lambda, &mut eliminated, &mut moved, &mut scaled);
                 }
                 (eliminated, moved)
             })
@@ -1224,23 +1271,41 @@ fn reduced_system(linear: &Linear, layout: &Layout, lambda: f64) -> (DMatrix<f64
 /// Adds a point's share of the Schur complement: its couplings' outer product over its own
 /// (damped) block to `eliminated` (the blocks on and above the diagonal only: it is symmetric),
 /// and its gradient carried onto the reduced unknowns to `moved`.
-fn eliminate_point(block: &PointBlock, lambda: f64, eliminated: &mut DMatrix<f64>, moved: &mut DVector<f64>) {
+fn eliminate_point(
+    block: &PointBlock,
+    lambda: f64,
+    eliminated: &mut DMatrix<f64>,
+    moved: &mut DVector<f64>,
+    scaled: &mut Vec<[f64; 6]>,
+) {
     let hpp = damped_hpp(block, lambda);
     let n = eliminated.nrows();
+    // Each coupling over the point's block, divided once (not once per pair of couplings).
+    scaled.clear();
+    scaled.extend(block.couplings.iter().map(|c| c.values.map(|v| v / hpp)));
+    let data = eliminated.as_mut_slice();
     for ca in &block.couplings {
         for i in 0..ca.len {
             moved[ca.offset + i] += ca.values[i] * block.gp / hpp;
         }
-        let data = eliminated.as_mut_slice();
-        for cb in block.couplings.iter().filter(|cb| cb.offset >= ca.offset) {
-            for j in 0..cb.len {
-                let scaled = cb.values[j] / hpp;
+        for (cb, over) in block.couplings.iter().zip(scaled.iter()).filter(|(cb, _)| cb.offset >= ca.offset) {
+            for (j, scaled) in over.iter().enumerate().take(cb.len) {
                 let start = (cb.offset + j) * n + ca.offset;
-                for (entry, a) in data[start..start + ca.len].iter_mut().zip(&ca.values) {
-                    *entry += a * scaled;
+                // A pose's 6 unknowns, most of the couplings, with the length known here.
+                match ca.len {
+                    6 => add_scaled(&mut data[start..start + 6], &ca.values, *scaled),
+                    len => add_scaled(&mut data[start..start + len], &ca.values[..len], *scaled),
                 }
             }
         }
+    }
+}
+
+/// `entries += values · scale`, element by element.
+#[inline(always)]
+fn add_scaled(entries: &mut [f64], values: &[f64], scale: f64) {
+    for (entry, a) in entries.iter_mut().zip(values) {
+        *entry += a * scale;
     }
 }
 

@@ -85,6 +85,9 @@ pub struct WindowedConfig {
     pub tracker: TrackerConfig,
     /// The window.
     pub window: WindowConfig,
+    /// The fastest the platform goes, m/s ([`Platform::max_speed_m_s`]): a first pair is not
+    /// tried at a speed above it ([`FIRST_PAIR_SPEEDS`]).
+    pub max_speed_m_s: f64,
 }
 
 impl WindowedConfig {
@@ -99,6 +102,7 @@ impl WindowedConfig {
             flow: FlowParams::MEDIUM,
             tracker: TrackerConfig::default(),
             window: WindowConfig::new(),
+            max_speed_m_s: Platform::Car.max_speed_m_s(),
         }
     }
 
@@ -249,10 +253,10 @@ impl WindowedEstimator {
                 network.beside(|| timed(|| track(window, p0, p1, Some(&prediction), config)))
             }
             None => {
-                // The network measured the pair from the previous frame: a warp to try where
-                // that is the keyframe.
-                let network = network.get().filter(|_| window.newest_stamp() == stamp0).map(|n| &n.step);
-                timed(|| track_first_pair(window, p0, p1, since_keyframe_s, network, &self.config))
+                // The network measures the pair from the previous frame beside the straight
+                // warps, and is a warp to try where that frame is the keyframe.
+                let keyframe_pair = window.newest_stamp() == stamp0;
+                timed(|| track_first_pair(window, p0, p1, since_keyframe_s, network, keyframe_pair, &self.config))
             }
         };
         self.latency.record("tracking", took);
@@ -619,34 +623,44 @@ fn track(
     Ok(Tracked { moved, started, kept_share: kept as f64 / alive.max(1) as f64 })
 }
 
-/// Speeds a first pair is tried at, m/s (0: the plain flow): a window's first pair has no
-/// prediction, and dense flow finds little of a road moving a hundred pixels or more (a car at
-/// 20 m/s, 2.5 Hz: 8 m a pair).
+/// Speeds a first pair is tried at, m/s (0: the plain flow), those the platform reaches
+/// ([`WindowedConfig::max_speed_m_s`]): a window's first pair has no prediction, and dense flow
+/// finds little of a road moving a hundred pixels or more (a car at 20 m/s, 2.5 Hz: 8 m a pair).
 const FIRST_PAIR_SPEEDS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 20.0, 35.0];
+
+/// The [`FIRST_PAIR_SPEEDS`] a platform whose fastest is `max_speed_m_s` reaches.
+fn first_pair_speeds(max_speed_m_s: f64) -> impl Iterator<Item = f64> {
+    FIRST_PAIR_SPEEDS.into_iter().filter(move |speed| *speed <= max_speed_m_s)
+}
 
 /// The first pair is tracked again this many times after the flow of the step measured from it:
 /// each time the flow left to find is smaller, and dense flow finds a small flow more fully.
 const FIRST_PAIR_RETRACKS: usize = 2;
 
 /// The first pair's tracks: from the plain flow, after the flow of driving straight ahead at
-/// each of [`FIRST_PAIR_SPEEDS`] and after that of the `network`'s step, the one that keeps the
-/// most tracks consistent both ways.
+/// each of [`FIRST_PAIR_SPEEDS`] the platform reaches and, where `keyframe_pair` (the pair is
+/// the network's), after that of the `network`'s step, the one that keeps the most tracks
+/// consistent both ways. The network measures the pair beside the straight warps' tracking.
 fn track_first_pair(
     window: &SlidingWindow,
     p0: &[ImageF32],
     p1: &[ImageF32],
     dt_s: f64,
-    network: Option<&PoseState>,
+    network: &mut NetworkCue,
+    keyframe_pair: bool,
     config: &WindowedConfig,
 ) -> Result<Tracked, EstimateError> {
     let up = window.ground().up;
     let ahead = (Vector3::z() - up * up.z).try_normalize(1e-6).unwrap_or_else(Vector3::z);
-    let straight = FIRST_PAIR_SPEEDS.into_iter().map(|speed| {
+    let straight = first_pair_speeds(config.max_speed_m_s).map(|speed| {
         (speed > 0.0).then(|| PoseState { rotation: nalgebra::Matrix3::identity(), translation: ahead * speed * dt_s })
     });
+    let tried = network
+        .beside(|| straight.map(|step| track(window, p0, p1, step.as_ref(), config)).collect::<Result<Vec<_>, _>>())?;
+    let measured = network.get().filter(|_| keyframe_pair).map(|n| n.step);
+    let from_network = measured.map(|step| track(window, p0, p1, Some(&step), config)).transpose()?;
     let mut best: Option<(usize, Tracked)> = None;
-    for step in straight.chain(network.map(|n| Some(*n))) {
-        let tracked = track(window, p0, p1, step.as_ref(), config)?;
+    for tracked in tried.into_iter().chain(from_network) {
         let consistent = tracked.moved.iter().filter(|m| m.is_some()).count() + tracked.started.len();
         if best.as_ref().is_none_or(|(most, _)| consistent > *most) {
             best = Some((consistent, tracked));
@@ -814,6 +828,7 @@ impl MotionEstimator for WindowedEstimator {
         self.config.window.noise.sideways = sideways;
         self.config.window.road = platform.has_ground();
         self.config.window.assumed_speed_m_s = platform.assumed_speed_m_s();
+        self.config.max_speed_m_s = platform.max_speed_m_s();
         if let Some(window) = &mut self.window {
             window.set_wheeled_motion(travel, sideways);
             if window.sees_road() != platform.has_ground() {
@@ -887,6 +902,18 @@ impl MotionEstimator for WindowedEstimator {
 mod tests {
     use super::*;
     use crate::core::geometry::CameraMount;
+
+    #[test]
+    fn a_first_pair_is_tried_at_the_speeds_its_platform_reaches() {
+        let speeds = |platform: Platform| {
+            let mut estimator = WindowedEstimator::new(WindowedConfig::for_mount(&Pose3::identity()));
+            estimator.set_platform(platform);
+            first_pair_speeds(estimator.config.max_speed_m_s).collect::<Vec<_>>()
+        };
+        assert_eq!(speeds(Platform::Car), FIRST_PAIR_SPEEDS.to_vec());
+        assert_eq!(speeds(Platform::Handheld), vec![0.0, 2.0, 5.0]);
+        assert_eq!(speeds(Platform::Robot), vec![0.0, 2.0]);
+    }
 
     #[test]
     fn a_camera_looking_to_the_side_is_told_from_one_along_the_axis() {

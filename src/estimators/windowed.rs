@@ -85,8 +85,8 @@ pub struct WindowedConfig {
     pub tracker: TrackerConfig,
     /// The window.
     pub window: WindowConfig,
-    /// The fastest the platform goes, m/s ([`Platform::max_speed_m_s`]): a first pair is not
-    /// tried at a speed above it ([`FIRST_PAIR_SPEEDS`]).
+    /// The fastest the platform goes, m/s ([`Platform::max_speed_m_s`]): a window's first pair
+    /// is not warped by a straight-ahead step faster than it.
     pub max_speed_m_s: f64,
 }
 

@@ -13,9 +13,12 @@
 //! leaves: its points move to the next keyframe that saw them, and the new oldest is held as the
 //! gauge. The newest step and its covariance (the solver's, the points marginalised) go out;
 //! until the window first slides, the step from the last frame as published to the new keyframe
-//! as solved, so that the published path follows the solve while its scale is being found. A
-//! frame between keyframes is located against the window's points alone and published from the
-//! last frame.
+//! as solved, so that the published path follows the solve while its scale is being found; after
+//! it, the new keyframe turned as solved and moved by its solved displacement from the previous
+//! keyframe as published, so that the orientation corrections the window makes after a keyframe
+//! was published reach the path and its position corrections do not make it jump. A frame
+//! between keyframes is located against the window's points alone and published from the last
+//! frame.
 
 pub mod problem;
 
@@ -129,10 +132,12 @@ pub struct WindowStep {
     /// `previous_from_current` from the last frame as published (the previous keyframe, or a
     /// frame tracked since) to the new keyframe: where the solve puts it while the window is
     /// [`SlidingWindow::initialising`] (so that composing the published steps gives the solve's
-    /// newest pose), at the solved step from the previous keyframe as published once it slides.
+    /// newest pose); once it slides, turned as the solve turns it and moved by the solved
+    /// displacement from the previous keyframe as published.
     pub previous_from_current: PoseState,
     /// Its covariance, (translation, rotation): the solved keyframe step's, the share of it the
-    /// time since the last frame is.
+    /// time since the last frame is, and once the window slides the turn the solve has since
+    /// given the previous keyframe.
     pub covariance: Matrix6<f64>,
     /// Points tracked into the newest keyframe.
     pub tracked: usize,
@@ -196,8 +201,12 @@ pub struct SlidingWindow {
     /// The last frame's pose as published, in the published path's frame (the window's until
     /// it slides).
     published: PoseState,
-    /// The newest keyframe's pose as published, in the published path's frame.
+    /// The newest keyframe's pose as published, in the published path's frame: turned as the
+    /// window turns it, its position the published path's.
     published_keyframe: PoseState,
+    /// The covariance of the newest keyframe's rotation when it was published (the solve's,
+    /// against the window's oldest keyframe): how far a later solve may still turn it.
+    published_keyframe_rotation: Matrix3<f64>,
     /// The last frame's stamp (a keyframe's or one tracked between keyframes).
     last_stamp_ns: i64,
     /// The newest keyframe step's covariance and its time, seconds: frames between keyframes
@@ -239,6 +248,7 @@ impl SlidingWindow {
             scale_observed: true,
             published: PoseState::identity(),
             published_keyframe: PoseState::identity(),
+            published_keyframe_rotation: Matrix3::zeros(),
             last_stamp_ns: stamp_ns,
             keyframe_step: (Matrix6::identity(), 1.0),
             last_frame: (PoseState::identity(), PoseState::identity(), 0.0),
@@ -534,10 +544,27 @@ impl SlidingWindow {
         // clip at 3.3 Hz it came out a fifth long, the window's later solves of the same step
         // within 1 %). The new keyframe is then published where the solve puts it, so that the
         // solve's corrections of the earlier steps reach the published path. Once the window
-        // slides, it is published at the solved step from the newest keyframe as published:
-        // the later corrections are small, and as jumps they would break the odometry frame's
-        // continuity (REP 105), which a user's controller relies on.
-        let now = if self.initialising() { self.poses[new] } else { self.published_keyframe.compose(&step) };
+        // slides, it is published turned as the solve turns it and moved by the solved
+        // displacement from the newest keyframe as published: the later corrections of a
+        // position are small, and as jumps they would break the odometry frame's continuity
+        // (REP 105), which a user's controller relies on; those of an orientation are as small,
+        // and left out they add up (a pitch the road corrected after the keyframe was published
+        // tilted every later step: the development drives climbed 0.5 % of their length).
+        let (now, turn) = if self.initialising() {
+            (self.poses[new], Matrix6::zeros())
+        } else {
+            let moved = self.poses[new].translation - self.poses[previous].translation;
+            let now = PoseState {
+                rotation: self.poses[new].rotation,
+                translation: self.published_keyframe.translation + moved,
+            };
+            let turned =
+                solved_covariance.as_ref().map(|c| self.published_keyframe_rotation - rotation_block(c, previous));
+            (now, turned.map_or_else(Matrix6::zeros, |t| turn_covariance(&step, &t)))
+        };
+        if let Some(c) = solved_covariance.as_ref() {
+            self.published_keyframe_rotation = rotation_block(c, new);
+        }
         let published = self.published.between(&now);
         let share = self.frame_share(stamp_ns, dt_s);
         let since_last = (stamp_ns - self.last_stamp_ns) as f64 * 1e-9;
@@ -554,7 +581,7 @@ impl SlidingWindow {
         }
         Ok(WindowStep {
             previous_from_current: published,
-            covariance: covariance * share,
+            covariance: covariance * share + turn,
             tracked,
             road_inliers,
             road_tilt_sigma_rad,
@@ -1098,6 +1125,29 @@ pub fn road_tilt_sigma(road: &[(f64, f64)]) -> Option<f64> {
     (depth > 0.0).then(|| spread / depth)
 }
 
+/// The rotation block of keyframe `index` (at least 1: the oldest is held) in the solve's
+/// covariance of the free poses.
+fn rotation_block(covariance: &DMatrix<f64>, index: usize) -> Matrix3<f64> {
+    let o = 6 * (index - 1) + 3;
+    covariance.fixed_view::<3, 3>(o, o).into_owned()
+}
+
+/// The covariance a turn of a step's first keyframe adds to the step (translation, rotation in
+/// that keyframe's frame), the turn's covariance `turn` (its negative part dropped): the solve
+/// turned the keyframe after it was published, by as much as its rotation's covariance then
+/// exceeds its covariance now, and the step published from it carries that turn.
+fn turn_covariance(step: &PoseState, turn: &Matrix3<f64>) -> Matrix6<f64> {
+    let eigen = ((turn + turn.transpose()) * 0.5).symmetric_eigen();
+    let turn = eigen.eigenvectors
+        * Matrix3::from_diagonal(&eigen.eigenvalues.map(|v| v.max(0.0)))
+        * eigen.eigenvectors.transpose();
+    let mut j = nalgebra::Matrix6x3::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&step.translation.cross_matrix());
+    j.fixed_view_mut::<3, 3>(3, 0).copy_from(&-Matrix3::identity());
+    let out = j * turn * j.transpose();
+    (out + out.transpose()) * 0.5
+}
+
 /// The covariance of the step between keyframes `a` and `b` (translation, rotation in `a`'s
 /// frame) from the solve's covariance of the free poses (the first `first_free` held); where
 /// the solve had none, a wide one (the step is then barely known).
@@ -1184,34 +1234,37 @@ mod tests {
     ) -> Result<(SlidingWindow, PoseState), WindowError> {
         let world = World::new();
         let ground = Ground::new(Vector3::new(0.0, -1.0, 0.0), 1.5, Vector3::z());
-        // The world point seen at a pixel from a pose (tracks are exact, so it is exact).
-        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
-        let seen_from = |pose: &PoseState| -> std::collections::HashMap<(i64, i64), usize> {
-            (0..world.points.len()).filter_map(|i| world.pixel(i, pose).map(|p| (key(&p), i))).collect()
-        };
         let first = World::pose(0);
         let pixels: Vec<Vector2<f64>> =
             (0..world.points.len()).step_by(25).filter_map(|i| world.pixel(i, &first)).collect();
         let mut window = SlidingWindow::start(config, K, ground, 0, &pixels, &[]);
         let mut odometry = PoseState::identity();
         for k in 1..keyframes {
-            let (previous, pose) = (World::pose(k - 1), World::pose(k));
-            let seen = seen_from(&previous);
-            let tracked: Vec<Option<usize>> =
-                window.tips().iter().map(|tip| tip.and_then(|t| seen.get(&key(&t)).copied())).collect();
-            let moved: Vec<Tip> = tracked.iter().map(|id| id.and_then(|i| world.pixel(i, &pose))).collect();
-            let started: Vec<(Vector2<f64>, Vector2<f64>)> = (0..world.points.len())
-                .skip(k)
-                .step_by(25)
-                .filter(|i| !tracked.contains(&Some(*i)))
-                .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
-                .take(40)
-                .collect();
-            let step = window.add_keyframe(k as i64 * 100_000_000, 0.1, &moved, &started, &[], &[])?;
+            let step = drive_to(&mut window, &world, k)?;
             odometry = odometry.compose(&step.previous_from_current);
-            check(k, &step, &previous.between(&pose));
+            check(k, &step, &World::pose(k - 1).between(&World::pose(k)));
         }
         Ok((window, odometry))
+    }
+
+    /// Adds the drive's keyframe `k` (tracks exact) to a window holding keyframes up to `k - 1`.
+    fn drive_to(window: &mut SlidingWindow, world: &World, k: usize) -> Result<WindowStep, WindowError> {
+        // The world point seen at a pixel from a pose (tracks are exact, so it is exact).
+        let key = |p: &Vector2<f64>| ((p.x * 1e4).round() as i64, (p.y * 1e4).round() as i64);
+        let (previous, pose) = (World::pose(k - 1), World::pose(k));
+        let seen: std::collections::HashMap<(i64, i64), usize> =
+            (0..world.points.len()).filter_map(|i| world.pixel(i, &previous).map(|p| (key(&p), i))).collect();
+        let tracked: Vec<Option<usize>> =
+            window.tips().iter().map(|tip| tip.and_then(|t| seen.get(&key(&t)).copied())).collect();
+        let moved: Vec<Tip> = tracked.iter().map(|id| id.and_then(|i| world.pixel(i, &pose))).collect();
+        let started: Vec<(Vector2<f64>, Vector2<f64>)> = (0..world.points.len())
+            .skip(k)
+            .step_by(25)
+            .filter(|i| !tracked.contains(&Some(*i)))
+            .filter_map(|i| Some((world.pixel(i, &previous)?, world.pixel(i, &pose)?)))
+            .take(40)
+            .collect();
+        window.add_keyframe(k as i64 * 100_000_000, 0.1, &moved, &started, &[], &[])
     }
 
     #[test]
@@ -1317,9 +1370,22 @@ mod tests {
         let newest = window.poses.last().unwrap();
         assert!((odometry.translation - newest.translation).norm() < 1e-9, "{odometry:?} against {newest:?}");
         assert!((odometry.rotation - newest.rotation).norm() < 1e-9);
-        // Once a keyframe has left, it is slid: the steps go out as solved.
-        let (window, _) = drive(WindowConfig::new(), 12, |_, _, _| ()).unwrap();
+        // Once a keyframe has left, it is slid.
+        let (mut window, _) = drive(WindowConfig::new(), 12, |_, _, _| ()).unwrap();
         assert!(!window.initialising());
+        // A keyframe then goes out turned as the solve turns it: published 1 deg pitched (as if
+        // the solve had corrected its pitch since), the next step takes the path back to the
+        // solve's orientation, moving it by the solve's displacement alone.
+        let pitch = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 1f64.to_radians()).into_inner();
+        let stale = PoseState { rotation: pitch * window.published.rotation, ..window.published };
+        (window.published, window.published_keyframe) = (stale, stale);
+        let step = drive_to(&mut window, &World::new(), 12).unwrap();
+        let published = stale.compose(&step.previous_from_current);
+        let [.., previous, newest] = window.poses.as_slice() else { unreachable!() };
+        assert!((published.rotation - newest.rotation).norm() < 1e-9, "{published:?} against {newest:?}");
+        let moved = newest.translation - previous.translation;
+        assert!((published.translation - stale.translation - moved).norm() < 1e-9);
+        assert!(step.covariance.symmetric_eigenvalues().iter().all(|v| *v >= 0.0));
     }
 
     /// Where the window's tips (tracked up to the `newest` keyframe's pose) are seen from `frame`.

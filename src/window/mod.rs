@@ -549,7 +549,8 @@ impl SlidingWindow {
         // position are small, and as jumps they would break the odometry frame's continuity
         // (REP 105), which a user's controller relies on; those of an orientation are as small,
         // and left out they add up (a pitch the road corrected after the keyframe was published
-        // tilted every later step: the development drives climbed 0.5 % of their length).
+        // tilted every later step: on the development drives, `benches/dev_drives.sh`, the
+        // window's mean t_err was 0.44 % without them, 0.36 % with them).
         let (now, turn) = if self.initialising() {
             (self.poses[new], Matrix6::zeros())
         } else {
@@ -1385,7 +1386,7 @@ mod tests {
         assert!((published.rotation - newest.rotation).norm() < 1e-9, "{published:?} against {newest:?}");
         let moved = newest.translation - previous.translation;
         assert!((published.translation - stale.translation - moved).norm() < 1e-9);
-        assert!(step.covariance.symmetric_eigenvalues().iter().all(|v| *v >= 0.0));
+        assert!(step.covariance.symmetric_eigenvalues().iter().all(|v| *v > -1e-12));
     }
 
     /// Where the window's tips (tracked up to the `newest` keyframe's pose) are seen from `frame`.

@@ -43,7 +43,7 @@ impl Padded {
     /// Where a patch of side `n` whose top-left corner is at `(x, y)` (image coordinates) is
     /// read from: the integer corner in padded coordinates and the bilinear weights, with the
     /// corner clamped so that the patch (and its extra column and row) stays inside the padding.
-    #[inline]
+    #[inline(always)]
     pub(super) fn locate(&self, x: f32, y: f32, n: usize) -> Bilinear {
         let lo = -(self.pad as f32);
         let x = x.clamp(lo, (self.width + self.pad - n - 1) as f32);
@@ -148,17 +148,29 @@ struct Template {
 impl Template {
     fn new(i0: &ImageF32, gx: &ImageF32, gy: &ImageF32, x0: usize, y0: usize, n: usize) -> Self {
         let count = (n * n) as f32;
-        let rows = |img| patch_values(img, x0, y0, n);
-        let mean = |img| rows(img).sum::<f32>() / count;
+        // Pixel by pixel in row order, over the patch's rows as slices (an iterator over its
+        // pixels cost 2 % of a flow's instructions).
+        let rows = |img| patch_rows(img, x0, y0, n);
+        let mean = |img| {
+            let mut sum = 0.0f32;
+            for row in patch_rows(img, x0, y0, n) {
+                for &value in row {
+                    sum += value;
+                }
+            }
+            sum / count
+        };
         let (mean, gx_mean, gy_mean) = (mean(i0), mean(gx), mean(gy));
         let (mut h11, mut h12, mut h22, mut gxt, mut gyt) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
         for ((t, a), b) in rows(i0).zip(rows(gx)).zip(rows(gy)) {
-            let (t, a, b) = (t - mean, a - gx_mean, b - gy_mean);
-            h11 += a * a;
-            h12 += a * b;
-            h22 += b * b;
-            gxt += a * t;
-            gyt += b * t;
+            for ((&t, &a), &b) in t.iter().zip(a).zip(b) {
+                let (t, a, b) = (t - mean, a - gx_mean, b - gy_mean);
+                h11 += a * a;
+                h12 += a * b;
+                h22 += b * b;
+                gxt += a * t;
+                gyt += b * t;
+            }
         }
         // A small ridge keeps textureless patches where they start instead of sending them far.
         let reg = 1e-2 * count;
@@ -168,9 +180,9 @@ impl Template {
     }
 }
 
-/// The values of the `n × n` patch of `img` at `(x0, y0)`, row by row.
-fn patch_values(img: &ImageF32, x0: usize, y0: usize, n: usize) -> impl Iterator<Item = f32> + '_ {
-    (y0..y0 + n).flat_map(move |y| &img.data[y * img.width + x0..][..n]).copied()
+/// The rows of the `n × n` patch of `img` at `(x0, y0)`.
+fn patch_rows(img: &ImageF32, x0: usize, y0: usize, n: usize) -> impl Iterator<Item = &[f32]> + '_ {
+    (y0..y0 + n).map(move |y| &img.data[y * img.width + x0..][..n])
 }
 
 /// Patch search on one level.
@@ -187,9 +199,27 @@ struct Search<'a> {
 
 impl Search<'_> {
     /// Mean-normalised SSD of patch `k` displaced by `(u, v)`, and when `grad` the Gauss–Newton
-    /// step `H⁻¹ Σ ∇I0 · e`.
+    /// step `H⁻¹ Σ ∇I0 · e`. In AVX2 registers where the CPU has them (the same arithmetic in the
+    /// same order, eight lanes at a time instead of four).
     #[inline]
     fn evaluate(&self, k: usize, u: f32, v: f32, grad: bool) -> (f32, f32, f32) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.evaluate_avx2(k, u, v, grad) };
+        }
+        self.evaluate_any(k, u, v, grad)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn evaluate_avx2(&self, k: usize, u: f32, v: f32, grad: bool) -> (f32, f32, f32) {
+        self.evaluate_any(k, u, v, grad)
+    }
+
+    /// [`Self::evaluate`]'s work.
+    #[inline(always)]
+    fn evaluate_any(&self, k: usize, u: f32, v: f32, grad: bool) -> (f32, f32, f32) {
         // The common patch sides get loops of constant length (unrolled and vectorised).
         match self.n {
             8 => self.evaluate_sized::<8>(k, u, v, grad),
@@ -388,44 +418,112 @@ pub(super) fn search_level(
 /// Each pixel: the average of the flows of the patches covering it, weighted by
 /// 1 / max(1, |I1(x + flow) − I0(x)|).
 fn densify(i0: &ImageF32, search: &Search<'_>, patches: &[(f32, f32)], w: usize, h: usize) -> FlowField {
-    let n = search.n;
-    let nx = search.xs.len();
     let mut u = vec![0.0f32; w * h];
     let mut v = vec![0.0f32; w * h];
     for_rows2(&mut u, &mut v, w, w, |y, ru, rv| {
-        let mut acc = vec![(0.0f32, 0.0f32, 0.0f32); w];
-        let mut row = [0.0f32; MAX_PATCH];
-        let row = &mut row[..n];
         let i0_row = &i0.data[y * w..(y + 1) * w];
-        for (r, &y0) in search.ys.iter().enumerate() {
-            if y < y0 || y >= y0 + n {
-                continue;
-            }
-            for (c, &x0) in search.xs.iter().enumerate() {
-                let (pu, pv) = patches[r * nx + c];
-                let at = search.i1.locate(x0 as f32 + pu, y0 as f32 + pv, n);
-                search.i1.row(&at, y - y0, row);
-                for (i, a) in acc[x0..x0 + n].iter_mut().enumerate() {
-                    let wt = 1.0 / (row[i] - i0_row[x0 + i]).abs().max(1.0);
-                    a.0 += wt * pu;
-                    a.1 += wt * pv;
-                    a.2 += wt;
-                }
-            }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { densify_row_avx2(search, patches, y, i0_row, [ru, rv]) };
         }
-        for (x, a) in acc.iter().enumerate() {
-            if a.2 > 0.0 {
-                ru[x] = a.0 / a.2;
-                rv[x] = a.1 / a.2;
-            }
-        }
+        densify_row(search, patches, y, i0_row, [ru, rv])
     });
     FlowField { width: w, height: h, u, v }
+}
+
+/// [`densify_row`] in AVX2 registers (the same arithmetic in the same order, eight lanes at a
+/// time instead of four).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn densify_row_avx2(search: &Search<'_>, patches: &[(f32, f32)], y: usize, i0_row: &[f32], out: [&mut [f32]; 2]) {
+    densify_row(search, patches, y, i0_row, out)
+}
+
+/// Row `y` of [`densify`] (`i0_row` that row of image 0) into `out` (`u`, `v`).
+#[inline(always)]
+fn densify_row(search: &Search<'_>, patches: &[(f32, f32)], y: usize, i0_row: &[f32], out: [&mut [f32]; 2]) {
+    let (n, nx, w) = (search.n, search.xs.len(), i0_row.len());
+    // Weighted sums of u and v and the sum of the weights, per pixel.
+    let (mut sum_u, mut sum_v, mut sum_w) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+    let mut row = [0.0f32; MAX_PATCH];
+    let row = &mut row[..n];
+    for (r, &y0) in search.ys.iter().enumerate() {
+        if y < y0 || y >= y0 + n {
+            continue;
+        }
+        for (c, &x0) in search.xs.iter().enumerate() {
+            let (pu, pv) = patches[r * nx + c];
+            let at = search.i1.locate(x0 as f32 + pu, y0 as f32 + pv, n);
+            search.i1.row(&at, y - y0, row);
+            let (su, sv, sw) = (&mut sum_u[x0..x0 + n], &mut sum_v[x0..x0 + n], &mut sum_w[x0..x0 + n]);
+            let i0 = &i0_row[x0..x0 + n];
+            for i in 0..n {
+                let wt = 1.0 / (row[i] - i0[i]).abs().max(1.0);
+                su[i] += wt * pu;
+                sv[i] += wt * pv;
+                sw[i] += wt;
+            }
+        }
+    }
+    let [ru, rv] = out;
+    for x in 0..w {
+        if sum_w[x] > 0.0 {
+            ru[x] = sum_u[x] / sum_w[x];
+            rv[x] = sum_v[x] / sum_w[x];
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_patch_cost_and_densification_are_the_portable_ones_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("this CPU has no AVX2: only the portable kernel runs");
+            return;
+        }
+        let (w, h) = (72, 52);
+        let texture = |x: f32, y: f32| 128.0 + 60.0 * (0.31 * x + 0.17 * y).sin() + 40.0 * (0.23 * y - 0.41 * x).cos();
+        let image = |shift: f32| ImageF32 {
+            width: w,
+            height: h,
+            data: (0..w * h).map(|i| texture((i % w) as f32 - shift, (i / w) as f32 + 0.5 * shift)).collect(),
+        };
+        let (i0, i1) = (image(0.0), image(1.3));
+        let padded = Padded::new(&i1, MAX_PATCH + 2);
+        let (gx, gy) = sobel(&i0);
+        for n in [8, 12, 16, 10] {
+            let (xs, ys) = (origins(w, n, 5), origins(h, n, 5));
+            let templates = (0..xs.len() * ys.len())
+                .map(|k| Template::new(&i0, &gx, &gy, xs[k % xs.len()], ys[k / xs.len()], n))
+                .collect();
+            let search = Search { i0: &i0, gx: &gx, gy: &gy, i1: &padded, n, xs, ys, templates };
+            for k in 0..search.templates.len() {
+                for (u, v, grad) in [(0.0, 0.0, true), (1.25, -0.5, true), (-3.7, 2.1, false), (40.0, -60.0, true)] {
+                    let portable = search.evaluate_any(k, u, v, grad);
+                    // SAFETY: the CPU has AVX2 (checked above).
+                    let avx2 = unsafe { search.evaluate_avx2(k, u, v, grad) };
+                    assert!(portable.0.is_finite() && portable.0 >= 0.0, "{n} {k}: {portable:?}");
+                    assert_eq!(portable, avx2, "side {n}, patch {k}, at ({u}, {v})");
+                }
+            }
+            let patches: Vec<(f32, f32)> =
+                (0..search.templates.len()).map(|k| (1.0 + 0.01 * k as f32, -0.02 * k as f32)).collect();
+            for y in [0, n / 2, h - 1] {
+                let i0_row = &i0.data[y * w..(y + 1) * w];
+                let (mut pu, mut pv, mut au, mut av) = (vec![0.0; w], vec![0.0; w], vec![0.0; w], vec![0.0; w]);
+                densify_row(&search, &patches, y, i0_row, [&mut pu, &mut pv]);
+                // SAFETY: the CPU has AVX2 (checked above).
+                unsafe { densify_row_avx2(&search, &patches, y, i0_row, [&mut au, &mut av]) };
+                assert!(pu.iter().all(|&u| u >= 1.0), "row {y} of side {n} left a pixel out: {pu:?}");
+                assert_eq!((pu, pv), (au, av), "row {y} of side {n}");
+            }
+        }
+    }
 
     #[test]
     fn the_inline_floor_is_the_library_floor_on_patch_corners() {

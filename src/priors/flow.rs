@@ -158,9 +158,12 @@ impl FlowParams {
     /// real images warped by a known homography about twice its error; see BENCHMARKS.md).
     pub const MEDIUM: FlowParams = FlowParams { iterations: 16, variational: VariationalParams::DEFAULT, ..Self::FAST };
     /// Accurate: OpenCV's DIS MEDIUM settings — patches of 8 every 3 pixels down to the
-    /// half-resolution level, 25 iterations, with refinement (about three times the time of
-    /// medium).
-    pub const ACCURATE: FlowParams = FlowParams { stride: 3, iterations: 25, finest_level: 1, ..Self::MEDIUM };
+    /// half-resolution level, with refinement — but medium's 16 Gauss–Newton iterations instead
+    /// of 25 (on the renderer's frame pairs, the development set, 25 gave no less error: 2.118
+    /// against 2.113 px at 10 Hz, 12.126 against 12.128 px at 2.5 Hz; the pairs of other
+    /// renderers and real images are reported in BENCHMARKS.md). About three times the time of
+    /// medium.
+    pub const ACCURATE: FlowParams = FlowParams { stride: 3, finest_level: 1, ..Self::MEDIUM };
 
     /// The coarsest pyramid level for an image of `width × height` (OpenCV's rule: about four
     /// patches across the longer side, and at least one patch across the shorter).

@@ -129,10 +129,12 @@ impl<'a> Derivatives<'a> {
         let (fx, fy) = (tx - x0 as f32, ty - y0 as f32);
         let (a, b, c, d) = (y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1);
         let (wa, wb, wc, wd) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy);
-        let [wi, wx, wy, wxx, wxy, wyy] = std::array::from_fn(|k| {
-            let f = &self.i1[k];
-            wa * f[a] + wb * f[b] + wc * f[c] + wd * f[d]
-        });
+        // Written out: through `array::from_fn` each sample was a call (6 % of a flow's
+        // instructions).
+        let sample = |f: &[f32]| wa * f[a] + wb * f[b] + wc * f[c] + wd * f[d];
+        let [i1, i1x, i1y, i1xx, i1xy, i1yy] = &self.i1;
+        let (wi, wx, wy, wxx, wxy, wyy) =
+            (sample(i1), sample(i1x), sample(i1y), sample(i1xx), sample(i1xy), sample(i1yy));
         DataTerm {
             ix: 0.5 * (self.i0x[i] + wx),
             iy: 0.5 * (self.i0y[i] + wy),
@@ -185,8 +187,14 @@ impl Layout {
     fn to_dense(self, field: &[Vec<f32>; 2]) -> Vec<f32> {
         let mut out = vec![0.0f32; self.w * self.h];
         for (y, row) in out.chunks_mut(self.w).enumerate() {
-            for (x, v) in row.iter_mut().enumerate() {
-                *v = field[(x + y) % 2][y * self.half + x / 2];
+            // Row y's even columns are colour y % 2's, its odd ones the other's.
+            let even = &field[y % 2][y * self.half..(y + 1) * self.half];
+            let odd = &field[(y + 1) % 2][y * self.half..(y + 1) * self.half];
+            for (k, pair) in row.chunks_mut(2).enumerate() {
+                pair[0] = even[k];
+                if let Some(v) = pair.get_mut(1) {
+                    *v = odd[k];
+                }
             }
         }
         out
@@ -252,13 +260,14 @@ fn fixed_terms(layout: &Layout, colour: usize, derivatives: &Derivatives<'_>, fl
             let t = derivatives.term(x, y, flow);
             (ix[k], iy[k], iz[k], ixx[k], ixy[k], iyy[k], ixz[k], iyz[k]) =
                 (t.ix, t.iy, t.iz, t.ixx, t.ixy, t.iyy, t.ixz, t.iyz);
-            for ((norm, e), s) in [(&mut nd[k], &mut end[k]), (&mut ngx[k], &mut engx[k]), (&mut ngy[k], &mut engy[k])]
-                .into_iter()
-                .zip([t.ix * t.ix + t.iy * t.iy, t.ixx * t.ixx + t.ixy * t.ixy, t.ixy * t.ixy + t.iyy * t.iyy])
-            {
-                *norm = s + ZETA2;
-                *e = EPS2 * *norm * *norm;
-            }
+            // Each constancy term's normaliser and ε²·n².
+            let normalise = |s: f32| {
+                let norm = s + ZETA2;
+                (norm, EPS2 * norm * norm)
+            };
+            (nd[k], end[k]) = normalise(t.ix * t.ix + t.iy * t.iy);
+            (ngx[k], engx[k]) = normalise(t.ixx * t.ixx + t.ixy * t.ixy);
+            (ngy[k], engy[k]) = normalise(t.ixy * t.ixy + t.iyy * t.iyy);
             let (l, r, u, d) = (i.saturating_sub(1), (i + 1).min(n - 1), i.saturating_sub(w), (i + w).min(n - 1));
             let (fu, fv) = (&flow.u, &flow.v);
             (pul[k], pur[k], puu[k], pud[k]) = (fu[l] - fu[i], fu[r] - fu[i], fu[u] - fu[i], fu[d] - fu[i]);
@@ -298,14 +307,12 @@ pub(super) fn refine(i0: &ImageF32, i1: &ImageF32, flow: &mut FlowField, p: &Var
             let yd = (y + 1).min(h - 1);
             let (u0, v0) = (&u[y * w..(y + 1) * w], &v[y * w..(y + 1) * w]);
             let (ud, vd) = (&u[yd * w..(yd + 1) * w], &v[yd * w..(yd + 1) * w]);
-            let weight =
-                |ux: f32, uy: f32, vx: f32, vy: f32| half_alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
-            for x in 0..w - 1 {
-                row[x] = weight(u0[x + 1] - u0[x], ud[x] - u0[x], v0[x + 1] - v0[x], vd[x] - v0[x]);
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { smoothness_row_avx2([u0, ud, v0, vd], row, half_alpha) };
             }
-            let x = w - 1;
-            // The last column has no right neighbour: its differences along x are zero.
-            row[x] = weight(0.0, ud[x] - u0[x], 0.0, vd[x] - v0[x]);
+            smoothness_row([u0, ud, v0, vd], row, half_alpha)
         });
         for (colour, (fixed, system)) in fixed.iter().zip(systems.iter_mut()).enumerate() {
             linearise(&layout, colour, fixed, &du[colour], &dv[colour], &smooth, system, p);
@@ -323,6 +330,28 @@ pub(super) fn refine(i0: &ImageF32, i1: &ImageF32, flow: &mut FlowField, p: &Var
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn smoothness_row_avx2(flow: [&[f32]; 4], row: &mut [f32], half_alpha: f32) {
+    smoothness_row(flow, row, half_alpha)
+}
+
+/// The smoothness weights of one row's edges to the right and below (`flow`: the row's `u`, the
+/// next row's `u`, then the same of `v`).
+#[inline(always)]
+fn smoothness_row(flow: [&[f32]; 4], row: &mut [f32], half_alpha: f32) {
+    let [u0, ud, v0, vd] = flow;
+    let w = row.len();
+    let weight =
+        |ux: f32, uy: f32, vx: f32, vy: f32| half_alpha / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
+    for x in 0..w - 1 {
+        row[x] = weight(u0[x + 1] - u0[x], ud[x] - u0[x], v0[x + 1] - v0[x], vd[x] - v0[x]);
+    }
+    let x = w - 1;
+    // The last column has no right neighbour: its differences along x are zero.
+    row[x] = weight(0.0, ud[x] - u0[x], 0.0, vd[x] - v0[x]);
+}
+
 /// The equations ([`SYSTEM_PLANES`]) of the pixels of `colour` at the increment `(du, dv)` of the
 /// current fixed-point iteration, `smooth` the dense edge weights.
 #[allow(clippy::too_many_arguments)]
@@ -336,11 +365,46 @@ fn linearise(
     systems: &mut Planes,
     p: &VariationalParams,
 ) {
-    let (w, h, half) = (layout.w, layout.h, layout.half);
-    // ψ'(r²/n)/n for each normalised constancy term, as one reciprocal square root:
-    // (w/2) / (√(r²/n + ε²) · n) = (w/2) / √(r²·n + ε²·n²).
-    let robust = |weight: f32, r: f32, n: f32, en: f32| 0.5 * weight / (r * r * n + en).sqrt();
+    let inputs = Linearisation { layout, colour, fixed, du, dv, smooth, p };
+    let (half, h) = (layout.half, layout.h);
     for_rows_of(&mut systems.data, SYSTEM_PLANES * half, half * h, |y, out| {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { inputs.row_avx2(y, out) };
+        }
+        inputs.row(y, out)
+    });
+}
+
+/// What [`linearise`] reads.
+struct Linearisation<'a> {
+    layout: &'a Layout,
+    colour: usize,
+    fixed: &'a Planes,
+    du: &'a [f32],
+    dv: &'a [f32],
+    smooth: &'a [f32],
+    p: &'a VariationalParams,
+}
+
+impl Linearisation<'_> {
+    /// [`Self::row`] in AVX2 registers (the same arithmetic in the same order, eight lanes at a
+    /// time instead of four).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_avx2(&self, y: usize, out: &mut [f32]) {
+        self.row(y, out)
+    }
+
+    /// Row `y`'s equations, into `out` (its [`SYSTEM_PLANES`] planes).
+    #[inline(always)]
+    fn row(&self, y: usize, out: &mut [f32]) {
+        let Linearisation { layout, colour, fixed, du, dv, smooth, p } = *self;
+        let (w, h, half) = (layout.w, layout.h, layout.half);
+        // ψ'(r²/n)/n for each normalised constancy term, as one reciprocal square root:
+        // (w/2) / (√(r²/n + ε²) · n) = (w/2) / √(r²·n + ε²·n²).
+        let robust = |weight: f32, r: f32, n: f32, en: f32| 0.5 * weight / (r * r * n + en).sqrt();
         let (offset, count) = (layout.offset(colour, y), layout.count(colour, y));
         let mut planes = out.chunks_mut(half).map(|plane| &mut plane[..count]);
         let [left, right, up, down, inv_u, inv_v, a12_out, rhs_u, rhs_v] =
@@ -382,7 +446,7 @@ fn linearise(
             rhs_u[k] = b1 + (l * pul[k] + r * pur[k] + u * puu[k] + d * pud[k]);
             rhs_v[k] = b2 + (l * pvl[k] + r * pvr[k] + u * pvu[k] + d * pvd[k]);
         }
-    });
+    }
 }
 
 /// Updates the pixels of `colour` from their neighbours (all of the other colour).
@@ -438,9 +502,40 @@ fn row_of(field: &[f32], half: usize, y: usize) -> &[f32] {
 }
 
 /// One SOR update of the slots in `ru`, `rv` (their equations `sys`, the other colour's
-/// increments left, right, up and down of each in `nu`, `nv`).
-#[inline(always)]
+/// increments left, right, up and down of each in `nu`, `nv`), in AVX2 registers where the CPU
+/// has them (the same arithmetic in the same order, eight lanes at a time instead of four).
 fn sor_span(
+    sys: &[&[f32]; SYSTEM_PLANES],
+    nu: [&[f32]; 4],
+    nv: [&[f32]; 4],
+    ru: &mut [f32],
+    rv: &mut [f32],
+    omega: f32,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { sor_span_avx2(sys, nu, nv, ru, rv, omega) };
+    }
+    sor_span_body(sys, nu, nv, ru, rv, omega)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sor_span_avx2(
+    sys: &[&[f32]; SYSTEM_PLANES],
+    nu: [&[f32]; 4],
+    nv: [&[f32]; 4],
+    ru: &mut [f32],
+    rv: &mut [f32],
+    omega: f32,
+) {
+    sor_span_body(sys, nu, nv, ru, rv, omega)
+}
+
+/// [`sor_span`]'s work.
+#[inline(always)]
+fn sor_span_body(
     sys: &[&[f32]; SYSTEM_PLANES],
     nu: [&[f32]; 4],
     nv: [&[f32]; 4],
@@ -460,5 +555,92 @@ fn sor_span(
         let sv = rhs_v[k] + left[k] * vl[k] + right[k] * vr[k] + up[k] * vu[k] + down[k] * vd[k];
         let new_v = (sv - a12[k] * ru[k]) * inv_v[k];
         rv[k] = (1.0 - omega) * rv[k] + omega * new_v;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` values of a fixed pseudo-random sequence in `[lo, hi)`, different for each `seed`.
+    fn values(n: usize, seed: u32, lo: f32, hi: f32) -> Vec<f32> {
+        let mut state = seed.wrapping_mul(2_654_435_761).wrapping_add(12345);
+        (0..n)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                lo + (hi - lo) * (state as f32 / u32::MAX as f32)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_dense_field_holds_each_pixel_of_its_colour() {
+        for (w, h) in [(5, 3), (6, 4), (1, 2)] {
+            let layout = Layout::new(w, h);
+            let field = [0, 1].map(|c| (0..layout.half * h).map(|i| (1000 * c + i) as f32).collect::<Vec<_>>());
+            let dense = layout.to_dense(&field);
+            for y in 0..h {
+                for x in 0..w {
+                    let expected = field[(x + y) % 2][y * layout.half + x / 2];
+                    assert_eq!(dense[y * w + x], expected, "{w}x{h} at ({x}, {y})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_kernels_are_the_portable_ones_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("this CPU has no AVX2: only the portable kernels run");
+            return;
+        }
+        // An odd length, so that the vector loops' remainders run as well.
+        let n = 37;
+        let planes: Vec<Vec<f32>> = (0..30).map(|s| values(n, s, -2.0, 2.0)).collect();
+        let p = VariationalParams::DEFAULT;
+
+        let flow = [&planes[0][..], &planes[1], &planes[2], &planes[3]];
+        let (mut portable, mut avx2) = (vec![0.0; n], vec![0.0; n]);
+        smoothness_row(flow, &mut portable, 0.5 * p.alpha);
+        // SAFETY: the CPU has AVX2 (checked above).
+        unsafe { smoothness_row_avx2(flow, &mut avx2, 0.5 * p.alpha) };
+        assert!(portable.iter().all(|v| v.is_finite() && *v > 0.0));
+        assert_eq!(portable, avx2);
+
+        let layout = Layout::new(n, 5);
+        let fixed = Planes {
+            count: fixed::COUNT,
+            half: layout.half,
+            data: values(fixed::COUNT * layout.half * layout.h, 7, 0.01, 2.0),
+        };
+        let (du, dv) = (values(layout.half * layout.h, 8, -1.0, 1.0), values(layout.half * layout.h, 9, -1.0, 1.0));
+        let smooth = values(n * layout.h, 10, 0.0, 5.0);
+        let inputs =
+            Linearisation { layout: &layout, colour: 1, fixed: &fixed, du: &du, dv: &dv, smooth: &smooth, p: &p };
+        let mut systems = [0, 1].map(|_| vec![0.0f32; SYSTEM_PLANES * layout.half]);
+        for y in 0..layout.h {
+            let [portable, avx2] = &mut systems;
+            inputs.row(y, portable);
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { inputs.row_avx2(y, avx2) };
+            assert!(portable.iter().all(|v| v.is_finite()) && portable.iter().any(|&v| v != 0.0), "row {y}");
+            assert_eq!(portable, avx2, "row {y}");
+        }
+        let system = &systems[0];
+        let half = layout.half;
+        let sys: [&[f32]; SYSTEM_PLANES] = std::array::from_fn(|k| &system[k * half..(k + 1) * half]);
+        let nu = [&planes[18][..], &planes[19], &planes[20], &planes[21]];
+        let nv = [&planes[22][..], &planes[23], &planes[24], &planes[25]];
+        let m = layout.count(1, 4);
+        let (mut pu, mut pv) = (planes[26][..m].to_vec(), planes[27][..m].to_vec());
+        let (mut au, mut av) = (pu.clone(), pv.clone());
+        sor_span_body(&sys, nu, nv, &mut pu, &mut pv, p.omega);
+        // SAFETY: the CPU has AVX2 (checked above).
+        unsafe { sor_span_avx2(&sys, nu, nv, &mut au, &mut av, p.omega) };
+        assert_ne!(pu, planes[26][..m], "SOR changed nothing");
+        assert_eq!((pu, pv), (au, av));
     }
 }

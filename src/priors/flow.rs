@@ -10,7 +10,7 @@ use nalgebra::Vector2;
 use crate::core::frame::GrayImage;
 
 use super::dis::search_level;
-use super::pyramid::{for_rows2, ImageF32};
+use super::pyramid::{for_rows, for_rows2, ImageF32};
 use super::variational::refine;
 pub use super::variational::VariationalParams;
 
@@ -70,13 +70,24 @@ impl FlowField {
         };
         let (cols, rows) = (taps(width, self.width), taps(height, self.height));
         let sw = self.width;
+        // Each source row interpolated along x once (an output row blends two of them, and each
+        // is in up to four output rows), then the rows blended.
+        let along_x = |src: &[f32]| {
+            let mut out = vec![0.0f32; width * self.height];
+            for_rows(&mut out, width, |y, row| {
+                let r = &src[y * sw..(y + 1) * sw];
+                for (d, &(x0, x1, fx)) in row.iter_mut().zip(&cols) {
+                    *d = r[x0] + (r[x1] - r[x0]) * fx;
+                }
+            });
+            out
+        };
+        let (u, v) = (along_x(&self.u), along_x(&self.v));
         for_rows2(&mut out.u, &mut out.v, width, width, |y, ru, rv| {
             let (y0, y1, fy) = rows[y];
-            for (src, dst) in [(&self.u, ru), (&self.v, rv)] {
-                let (r0, r1) = (&src[y0 * sw..(y0 + 1) * sw], &src[y1 * sw..(y1 + 1) * sw]);
-                for (d, &(x0, x1, fx)) in dst.iter_mut().zip(&cols) {
-                    let top = r0[x0] + (r0[x1] - r0[x0]) * fx;
-                    let bottom = r1[x0] + (r1[x1] - r1[x0]) * fx;
+            for (src, dst) in [(&u, ru), (&v, rv)] {
+                let (top, bottom) = (&src[y0 * width..(y0 + 1) * width], &src[y1 * width..(y1 + 1) * width]);
+                for ((d, &top), &bottom) in dst.iter_mut().zip(top).zip(bottom) {
                     *d = 2.0 * (top + (bottom - top) * fy);
                 }
             }

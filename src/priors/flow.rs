@@ -170,10 +170,10 @@ impl FlowParams {
     pub const MEDIUM: FlowParams = FlowParams { iterations: 16, variational: VariationalParams::DEFAULT, ..Self::FAST };
     /// Accurate: OpenCV's DIS MEDIUM settings — patches of 8 every 3 pixels down to the
     /// half-resolution level, with refinement — but medium's 16 Gauss–Newton iterations instead
-    /// of 25 (on the renderer's frame pairs, the development set, 25 gave no less error: 2.118
-    /// against 2.113 px at 10 Hz, 12.126 against 12.128 px at 2.5 Hz; the pairs of other
-    /// renderers and real images are reported in BENCHMARKS.md). About three times the time of
-    /// medium.
+    /// of 25 (on the renderer's frame pairs, the development set, 25 gave the same error to
+    /// within 0.005 px: 2.118 against 2.113 px at 10 Hz, 12.126 against 12.128 px at 2.5 Hz;
+    /// the pairs of other renderers and real images are reported in BENCHMARKS.md). About three
+    /// times the time of medium.
     pub const ACCURATE: FlowParams = FlowParams { stride: 3, finest_level: 1, ..Self::MEDIUM };
 
     /// The coarsest pyramid level for an image of `width × height` (OpenCV's rule: about four

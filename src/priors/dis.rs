@@ -445,7 +445,10 @@ fn densify_row_avx2(search: &Search<'_>, patches: &[(f32, f32)], y: usize, i0_ro
 fn densify_row(search: &Search<'_>, patches: &[(f32, f32)], y: usize, i0_row: &[f32], out: [&mut [f32]; 2]) {
     let (n, nx, w) = (search.n, search.xs.len(), i0_row.len());
     // Weighted sums of u and v and the sum of the weights, per pixel.
-    let (mut sum_u, mut sum_v, mut sum_w) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+    // One allocation a row (the three sums were three, and the rows are a level's every pixel row).
+    let mut sums = vec![0.0f32; 3 * w];
+    let (sum_u, rest) = sums.split_at_mut(w);
+    let (sum_v, sum_w) = rest.split_at_mut(w);
     let mut row = [0.0f32; MAX_PATCH];
     let row = &mut row[..n];
     for (r, &y0) in search.ys.iter().enumerate() {
